@@ -1,0 +1,60 @@
+"""Robot-versus-scene and self-collision of the sphere model, batched over configurations in torch.
+
+For losses and metrics: differentiable, any device, `(B, 7)` configurations against `(B, K, 10)` / `(B, M, 9)`
+scenes (one scene per configuration). A sphere collides when its clearance (the signed distance of its centre
+to the scene minus its radius) is below the margin.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import torch
+
+from lerobot_avoid_everything._validation import check_tensor
+from lerobot_avoid_everything.geometry.scene import check_scene
+from lerobot_avoid_everything.geometry.sdf import scene_sdf
+from lerobot_avoid_everything.robot.constants import DOF
+from lerobot_avoid_everything.robot.spheres import sphere_centers, sphere_model, sphere_tensors
+
+
+def sphere_clearances(q: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
+    """Clearance of every collision sphere to the scene, m: `(B, S)` (negative = penetrating)."""
+    check_tensor("q", q, (None, DOF))
+    check_scene(cuboids, cylinders, batch=q.shape[0])
+    centers = sphere_centers(q.to(cuboids.dtype))
+    _, radii, _ = sphere_tensors(str(q.device), cuboids.dtype)
+    return scene_sdf(centers, cuboids, cylinders) - radii
+
+
+def scene_clearance(q: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
+    """Smallest sphere clearance per configuration: `(B,)`, m."""
+    return sphere_clearances(q, cuboids, cylinders).amin(dim=-1)
+
+
+def scene_collision(
+    q: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tensor, margin: float = 0.0
+) -> torch.Tensor:
+    """`(B,)` bool: some sphere is closer than `margin` (m) to the scene."""
+    return scene_clearance(q, cuboids, cylinders) < margin
+
+
+@functools.lru_cache(maxsize=8)
+def _pair_tensors(device: str) -> tuple[torch.Tensor, torch.Tensor]:
+    pairs = torch.as_tensor(sphere_model().self_pairs, device=device)
+    return pairs[:, 0], pairs[:, 1]
+
+
+def self_clearance(q: torch.Tensor) -> torch.Tensor:
+    """Smallest gap between the self-collision sphere pairs per configuration: `(B,)`, m."""
+    check_tensor("q", q, (None, DOF))
+    centers = sphere_centers(q)
+    _, radii, _ = sphere_tensors(str(q.device), q.dtype)
+    i, j = _pair_tensors(str(q.device))
+    gap = (centers[:, i] - centers[:, j]).norm(dim=-1) - radii[i] - radii[j]
+    return gap.amin(dim=-1)
+
+
+def self_collision(q: torch.Tensor) -> torch.Tensor:
+    """`(B,)` bool: some self-collision sphere pair overlaps."""
+    return self_clearance(q) < 0.0

@@ -1,0 +1,392 @@
+"""Collision checking for planners: single configurations, batches and edges, compiled with numba.
+
+A sampling planner asks "is this configuration valid?" millions of times, one configuration at a time, so this
+path avoids torch entirely: the forward kinematics of the description and the sphere model are compiled once
+(numba, cached on disk), the scene is packed into flat arrays once per checker, and each query runs a two-level
+test (link bounding sphere against primitive bounding sphere, then the exact sphere-primitive distance) that
+stops at the first collision. Same model and same answers as `collision.batched` (tests compare the two).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from lerobot_avoid_everything._validation import check_array
+from lerobot_avoid_everything.geometry.scene import CUBOID_DIM, CYLINDER_DIM, validate_scene_arrays
+from lerobot_avoid_everything.robot.constants import DOF, GEOMETRY_LINKS, JOINT_NAMES
+from lerobot_avoid_everything.robot.description import JOINTS, LINKS
+from lerobot_avoid_everything.robot.spheres import sphere_model
+from lerobot_avoid_everything.robot.urdf_meshes import origin_matrix
+
+try:
+    import numba
+
+    _jit = numba.njit(cache=True, nogil=True)
+    # Numba-level inlining: the per-configuration kernel takes many array arguments, and a real call per
+    # configuration (arguments passed as structs) costs more than the checking itself.
+    _inline = numba.njit(cache=True, nogil=True, inline="always")
+except ImportError as exc:  # pragma: no cover - numba is a hard dependency, this names it if it is missing
+    raise ImportError("lerobot_avoid_everything.collision.fast needs numba (`pip install numba`)") from exc
+
+# Distal links first: they are the ones that meet obstacles, so colliding configurations exit early.
+_CHECK_ORDER = tuple(reversed(range(len(GEOMETRY_LINKS))))
+
+
+def _kinematic_arrays() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Frames up to the last geometry link: parent index, fixed origin (3x4), joint index (-1 fixed)."""
+    import xml.etree.ElementTree as ET
+
+    names = [link.name for link in LINKS]
+    last = max(names.index(n) for n in GEOMETRY_LINKS)
+    names = names[: last + 1]
+    by_child = {j.child: j for j in JOINTS}
+    parent = np.full(len(names), -1, dtype=np.int64)
+    origin = np.zeros((len(names), 3, 4))
+    joint = np.full(len(names), -1, dtype=np.int64)
+    origin[0, :, :3] = np.eye(3)
+    for f, name in enumerate(names[1:], start=1):
+        j = by_child[name]
+        parent[f] = names.index(j.parent)
+        el = ET.Element("origin", xyz=" ".join(map(repr, j.xyz)), rpy=" ".join(map(repr, j.rpy)))
+        origin[f] = origin_matrix(el)[:3]
+        if j.revolute:
+            joint[f] = JOINT_NAMES.index(j.name)
+    frame_of_link = np.array([names.index(n) for n in GEOMETRY_LINKS], dtype=np.int64)
+    return parent, origin, joint, frame_of_link
+
+
+@_inline
+def _fk(q, parent, origin, joint, out):
+    for f in range(parent.shape[0]):
+        p = parent[f]
+        if p < 0:
+            for r in range(3):
+                for c in range(4):
+                    out[f, r, c] = origin[f, r, c]
+        else:
+            for r in range(3):
+                a0 = out[p, r, 0]
+                a1 = out[p, r, 1]
+                a2 = out[p, r, 2]
+                out[f, r, 0] = a0 * origin[f, 0, 0] + a1 * origin[f, 1, 0] + a2 * origin[f, 2, 0]
+                out[f, r, 1] = a0 * origin[f, 0, 1] + a1 * origin[f, 1, 1] + a2 * origin[f, 2, 1]
+                out[f, r, 2] = a0 * origin[f, 0, 2] + a1 * origin[f, 1, 2] + a2 * origin[f, 2, 2]
+                out[f, r, 3] = a0 * origin[f, 0, 3] + a1 * origin[f, 1, 3] + a2 * origin[f, 2, 3] + out[p, r, 3]
+        j = joint[f]
+        if j >= 0:
+            cq = math.cos(q[j])
+            sq = math.sin(q[j])
+            for r in range(3):
+                a = out[f, r, 0]
+                b = out[f, r, 1]
+                out[f, r, 0] = cq * a + sq * b
+                out[f, r, 1] = -sq * a + cq * b
+
+
+@_jit
+def _apply(T, f, x, y, z):
+    return (
+        T[f, 0, 0] * x + T[f, 0, 1] * y + T[f, 0, 2] * z + T[f, 0, 3],
+        T[f, 1, 0] * x + T[f, 1, 1] * y + T[f, 1, 2] * z + T[f, 1, 3],
+        T[f, 2, 0] * x + T[f, 2, 1] * y + T[f, 2, 2] * z + T[f, 2, 3],
+    )
+
+
+@_jit
+def _box_sdf(box, x, y, z):
+    dx = x - box[0]
+    dy = y - box[1]
+    dz = z - box[2]
+    # box[3:12] is R row-major; local = R^T d
+    qx = abs(box[3] * dx + box[6] * dy + box[9] * dz) - box[12]
+    qy = abs(box[4] * dx + box[7] * dy + box[10] * dz) - box[13]
+    qz = abs(box[5] * dx + box[8] * dy + box[11] * dz) - box[14]
+    m = max(qx, max(qy, qz))
+    if m <= 0.0:
+        return m
+    ox = max(qx, 0.0)
+    oy = max(qy, 0.0)
+    oz = max(qz, 0.0)
+    return math.sqrt(ox * ox + oy * oy + oz * oz)
+
+
+@_jit
+def _cylinder_sdf(cyl, x, y, z):
+    dx = x - cyl[0]
+    dy = y - cyl[1]
+    dz = z - cyl[2]
+    lx = cyl[3] * dx + cyl[6] * dy + cyl[9] * dz
+    ly = cyl[4] * dx + cyl[7] * dy + cyl[10] * dz
+    lz = cyl[5] * dx + cyl[8] * dy + cyl[11] * dz
+    a = math.sqrt(lx * lx + ly * ly) - cyl[12]
+    b = abs(lz) - cyl[13]
+    m = max(a, b)
+    if m <= 0.0:
+        return m
+    oa = max(a, 0.0)
+    ob = max(b, 0.0)
+    return math.sqrt(oa * oa + ob * ob)
+
+
+@_jit
+def _prim_sdf(prims, i, kind, x, y, z):
+    if kind[i] == 0:
+        return _box_sdf(prims[i], x, y, z)
+    return _cylinder_sdf(prims[i], x, y, z)
+
+
+@_inline
+def _config_valid(q, kin_parent, kin_origin, kin_joint, frame_of_link, spheres, link_start, link_bounds,
+                  check_order, prims, kind, margin, pair_groups, pair_list, T, world):  # fmt: skip
+    """1 valid, 0 collision; `T` (F, 3, 4) and `world` (S, 4) are workspaces."""
+    for j in range(q.shape[0]):
+        if not math.isfinite(q[j]):
+            return -1
+    _fk(q, kin_parent, kin_origin, kin_joint, T)
+    n_prims = prims.shape[0]
+    for li in range(check_order.shape[0]):
+        link = check_order[li]
+        f = frame_of_link[link]
+        bx, by, bz = _apply(T, f, link_bounds[link, 0], link_bounds[link, 1], link_bounds[link, 2])
+        br = link_bounds[link, 3]
+        for s in range(link_start[link], link_start[link + 1]):
+            x, y, z = _apply(T, f, spheres[s, 0], spheres[s, 1], spheres[s, 2])
+            world[s, 0] = x
+            world[s, 1] = y
+            world[s, 2] = z
+        for i in range(n_prims):
+            # prims[i, 15] is the primitive's bounding radius
+            dx = bx - prims[i, 0]
+            dy = by - prims[i, 1]
+            dz = bz - prims[i, 2]
+            reach = br + prims[i, 15] + margin
+            if dx * dx + dy * dy + dz * dz > reach * reach:
+                continue
+            if _prim_sdf(prims, i, kind, bx, by, bz) > br + margin:
+                continue
+            for s in range(link_start[link], link_start[link + 1]):
+                if _prim_sdf(prims, i, kind, world[s, 0], world[s, 1], world[s, 2]) < spheres[s, 3] + margin:
+                    return 0
+    # Self-collision: link-pair bounding spheres first, then the listed sphere pairs of that link pair.
+    for g in range(pair_groups.shape[0]):
+        la = pair_groups[g, 0]
+        lb = pair_groups[g, 1]
+        fa = frame_of_link[la]
+        fb = frame_of_link[lb]
+        ax, ay, az = _apply(T, fa, link_bounds[la, 0], link_bounds[la, 1], link_bounds[la, 2])
+        cx, cy, cz = _apply(T, fb, link_bounds[lb, 0], link_bounds[lb, 1], link_bounds[lb, 2])
+        reach = link_bounds[la, 3] + link_bounds[lb, 3]
+        if (ax - cx) ** 2 + (ay - cy) ** 2 + (az - cz) ** 2 > reach * reach:
+            continue
+        for k in range(pair_groups[g, 2], pair_groups[g, 3]):
+            i = pair_list[k, 0]
+            j = pair_list[k, 1]
+            rr = spheres[i, 3] + spheres[j, 3]
+            d2 = (world[i, 0] - world[j, 0]) ** 2 + (world[i, 1] - world[j, 1]) ** 2 + (world[i, 2] - world[j, 2]) ** 2
+            if d2 < rr * rr:
+                return 0
+    return 1
+
+
+@_jit
+def _batch_valid(qs, kin_parent, kin_origin, kin_joint, frame_of_link, spheres, link_start, link_bounds,
+                 check_order, prims, kind, margin, pair_groups, pair_list, out):  # fmt: skip
+    T = np.empty((kin_parent.shape[0], 3, 4))
+    world = np.empty((spheres.shape[0], 3))
+    for n in range(qs.shape[0]):
+        out[n] = _config_valid(qs[n], kin_parent, kin_origin, kin_joint, frame_of_link, spheres, link_start,
+                               link_bounds, check_order, prims, kind, margin, pair_groups, pair_list, T, world)  # fmt: skip
+
+
+@_jit
+def _motion_valid(q0, q1, resolution, kin_parent, kin_origin, kin_joint, frame_of_link, spheres, link_start,
+                  link_bounds, check_order, prims, kind, margin, pair_groups, pair_list):  # fmt: skip
+    """Check the straight joint-space segment q0 -> q1 at `resolution` (rad, max-norm), q0 excluded.
+
+    Intermediate states go in van der Corput order (midpoint first, then quarters, ...) so that a collision
+    anywhere along the edge is found after few checks.
+    """
+    T = np.empty((kin_parent.shape[0], 3, 4))
+    world = np.empty((spheres.shape[0], 3))
+    q = np.empty(q0.shape[0])
+    span = 0.0
+    for j in range(q0.shape[0]):
+        span = max(span, abs(q1[j] - q0[j]))
+    n = max(1, int(math.ceil(span / resolution)))
+    r = _config_valid(q1, kin_parent, kin_origin, kin_joint, frame_of_link, spheres, link_start, link_bounds,
+                      check_order, prims, kind, margin, pair_groups, pair_list, T, world)  # fmt: skip
+    if r != 1:
+        return r
+    bits = 0
+    while (1 << bits) < n:
+        bits += 1
+    for k in range(1, 1 << bits):
+        # bit-reversed k over `bits` bits gives the van der Corput sequence on the grid 1/2^bits
+        rev = 0
+        x = k
+        for _ in range(bits):
+            rev = (rev << 1) | (x & 1)
+            x >>= 1
+        t = rev / (1 << bits)
+        step = int(round(t * n))
+        if step <= 0 or step >= n:
+            continue
+        alpha = step / n
+        for j in range(q0.shape[0]):
+            q[j] = q0[j] + alpha * (q1[j] - q0[j])
+        r = _config_valid(q, kin_parent, kin_origin, kin_joint, frame_of_link, spheres, link_start, link_bounds,
+                          check_order, prims, kind, margin, pair_groups, pair_list, T, world)  # fmt: skip
+        if r != 1:
+            return r
+    return 1
+
+
+def _rotation_rows(quats: np.ndarray) -> np.ndarray:
+    q = quats / np.linalg.norm(quats, axis=-1, keepdims=True)
+    w, x, y, z = q.T
+    R = np.stack(
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+         2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+         2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        axis=-1,
+    )  # fmt: skip
+    return R.reshape(-1, 9)
+
+
+def pack_primitives(cuboids: np.ndarray, cylinders: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Scene rows -> `(P, 16)` float64 [centre, R row-major, half sizes (or r, h/2, 0), bounding radius], kinds."""
+    cub = cuboids[(cuboids != 0).any(-1)]
+    cyl = cylinders[(cylinders != 0).any(-1)]
+    prims = np.zeros((len(cub) + len(cyl), 16))
+    kind = np.zeros(len(prims), dtype=np.int64)
+    if len(cub):
+        prims[: len(cub), :3] = cub[:, :3]
+        prims[: len(cub), 3:12] = _rotation_rows(cub[:, 3:7])
+        prims[: len(cub), 12:15] = 0.5 * cub[:, 7:10]
+        prims[: len(cub), 15] = np.linalg.norm(0.5 * cub[:, 7:10], axis=-1)
+    if len(cyl):
+        k = len(cub)
+        prims[k:, :3] = cyl[:, :3]
+        prims[k:, 3:12] = _rotation_rows(cyl[:, 3:7])
+        prims[k:, 12] = cyl[:, 7]
+        prims[k:, 13] = 0.5 * cyl[:, 8]
+        prims[k:, 15] = np.hypot(cyl[:, 7], 0.5 * cyl[:, 8])
+        kind[k:] = 1
+    return prims, kind
+
+
+class _RobotArrays:
+    """The robot half of the checker's arrays (shared by all checkers)."""
+
+    _instance: _RobotArrays | None = None
+
+    def __init__(self) -> None:
+        m = sphere_model()
+        self.kin_parent, self.kin_origin, self.kin_joint, self.frame_of_link = _kinematic_arrays()
+        self.spheres = np.concatenate([m.centers, m.radii[:, None]], axis=1)
+        n_links = len(GEOMETRY_LINKS)
+        self.link_start = np.searchsorted(m.link_ids, np.arange(n_links + 1)).astype(np.int64)
+        self.link_bounds = np.zeros((n_links, 4))
+        for link in range(n_links):
+            sl = slice(self.link_start[link], self.link_start[link + 1])
+            if sl.start == sl.stop:
+                continue
+            centre = m.centers[sl].mean(axis=0)
+            self.link_bounds[link, :3] = centre
+            self.link_bounds[link, 3] = (np.linalg.norm(m.centers[sl] - centre, axis=1) + m.radii[sl]).max()
+        pairs = m.self_pairs[np.lexsort((m.self_pairs[:, 1], m.self_pairs[:, 0]))]
+        link_pair = np.stack([m.link_ids[pairs[:, 0]], m.link_ids[pairs[:, 1]]], axis=1)
+        order = np.lexsort((link_pair[:, 1], link_pair[:, 0]))
+        self.pair_list = np.ascontiguousarray(pairs[order])
+        link_pair = link_pair[order]
+        groups = []
+        start = 0
+        for k in range(1, len(link_pair) + 1):
+            if k == len(link_pair) or (link_pair[k] != link_pair[start]).any():
+                groups.append((link_pair[start, 0], link_pair[start, 1], start, k))
+                start = k
+        self.pair_groups = np.array(groups, dtype=np.int64).reshape(-1, 4)
+        self.check_order = np.array(_CHECK_ORDER, dtype=np.int64)
+
+    @classmethod
+    def get(cls) -> _RobotArrays:
+        if cls._instance is None:
+            cls._instance = cls()
+        return cls._instance
+
+
+class PlannerCollisionChecker:
+    """Validity of Panda configurations in one fixed scene: sphere model against primitives, plus self-collision.
+
+    Args:
+        cuboids: `(K, 10)` scene rows (zero rows are padding), base frame.
+        cylinders: `(M, 9)` scene rows.
+        margin: a configuration is invalid when a sphere is closer than this to an obstacle (m); the expert
+            uses 0.005, the conservative DAgger expert 0.02.
+        self_collision: also reject self-colliding configurations.
+    """
+
+    def __init__(self, cuboids: np.ndarray, cylinders: np.ndarray, margin: float = 0.0, self_collision: bool = True):
+        cuboids = check_array("cuboids", cuboids, (None, CUBOID_DIM))
+        cylinders = check_array("cylinders", cylinders, (None, CYLINDER_DIM))
+        validate_scene_arrays(cuboids, cylinders)
+        if not (math.isfinite(margin) and margin >= 0.0):
+            raise ValueError(f"`margin` must be a finite non-negative distance in m, got {margin}")
+        self.margin = float(margin)
+        self._robot = _RobotArrays.get()
+        self._prims, self._kind = pack_primitives(cuboids, cylinders)
+        r = self._robot
+        pair_groups = r.pair_groups if self_collision else r.pair_groups[:0]
+        self._args = (r.kin_parent, r.kin_origin, r.kin_joint, r.frame_of_link, r.spheres, r.link_start,
+                      r.link_bounds, r.check_order, self._prims, self._kind, self.margin, pair_groups, r.pair_list)  # fmt: skip
+        self._T = np.empty((len(r.kin_parent), 3, 4))
+        self._world = np.empty((len(r.spheres), 3))
+
+    @staticmethod
+    def _raise_nonfinite(name: str) -> None:
+        raise ValueError(f"`{name}` contains non-finite values (NaN or inf)")
+
+    def is_valid(self, q: np.ndarray) -> bool:
+        """One configuration `(7,)` (rad): True if collision-free."""
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        if q.shape != (DOF,):
+            raise ValueError(f"`q` must have shape (7,), got {q.shape}")
+        r = _config_valid(q, *self._args, self._T, self._world)
+        if r < 0:
+            self._raise_nonfinite("q")
+        return r == 1
+
+    def valid_batch(self, qs: np.ndarray) -> np.ndarray:
+        """Configurations `(N, 7)` -> `(N,)` bool, True where collision-free."""
+        qs = check_array("qs", qs, (None, DOF))
+        out = np.empty(len(qs), dtype=np.int64)
+        _batch_valid(qs, *self._args, out)
+        return out == 1
+
+    def motion_valid(self, q0: np.ndarray, q1: np.ndarray, resolution: float = 0.01) -> bool:
+        """The joint-space segment q0 -> q1, checked every `resolution` rad (max over joints), q0 excluded."""
+        q0 = np.ascontiguousarray(q0, dtype=np.float64)
+        q1 = np.ascontiguousarray(q1, dtype=np.float64)
+        if q0.shape != (DOF,) or q1.shape != (DOF,):
+            raise ValueError(f"`q0` and `q1` must have shape (7,), got {q0.shape} and {q1.shape}")
+        if not (resolution > 0 and math.isfinite(resolution)):
+            raise ValueError(f"`resolution` must be a positive number of rad, got {resolution}")
+        if not np.isfinite(q0).all():
+            self._raise_nonfinite("q0")
+        r = _motion_valid(q0, q1, float(resolution), *self._args)
+        if r < 0:
+            self._raise_nonfinite("q1")
+        return r == 1
+
+
+def sphere_centers_numpy(q: np.ndarray) -> np.ndarray:
+    """Sphere centres `(S, 3)` at one configuration, by the compiled kinematics (for tests and tools)."""
+    r = _RobotArrays.get()
+    q = check_array("q", q, (DOF,))
+    T = np.empty((len(r.kin_parent), 3, 4))
+    _fk(q, r.kin_parent, r.kin_origin, r.kin_joint, T)
+    m = sphere_model()
+    frames = r.frame_of_link[m.link_ids]
+    return np.einsum("sij,sj->si", T[frames, :, :3], m.centers) + T[frames, :, 3]

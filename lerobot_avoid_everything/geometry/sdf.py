@@ -1,0 +1,66 @@
+"""Exact signed distance from points to boxes, cylinders and whole scenes (batched, differentiable).
+
+Negative inside, positive outside, metres. Padding rows never count (their distance is +inf), so a scene with
+no primitives is infinitely far from everything. Gradients are finite everywhere, including on edges and at the
+centre of a primitive (a safe norm replaces `sqrt(0)`).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from lerobot_avoid_everything._validation import check_tensor
+from lerobot_avoid_everything.geometry.scene import check_scene, cuboid_mask, cylinder_mask
+from lerobot_avoid_everything.geometry.transforms import quaternion_to_matrix
+
+_TINY = 1e-20
+
+
+def _safe_norm(x: torch.Tensor, dim: int = -1) -> torch.Tensor:
+    return (x * x).sum(dim=dim).clamp_min(_TINY).sqrt()
+
+
+def _to_local(points: torch.Tensor, centers: torch.Tensor, quats: torch.Tensor) -> torch.Tensor:
+    """Points `(B, N, 3)` into each primitive's frame: `(B, N, P, 3)`."""
+    R = quaternion_to_matrix(quats)  # (B, P, 3, 3)
+    rel = points[:, :, None, :] - centers[:, None, :, :]
+    return torch.einsum("bnpi,bpij->bnpj", rel, R)  # R^T (p - c)
+
+
+def cuboid_sdf(points: torch.Tensor, cuboids: torch.Tensor) -> torch.Tensor:
+    """Signed distance of `points (B, N, 3)` to each cuboid `(B, K, 10)`: `(B, N, K)`; +inf on padding."""
+    local = _to_local(points, cuboids[..., :3], cuboids[..., 3:7])
+    q = local.abs() - 0.5 * cuboids[:, None, :, 7:10]
+    outside = _safe_norm(q.clamp_min(0.0)) * (q.amax(dim=-1) > 0)
+    inside = q.amax(dim=-1).clamp_max(0.0)
+    d = outside + inside
+    return d.masked_fill(~cuboid_mask(cuboids)[:, None, :], float("inf"))
+
+
+def cylinder_sdf(points: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
+    """Signed distance of `points (B, N, 3)` to each cylinder `(B, M, 9)`: `(B, N, M)`; +inf on padding."""
+    local = _to_local(points, cylinders[..., :3], cylinders[..., 3:7])
+    radial = _safe_norm(local[..., :2]) - cylinders[:, None, :, 7]
+    axial = local[..., 2].abs() - 0.5 * cylinders[:, None, :, 8]
+    q = torch.stack([radial, axial], dim=-1)
+    outside = _safe_norm(q.clamp_min(0.0)) * (q.amax(dim=-1) > 0)
+    inside = q.amax(dim=-1).clamp_max(0.0)
+    d = outside + inside
+    return d.masked_fill(~cylinder_mask(cylinders)[:, None, :], float("inf"))
+
+
+def scene_sdf(points: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
+    """Signed distance of `points (B, N, 3)` to the union of a batch of scenes: `(B, N)`."""
+    check_tensor("points", points, (None, None, 3))
+    check_scene(cuboids, cylinders, batch=points.shape[0])
+    if points.dtype != cuboids.dtype or points.device != cuboids.device:
+        raise ValueError(
+            f"`points` ({points.dtype}, {points.device}) must share dtype and device with the scene"
+            f" ({cuboids.dtype}, {cuboids.device})"
+        )
+    d = torch.full(points.shape[:2], float("inf"), dtype=points.dtype, device=points.device)
+    if cuboids.shape[1]:
+        d = torch.minimum(d, cuboid_sdf(points, cuboids).amin(dim=-1))
+    if cylinders.shape[1]:
+        d = torch.minimum(d, cylinder_sdf(points, cylinders).amin(dim=-1))
+    return d
