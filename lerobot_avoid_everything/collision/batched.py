@@ -51,7 +51,7 @@ def self_clearance(q: torch.Tensor) -> torch.Tensor:
     centers = sphere_centers(q)
     _, radii, _ = sphere_tensors(str(q.device), q.dtype)
     i, j = _pair_tensors(str(q.device))
-    gap = (centers[:, i] - centers[:, j]).norm(dim=-1) - radii[i] - radii[j]
+    gap = (centers.index_select(1, i) - centers.index_select(1, j)).norm(dim=-1) - radii[i] - radii[j]
     return gap.amin(dim=-1)
 
 

@@ -1,5 +1,6 @@
 """Scene geometry: boxes and cylinders as padded batched tensors, exact SDF, surface sampling, transforms."""
 
+from lerobot_avoid_everything.geometry.sampling import primitive_areas, sample_scene_surface
 from lerobot_avoid_everything.geometry.scene import (
     CUBOID_DIM,
     CYLINDER_DIM,
@@ -12,7 +13,6 @@ from lerobot_avoid_everything.geometry.scene import (
     unpack_scene,
     validate_scene_arrays,
 )
-from lerobot_avoid_everything.geometry.sampling import primitive_areas, sample_scene_surface
 from lerobot_avoid_everything.geometry.sdf import cuboid_sdf, cylinder_sdf, scene_sdf
 from lerobot_avoid_everything.geometry.transforms import (
     matrix_to_pose,

@@ -113,8 +113,7 @@ def _check_rows(name: str, rows: torch.Tensor, size_slice: slice, size_names: st
     if bool(bad_size.any()):
         idx = tuple(int(i) for i in torch.nonzero(bad_size)[0])
         raise ValueError(
-            f"`{name}` row {idx} is not padding (not all zeros) but has non-positive {size_names}"
-            f" {sizes[idx].tolist()}"
+            f"`{name}` row {idx} is not padding (not all zeros) but has non-positive {size_names} {sizes[idx].tolist()}"
         )
     idx = tuple(int(i) for i in torch.nonzero(bad_quat)[0])
     raise ValueError(

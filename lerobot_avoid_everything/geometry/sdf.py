@@ -21,19 +21,29 @@ def _safe_norm(x: torch.Tensor, dim: int = -1) -> torch.Tensor:
 
 
 def _to_local(points: torch.Tensor, centers: torch.Tensor, quats: torch.Tensor) -> torch.Tensor:
-    """Points `(B, N, 3)` into each primitive's frame: `(B, N, P, 3)`."""
+    """Points `(B, N, 3)` into each primitive's frame: `(B, N, P, 3)`.
+
+    Local coordinates are `R^T (p - c) = [p, 1] @ [R; -c R]` for row vectors: stacking the P affine maps
+    side by side makes it one `(N, 4) @ (4, 3P)` matmul per scene instead of B·P tiny ones.
+    """
+    B, N, _ = points.shape
+    P = centers.shape[1]
     R = quaternion_to_matrix(quats)  # (B, P, 3, 3)
-    rel = points[:, :, None, :] - centers[:, None, :, :]
-    return torch.einsum("bnpi,bpij->bnpj", rel, R)  # R^T (p - c)
+    affine = torch.cat([R, -(centers[:, :, None] @ R)], dim=2)  # (B, P, 4, 3)
+    affine = affine.permute(0, 2, 1, 3).reshape(B, 4, 3 * P)
+    homogeneous = torch.cat([points, torch.ones_like(points[..., :1])], dim=-1)
+    return (homogeneous @ affine).view(B, N, P, 3)
+
+
+def _box_like_sdf(q: torch.Tensor) -> torch.Tensor:
+    # |max(q, 0)| + min(max_i q_i, 0); inside, the first term is the safe norm of zeros (1e-10 m).
+    return _safe_norm(q.clamp_min(0.0)) + q.amax(dim=-1).clamp_max(0.0)
 
 
 def cuboid_sdf(points: torch.Tensor, cuboids: torch.Tensor) -> torch.Tensor:
     """Signed distance of `points (B, N, 3)` to each cuboid `(B, K, 10)`: `(B, N, K)`; +inf on padding."""
     local = _to_local(points, cuboids[..., :3], cuboids[..., 3:7])
-    q = local.abs() - 0.5 * cuboids[:, None, :, 7:10]
-    outside = _safe_norm(q.clamp_min(0.0)) * (q.amax(dim=-1) > 0)
-    inside = q.amax(dim=-1).clamp_max(0.0)
-    d = outside + inside
+    d = _box_like_sdf(local.abs() - 0.5 * cuboids[:, None, :, 7:10])
     return d.masked_fill(~cuboid_mask(cuboids)[:, None, :], float("inf"))
 
 
@@ -42,10 +52,7 @@ def cylinder_sdf(points: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
     local = _to_local(points, cylinders[..., :3], cylinders[..., 3:7])
     radial = _safe_norm(local[..., :2]) - cylinders[:, None, :, 7]
     axial = local[..., 2].abs() - 0.5 * cylinders[:, None, :, 8]
-    q = torch.stack([radial, axial], dim=-1)
-    outside = _safe_norm(q.clamp_min(0.0)) * (q.amax(dim=-1) > 0)
-    inside = q.amax(dim=-1).clamp_max(0.0)
-    d = outside + inside
+    d = _box_like_sdf(torch.stack([radial, axial], dim=-1))
     return d.masked_fill(~cylinder_mask(cylinders)[:, None, :], float("inf"))
 
 

@@ -99,9 +99,7 @@ JOINTS: tuple[Joint, ...] = (
     Joint("panda_hand_joint", "panda_link8", "panda_hand", (0.0, 0.0, 0.0), (0.0, 0.0, HAND_FROM_LINK8_YAW)),
     # Fingers fixed open: the finger joints of the real hand are prismatic along ±y of the hand at z 0.0584.
     Joint("panda_finger_joint1", "panda_hand", "panda_leftfinger", (0.0, FINGER_OPENING, 0.0584), (0.0, 0.0, 0.0)),
-    Joint(
-        "panda_finger_joint2", "panda_hand", "panda_rightfinger", (0.0, -FINGER_OPENING, 0.0584), (0.0, 0.0, 0.0)
-    ),
+    Joint("panda_finger_joint2", "panda_hand", "panda_rightfinger", (0.0, -FINGER_OPENING, 0.0584), (0.0, 0.0, 0.0)),
     Joint("panda_grasptarget_hand", "panda_hand", GRASPTARGET_FRAME, (0.0, 0.0, 0.105), (0.0, 0.0, 0.0)),
     Joint(
         "right_gripper_joint",

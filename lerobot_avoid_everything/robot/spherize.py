@@ -208,8 +208,10 @@ def self_collision_pairs(
         )
     poses = chain.forward_kinematics(torch.as_tensor(reference_q, dtype=torch.float64)[None])
     world = np.stack(
-        [poses[name].get_matrix()[0, :3, :3].numpy() @ c + poses[name].get_matrix()[0, :3, 3].numpy()
-         for name, c in zip(sphere_links, centers, strict=True)]
+        [
+            poses[name].get_matrix()[0, :3, :3].numpy() @ c + poses[name].get_matrix()[0, :3, 3].numpy()
+            for name, c in zip(sphere_links, centers, strict=True)
+        ]
     )
     pairs = []
     for i in range(len(radii)):

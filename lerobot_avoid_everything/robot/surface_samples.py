@@ -92,7 +92,9 @@ def main(argv: list[str] | None = None) -> None:
     np.savez_compressed(args.out, **data)
     for set_name in COUNTS:
         ids, counts = np.unique(data[f"{set_name}_link_ids"], return_counts=True)
-        per_link = ", ".join(f"{GEOMETRY_LINKS[i].removeprefix('panda_')} {c}" for i, c in zip(ids, counts, strict=True))
+        per_link = ", ".join(
+            f"{GEOMETRY_LINKS[i].removeprefix('panda_')} {c}" for i, c in zip(ids, counts, strict=True)
+        )
         print(f"{set_name}: {len(data[f'{set_name}_points'])} points ({per_link})")
     print(f"wrote {args.out}")
 

@@ -62,9 +62,7 @@ def collision_meshes(urdf_path: str | Path) -> dict[str, object]:
             if shape.tag == "mesh":
                 filename = shape.get("filename", "")
                 if filename.startswith("package://"):
-                    raise ValueError(
-                        f"{urdf_path}: mesh {filename!r} uses package://; rewrite it relative to the URDF"
-                    )
+                    raise ValueError(f"{urdf_path}: mesh {filename!r} uses package://; rewrite it relative to the URDF")
                 mesh = load_mesh(urdf_path.parent / filename.removeprefix("file://"))
                 scale = [float(v) for v in shape.get("scale", "1 1 1").split()]
                 mesh.apply_scale(scale)

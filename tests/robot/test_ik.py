@@ -13,7 +13,7 @@ def test_ik_round_trip(random_configs):
     solutions = inverse_kinematics(T, num_q7_samples=24)
     assert len(solutions) == len(qs)
     found = 0
-    for q, target, sols in zip(qs, T, solutions, strict=True):
+    for target, sols in zip(T, solutions, strict=True):
         if len(sols) == 0:
             continue
         found += 1

@@ -46,7 +46,11 @@ def test_fk_matches_published_kinematics(random_configs):
     qs = random_configs(100)
     T_link8 = frame_pose(torch.as_tensor(qs), "panda_link8").numpy()
     offset = np.eye(4)
-    offset[:3, :3] = [[math.cos(-math.pi / 4), -math.sin(-math.pi / 4), 0], [math.sin(-math.pi / 4), math.cos(-math.pi / 4), 0], [0, 0, 1]]
+    offset[:3, :3] = [
+        [math.cos(-math.pi / 4), -math.sin(-math.pi / 4), 0],
+        [math.sin(-math.pi / 4), math.cos(-math.pi / 4), 0],
+        [0, 0, 1],
+    ]
     offset[2, 3] = 0.1034
     for q, T in zip(qs, T_link8, strict=True):
         np.testing.assert_allclose(T @ offset, frankik.fk(q), atol=1e-7)  # pk parses rpy in float32

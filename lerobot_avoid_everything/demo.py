@@ -1,0 +1,104 @@
+"""The README's main job on its embedded default: `python -m lerobot_avoid_everything.demo`.
+
+The full chain (generate a cubby dataset with the expert, train the CPU preset with `lerobot-train`, evaluate
+in MuJoCo against the classical baseline) lands with the later issues. Until then this runs what exists, end
+to end, and says where it stops: the robot model, IK, the collision model against MuJoCo, and the planner
+collision checker on random cluttered scenes. The report is printed and written as JSON under `--output-dir`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+
+STAGES_NOT_YET_BUILT = (
+    "expert dataset generation (issue: expert demonstrations)",
+    "lerobot-train --policy.type=avoid_everything (issue: the Mπformer policy)",
+    "MuJoCo evaluation and classical baselines (issue: evaluation)",
+)
+
+
+def _stage(name: str) -> None:
+    print(f"\n== {name}", flush=True)
+
+
+def run(output_dir: Path, seed: int = 0) -> dict:
+    import torch
+
+    from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
+    from lerobot_avoid_everything.collision.mujoco_validation import random_clutter, validate
+    from lerobot_avoid_everything.robot import constants as C
+    from lerobot_avoid_everything.robot.ik import inverse_kinematics
+    from lerobot_avoid_everything.robot.kinematics import frame_pose
+    from lerobot_avoid_everything.robot.spheres import sphere_model
+
+    rng = np.random.default_rng(seed)
+    report: dict = {"seed": seed}
+
+    _stage("robot model")
+    spheres = sphere_model().report
+    report["spheres"] = {k: spheres[k] for k in ("spheres", "inside_fraction", "worst_miss_mm", "worst_protrusion_mm")}
+    print(
+        f"{spheres['spheres']} collision spheres cover {100 * spheres['inside_fraction']:.2f} % of the mesh surface"
+        f" (worst miss {spheres['worst_miss_mm']:.1f} mm, worst protrusion {spheres['worst_protrusion_mm']:.1f} mm)"
+    )
+
+    _stage("inverse kinematics round trip")
+    qs = rng.uniform(C.JOINT_LIMITS_LOWER, C.JOINT_LIMITS_UPPER, (50, 7))
+    targets = frame_pose(torch.as_tensor(qs)).numpy()
+    solutions = inverse_kinematics(targets)
+    errors = [
+        float(np.abs(frame_pose(torch.as_tensor(s)).numpy() - t).max()) for s, t in zip(solutions, targets, strict=True)
+        if len(s)
+    ]  # fmt: skip
+    report["ik"] = {"poses": len(qs), "solved": len(errors), "max_fk_error": max(errors)}
+    print(f"IK solved {len(errors)}/{len(qs)} poses, FK round-trip error <= {max(errors):.1e}")
+
+    _stage("sphere model against MuJoCo mesh contacts")
+    v = validate(num_scenes=10, configs_per_scene=200, seed=seed)
+    report["mujoco_agreement"] = v
+    print(
+        f"{v['configurations']} configurations: agreement {100 * v['agreement']:.1f} %,"
+        f" false negatives {100 * v['false_negative_rate']:.2f} % (deepest {v['false_negative_depth_mm_max']:.1f} mm)"
+    )
+
+    _stage("planner collision checker")
+    cub, cyl = random_clutter(rng, 8, 4)
+    checker = PlannerCollisionChecker(cub, cyl, margin=0.005)
+    checker.valid_batch(qs[:2])  # compile (cached on disk after the first run)
+    batch = rng.uniform(C.JOINT_LIMITS_LOWER, C.JOINT_LIMITS_UPPER, (200_000, 7))
+    t0 = time.perf_counter()
+    valid = checker.valid_batch(batch)
+    rate = len(batch) / (time.perf_counter() - t0)
+    report["planner_checker"] = {"configs_per_s": rate, "valid_fraction": float(valid.mean()), "primitives": 12}
+    print(f"{rate:,.0f} configurations/s on one core against 12 random primitives; {100 * valid.mean():.1f} % valid")
+
+    _stage("not built yet")
+    for stage in STAGES_NOT_YET_BUILT:
+        print(f"- {stage}")
+    report["stages_not_built"] = list(STAGES_NOT_YET_BUILT)
+
+    output_dir.mkdir(parents=True, exist_ok=True)
+    path = output_dir / "foundation_report.json"
+    path.write_text(json.dumps(report, indent=2))
+    print(f"\nreport written to {path}")
+    return report
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--output-dir", type=Path, default=Path("outputs") / "demo" / datetime.now().strftime("%Y%m%d-%H%M%S")
+    )
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    run(args.output_dir, args.seed)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,132 @@
+import numpy as np
+import pytest
+import torch
+
+from lerobot_avoid_everything.collision.batched import (
+    scene_clearance,
+    scene_collision,
+    self_clearance,
+    self_collision,
+    sphere_clearances,
+)
+from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker, sphere_centers_numpy
+from lerobot_avoid_everything.collision.mujoco_validation import random_clutter, validate
+from lerobot_avoid_everything.geometry import Cuboid, pack_scene
+from lerobot_avoid_everything.robot import constants as C
+from lerobot_avoid_everything.robot.kinematics import frame_pose
+from lerobot_avoid_everything.robot.spheres import sphere_centers
+
+
+def _batched(cub, cyl, n):
+    return (
+        torch.as_tensor(cub, dtype=torch.float64)[None].expand(n, -1, -1),
+        torch.as_tensor(cyl, dtype=torch.float64)[None].expand(n, -1, -1),
+    )
+
+
+def test_fast_kinematics_match_torch(random_configs):
+    for q in random_configs(20):
+        np.testing.assert_allclose(
+            sphere_centers_numpy(q), sphere_centers(torch.as_tensor(q)[None])[0].numpy(), atol=1e-7
+        )
+
+
+@pytest.mark.parametrize("margin", [0.0, 0.005, 0.02])
+def test_fast_path_agrees_with_torch_path(rng, random_configs, margin):
+    cub, cyl = random_clutter(rng, 12, 6)
+    qs = random_configs(3000)
+    checker = PlannerCollisionChecker(cub, cyl, margin=margin)
+    fast = checker.valid_batch(qs)
+    q = torch.as_tensor(qs)
+    torch_valid = (~scene_collision(q, *_batched(cub, cyl, len(qs)), margin=margin) & ~self_collision(q)).numpy()
+    assert 0.05 < fast.mean() < 0.95  # both verdicts occur
+    np.testing.assert_array_equal(fast, torch_valid)
+    singles = np.array([checker.is_valid(x) for x in qs[:300]])
+    np.testing.assert_array_equal(singles, fast[:300])
+
+
+def test_margin_threshold_is_the_clearance():
+    q = C.NEUTRAL_CONFIG
+    ee = frame_pose(torch.as_tensor(q)[None])[0, :3, 3].numpy()
+    cub, cyl = pack_scene([Cuboid(ee + np.array([0.0, 0.0, -0.25]), (0.3, 0.3, 0.02))], [])
+    clearance = float(scene_clearance(torch.as_tensor(q)[None], *_batched(cub, cyl, 1)))
+    assert 0.0 < clearance < 0.2
+    assert PlannerCollisionChecker(cub, cyl, margin=clearance - 1e-4).is_valid(q)
+    assert not PlannerCollisionChecker(cub, cyl, margin=clearance + 1e-4).is_valid(q)
+    assert not bool(scene_collision(torch.as_tensor(q)[None], *_batched(cub, cyl, 1), margin=clearance - 1e-4))
+    assert bool(scene_collision(torch.as_tensor(q)[None], *_batched(cub, cyl, 1), margin=clearance + 1e-4))
+
+
+def test_motion_check_finds_a_collision_between_free_endpoints():
+    q0 = C.NEUTRAL_CONFIG.copy()
+    q1 = q0.copy()
+    q0[0], q1[0] = -1.2, 1.2  # swing joint 1 across the front of the robot
+    ee = frame_pose(torch.as_tensor(C.NEUTRAL_CONFIG)[None])[0, :3, 3].numpy()
+    cub, cyl = pack_scene([Cuboid(ee, (0.05, 0.05, 0.05))], [])  # a post right where the mid-swing gripper is
+    checker = PlannerCollisionChecker(cub, cyl)
+    assert checker.is_valid(q0) and checker.is_valid(q1)
+    assert not checker.is_valid(C.NEUTRAL_CONFIG)
+    assert not checker.motion_valid(q0, q1, resolution=0.02)
+    # Moving away from the post on the other side is fine.
+    q2 = q1.copy()
+    q2[0] = 2.0
+    assert checker.motion_valid(q1, q2, resolution=0.02)
+
+
+def test_clearance_is_differentiable(random_configs, rng):
+    cub, cyl = random_clutter(rng)
+    q = torch.as_tensor(random_configs(8)).requires_grad_(True)
+    loss = torch.relu(0.03 - sphere_clearances(q, *_batched(cub, cyl, 8))).sum() + torch.relu(-self_clearance(q)).sum()
+    loss.backward()
+    assert torch.isfinite(q.grad).all()
+
+
+def test_self_collision_fast_and_torch_agree_without_obstacles(random_configs):
+    qs = random_configs(3000)
+    empty = PlannerCollisionChecker(np.zeros((0, 10)), np.zeros((0, 9)))
+    fast = empty.valid_batch(qs)
+    torch_free = ~self_collision(torch.as_tensor(qs)).numpy()
+    assert 0.05 < fast.mean() < 0.99
+    np.testing.assert_array_equal(fast, torch_free)
+    no_self = PlannerCollisionChecker(np.zeros((0, 10)), np.zeros((0, 9)), self_collision=False)
+    assert no_self.valid_batch(qs).all()
+
+
+def test_sphere_model_agrees_with_mujoco_meshes():
+    """Thousands of random configurations in random clutter: the spheres must not miss MuJoCo's contacts."""
+    report = validate(num_scenes=8, configs_per_scene=300, seed=11)
+    assert report["configurations"] == 2400
+    assert 0.05 < report["mujoco_collision_rate"] < 0.9
+    assert report["false_negative_rate"] <= 0.005
+    assert report["false_negative_depth_mm_max"] <= 5.0
+    assert report["agreement"] >= 0.9
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda: PlannerCollisionChecker(np.zeros((2, 9)), np.zeros((0, 9))), "`cuboids`"),
+        (lambda: PlannerCollisionChecker(np.zeros((0, 10)), np.zeros((1, 10))), "`cylinders`"),
+        (lambda: PlannerCollisionChecker(np.zeros((0, 10)), np.zeros((0, 9)), margin=-1.0), "`margin`"),
+        (lambda: PlannerCollisionChecker(np.zeros((0, 10)), np.zeros((0, 9))).is_valid(np.zeros(6)), "`q`"),
+        (lambda: PlannerCollisionChecker(np.zeros((0, 10)), np.zeros((0, 9))).is_valid(np.full(7, np.nan)), "`q`"),
+        (lambda: PlannerCollisionChecker(np.zeros((0, 10)), np.zeros((0, 9))).valid_batch(np.zeros((3, 8))), "`qs`"),
+        (
+            lambda: PlannerCollisionChecker(np.zeros((0, 10)), np.zeros((0, 9))).motion_valid(
+                np.zeros(7), np.full(7, np.nan)
+            ),
+            "`q1`",
+        ),
+        (
+            lambda: PlannerCollisionChecker(np.zeros((0, 10)), np.zeros((0, 9))).motion_valid(
+                np.zeros(7), np.zeros(7), 0.0
+            ),
+            "`resolution`",
+        ),
+        (lambda: scene_clearance(torch.zeros(2, 7), torch.zeros(3, 1, 10), torch.zeros(3, 0, 9)), "`cuboids`"),
+        (lambda: self_clearance(torch.zeros(2, 7, dtype=torch.int32)), "`q`"),
+    ],
+)
+def test_bad_input_is_named(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()

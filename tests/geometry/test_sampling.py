@@ -1,0 +1,103 @@
+import math
+
+import pytest
+import torch
+
+from lerobot_avoid_everything.geometry import (
+    Cuboid,
+    Cylinder,
+    pack_scene,
+    primitive_areas,
+    sample_scene_surface,
+    scene_sdf,
+)
+from lerobot_avoid_everything.geometry.sdf import cuboid_sdf, cylinder_sdf
+
+
+def _scene():
+    cub, cyl = pack_scene(
+        [
+            Cuboid((0.5, 0.0, 0.2), (0.1, 0.4, 0.2), (0.9238795, 0.0, 0.0, 0.3826834)),
+            Cuboid((0, 0.6, 0), (0.3, 0.3, 0.02)),
+        ],
+        [Cylinder((-0.4, 0.2, 0.3), 0.05, 0.3, (0.7071068, 0.7071068, 0.0, 0.0))],
+        max_cuboids=4,
+        max_cylinders=2,
+    )
+    return torch.as_tensor(cub)[None], torch.as_tensor(cyl)[None]
+
+
+def test_points_lie_on_surfaces():
+    cub, cyl = _scene()
+    pts = sample_scene_surface(cub, cyl, 8192, torch.Generator().manual_seed(0))
+    assert pts.shape == (1, 8192, 3) and pts.dtype == torch.float32
+    assert float(scene_sdf(pts, cub, cyl).abs().max()) < 2e-6
+
+
+def test_counts_are_proportional_to_area():
+    cub, cyl = _scene()
+    n = 60000
+    pts = sample_scene_surface(cub, cyl, n, torch.Generator().manual_seed(1)).double()
+    d = torch.cat([cuboid_sdf(pts, cub.double()), cylinder_sdf(pts, cyl.double())], dim=-1)[0]
+    owner = d.abs().argmin(dim=-1)
+    counts = torch.bincount(owner, minlength=d.shape[-1]).double()
+    areas = primitive_areas(cub.double(), cyl.double())[0]
+    expected = areas / areas.sum() * n
+    real = areas > 0
+    assert (counts[~real] == 0).all()
+    # Binomial standard deviations: 5 sigma bounds.
+    sigma = (expected * (1 - areas / areas.sum())).sqrt()
+    assert ((counts[real] - expected[real]).abs() <= 5 * sigma[real] + 1).all(), (counts, expected)
+
+
+def test_box_faces_are_sampled_by_area():
+    cub, cyl = pack_scene([Cuboid((0, 0, 0), (0.1, 0.2, 0.4))], [])
+    n = 80000
+    p = sample_scene_surface(
+        torch.as_tensor(cub)[None], torch.as_tensor(cyl)[None], n, torch.Generator().manual_seed(2)
+    )[0]
+    half = torch.tensor([0.05, 0.1, 0.2])
+    on_face = (p.abs() - half).abs() < 1e-6  # (n, 3): which pair of faces each point is on
+    frac = on_face.double().mean(0)
+    areas = torch.tensor([0.2 * 0.4, 0.1 * 0.4, 0.1 * 0.2], dtype=torch.float64)
+    torch.testing.assert_close(frac, areas / areas.sum(), atol=0.01, rtol=0)
+    # Uniform on a face: the x coordinate on the big (y-z... here x-z) faces is uniform in [-0.05, 0.05].
+    on_y = on_face[:, 1]
+    hist = torch.histc(p[on_y, 2], bins=4, min=-0.2, max=0.2)
+    assert float((hist / hist.sum() - 0.25).abs().max()) < 0.02
+
+
+def test_cylinder_caps_and_side_by_area():
+    cub, cyl = pack_scene([], [Cylinder((0, 0, 0), 0.1, 0.3)])
+    n = 50000
+    p = sample_scene_surface(
+        torch.as_tensor(cub)[None], torch.as_tensor(cyl)[None], n, torch.Generator().manual_seed(3)
+    )[0]
+    on_cap = (p[:, 2].abs() - 0.15).abs() < 1e-6
+    assert float(on_cap.double().mean()) == pytest.approx(0.1 / (0.1 + 0.3), abs=0.01)
+    # Uniform over the cap's area: half the cap points lie within r/sqrt(2).
+    rho = p[on_cap, :2].norm(dim=-1)
+    assert float((rho < 0.1 / math.sqrt(2)).double().mean()) == pytest.approx(0.5, abs=0.02)
+
+
+def test_seeded_and_batched():
+    cub, cyl = _scene()
+    cub2 = torch.cat([cub, cub.flip(1)])
+    cyl2 = torch.cat([cyl, cyl])
+    a = sample_scene_surface(cub2, cyl2, 4096, torch.Generator().manual_seed(7))
+    b = sample_scene_surface(cub2, cyl2, 4096, torch.Generator().manual_seed(7))
+    c = sample_scene_surface(cub2, cyl2, 4096, torch.Generator().manual_seed(8))
+    torch.testing.assert_close(a, b)
+    assert not torch.allclose(a, c)
+    assert a.shape == (2, 4096, 3)
+
+
+def test_empty_scene_and_bad_counts_raise():
+    cub = torch.zeros(2, 3, 10)
+    cub[0, 0] = torch.tensor([0, 0, 0, 1, 0, 0, 0, 0.1, 0.1, 0.1])
+    with pytest.raises(ValueError, match=r"scene\(s\) \[1\]"):
+        sample_scene_surface(cub, torch.zeros(2, 0, 9), 16)
+    with pytest.raises(ValueError, match="`num_points`"):
+        sample_scene_surface(cub[:1], torch.zeros(1, 0, 9), 0)
+    with pytest.raises(ValueError, match="`cylinders`"):
+        sample_scene_surface(cub, torch.zeros(3, 0, 9), 16)
