@@ -14,17 +14,27 @@ import torch
 from lerobot_avoid_everything._validation import check_tensor
 from lerobot_avoid_everything.geometry.scene import check_scene
 from lerobot_avoid_everything.geometry.sdf import scene_sdf
-from lerobot_avoid_everything.robot.constants import DOF
+from lerobot_avoid_everything.robot.constants import DOF, GEOMETRY_LINKS, SCENE_COLLISION_LINKS
 from lerobot_avoid_everything.robot.spheres import sphere_centers, sphere_model, sphere_tensors
 
 
 def sphere_clearances(q: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
-    """Clearance of every collision sphere to the scene, m: `(B, S)` (negative = penetrating)."""
+    """Clearance of every collision sphere to the scene, m: `(B, S)` (negative = penetrating).
+
+    Spheres on links outside `SCENE_COLLISION_LINKS` (the base) get +inf.
+    """
     check_tensor("q", q, (None, DOF))
     check_scene(cuboids, cylinders, batch=q.shape[0])
     centers = sphere_centers(q.to(cuboids.dtype))
     _, radii, _ = sphere_tensors(str(q.device), cuboids.dtype)
-    return scene_sdf(centers, cuboids, cylinders) - radii
+    clearance = scene_sdf(centers, cuboids, cylinders) - radii
+    return clearance.masked_fill(~_scene_sphere_mask(str(q.device)), float("inf"))
+
+
+@functools.lru_cache(maxsize=8)
+def _scene_sphere_mask(device: str) -> torch.Tensor:
+    ids = [GEOMETRY_LINKS.index(n) for n in SCENE_COLLISION_LINKS]
+    return torch.isin(torch.as_tensor(sphere_model().link_ids, device=device), torch.tensor(ids, device=device))
 
 
 def scene_clearance(q: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:

@@ -15,7 +15,7 @@ import numpy as np
 
 from lerobot_avoid_everything._validation import check_array
 from lerobot_avoid_everything.geometry.scene import CUBOID_DIM, CYLINDER_DIM, validate_scene_arrays
-from lerobot_avoid_everything.robot.constants import DOF, GEOMETRY_LINKS, JOINT_NAMES
+from lerobot_avoid_everything.robot.constants import DOF, GEOMETRY_LINKS, JOINT_NAMES, SCENE_COLLISION_LINKS
 from lerobot_avoid_everything.robot.description import JOINTS, LINKS
 from lerobot_avoid_everything.robot.spheres import sphere_model
 from lerobot_avoid_everything.robot.urdf_meshes import origin_matrix
@@ -31,7 +31,7 @@ except ImportError as exc:  # pragma: no cover - numba is a hard dependency, thi
     raise ImportError("lerobot_avoid_everything.collision.fast needs numba (`pip install numba`)") from exc
 
 # Distal links first: they are the ones that meet obstacles, so colliding configurations exit early.
-_CHECK_ORDER = tuple(reversed(range(len(GEOMETRY_LINKS))))
+_CHECK_ORDER = tuple(reversed([GEOMETRY_LINKS.index(n) for n in SCENE_COLLISION_LINKS]))
 
 
 def _kinematic_arrays() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -145,17 +145,19 @@ def _config_valid(q, kin_parent, kin_origin, kin_joint, frame_of_link, spheres, 
         if not math.isfinite(q[j]):
             return -1
     _fk(q, kin_parent, kin_origin, kin_joint, T)
+    for link in range(frame_of_link.shape[0]):
+        f = frame_of_link[link]
+        for s in range(link_start[link], link_start[link + 1]):
+            x, y, z = _apply(T, f, spheres[s, 0], spheres[s, 1], spheres[s, 2])
+            world[s, 0] = x
+            world[s, 1] = y
+            world[s, 2] = z
     n_prims = prims.shape[0]
     for li in range(check_order.shape[0]):
         link = check_order[li]
         f = frame_of_link[link]
         bx, by, bz = _apply(T, f, link_bounds[link, 0], link_bounds[link, 1], link_bounds[link, 2])
         br = link_bounds[link, 3]
-        for s in range(link_start[link], link_start[link + 1]):
-            x, y, z = _apply(T, f, spheres[s, 0], spheres[s, 1], spheres[s, 2])
-            world[s, 0] = x
-            world[s, 1] = y
-            world[s, 2] = z
         for i in range(n_prims):
             # prims[i, 15] is the primitive's bounding radius
             dx = bx - prims[i, 0]

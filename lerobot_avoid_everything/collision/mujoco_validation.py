@@ -18,6 +18,7 @@ import torch
 
 from lerobot_avoid_everything.collision.batched import scene_clearance
 from lerobot_avoid_everything.geometry.scene import Cuboid, Cylinder, pack_scene
+from lerobot_avoid_everything.robot import constants as C
 from lerobot_avoid_everything.robot.constants import JOINT_LIMITS_LOWER, JOINT_LIMITS_UPPER
 
 
@@ -52,7 +53,7 @@ def random_clutter(
 
 
 def mujoco_penetration(model, data, q: np.ndarray) -> float:
-    """Deepest robot–obstacle penetration (m, >= 0) at `q` in a compiled model; 0 when nothing touches."""
+    """Deepest obstacle penetration (m, >= 0) of the scene-checked links at `q`; 0 when nothing touches."""
     import mujoco
 
     data.qpos[:] = q
@@ -60,7 +61,11 @@ def mujoco_penetration(model, data, q: np.ndarray) -> float:
     mujoco.mj_collision(model, data)
     if data.ncon == 0:
         return 0.0
-    return float(max(0.0, -data.contact.dist[: data.ncon].min()))
+    base = model.body(C.BASE_FRAME).id
+    contacts = data.contact[: data.ncon]
+    on_base = (model.geom_bodyid[contacts.geom1] == base) | (model.geom_bodyid[contacts.geom2] == base)
+    dist = contacts.dist[~on_base]
+    return float(max(0.0, -dist.min())) if len(dist) else 0.0
 
 
 def validate(num_scenes: int = 20, configs_per_scene: int = 250, seed: int = 0) -> dict:

@@ -46,6 +46,9 @@ GEOMETRY_LINKS: tuple[str, ...] = (
     "panda_leftfinger",
     "panda_rightfinger",
 )
+# Links checked against obstacles. link0 is bolted to the world: an obstacle touching it is a property of the
+# scene, not of a motion (and the floor slab under the robot touches it by construction).
+SCENE_COLLISION_LINKS: tuple[str, ...] = GEOMETRY_LINKS[1:]
 RIGHT_GRIPPER_FROM_HAND_Z = 0.10  # m, right_gripper = hand · Tz(0.10) · Rz(π)
 HAND_FROM_LINK8_YAW = -math.pi / 4
 

@@ -1,0 +1,108 @@
+"""Convert the reference HDF5 datasets into LeRobotDataset v3: `python -m dataset_builders.convert_reference --help`.
+
+Two layouts are read (shared/reference/FACTS.md §5):
+- Avoid Everything: `global_solutions (N, 60, 7)` edge-padded with `global_solutions_lengths (N,)`;
+- MπNets: `hybrid_solutions` or `global_solutions` of `(N, 50, 7)`, edge-padded, no lengths (the padding is
+  found as the trailing repeats of the last state).
+Both carry the obstacles as `cuboid_centers (N, K, 3)`, `cuboid_dims (N, K, 3)`, `cuboid_quaternions (N, K, 4)`
+(wxyz), `cylinder_centers (N, M, 3)`, `cylinder_radii (N, M, 1)`, `cylinder_heights (N, M, 1)`,
+`cylinder_quaternions (N, M, 4)`; zero-size rows are padding. The target is the `right_gripper` pose reached at
+the end of each trajectory. Every trajectory is one episode, all in the split given by `--split`.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from dataset_builders.lerobot_writer import SPLITS, Episode, write_dataset
+
+OBSTACLE_KEYS = (
+    "cuboid_centers", "cuboid_dims", "cuboid_quaternions",
+    "cylinder_centers", "cylinder_radii", "cylinder_heights", "cylinder_quaternions",
+)  # fmt: skip
+
+
+def detect_layout(f) -> tuple[str, str]:
+    """(layout, solutions key); raises KeyError naming what is missing."""
+    if "global_solutions" in f and "global_solutions_lengths" in f:
+        return "avoid_everything", "global_solutions"
+    if "hybrid_solutions" in f:
+        return "mpinets", "hybrid_solutions"
+    if "global_solutions" in f:
+        return "mpinets", "global_solutions"
+    raise KeyError(
+        "not a reference file: missing 'global_solutions' (with 'global_solutions_lengths' for Avoid Everything)"
+        f" or 'hybrid_solutions' (MπNets); keys present: {sorted(f.keys())}"
+    )
+
+
+def _trimmed_length(traj: np.ndarray) -> int:
+    n = len(traj)
+    while n > 1 and np.array_equal(traj[n - 1], traj[n - 2]):
+        n -= 1
+    return n
+
+
+def read_reference(path: Path, task: str, split: str) -> list[Episode]:
+    import h5py
+
+    from lerobot_avoid_everything.geometry.transforms import matrix_to_pose
+    from lerobot_avoid_everything.robot.kinematics import frame_pose
+
+    with h5py.File(path, "r") as f:
+        layout, key = detect_layout(f)
+        missing = [k for k in OBSTACLE_KEYS if k not in f]
+        if missing:
+            raise KeyError(f"{path}: {layout} layout but missing obstacle key(s) {missing}")
+        sols = np.asarray(f[key], dtype=np.float64)
+        if sols.ndim != 3 or sols.shape[2] != 7:
+            raise ValueError(f"{path}: '{key}' must have shape (N, T, 7), got {sols.shape}")
+        n = len(sols)
+        for k in OBSTACLE_KEYS:
+            if f[k].shape[0] != n:
+                raise ValueError(f"{path}: '{k}' has {f[k].shape[0]} rows but '{key}' has {n}")
+        lengths = (np.asarray(f["global_solutions_lengths"], dtype=np.int64).reshape(-1) if layout == "avoid_everything"
+                   else np.array([_trimmed_length(s) for s in sols]))  # fmt: skip
+        obs = {k: np.asarray(f[k], dtype=np.float32) for k in OBSTACLE_KEYS}
+    if ((lengths < 1) | (lengths > sols.shape[1])).any():
+        raise ValueError(f"{path}: 'global_solutions_lengths' must lie in [1, {sols.shape[1]}]")
+    last = np.stack([s[length - 1] for s, length in zip(sols, lengths, strict=True)])
+    targets = matrix_to_pose(frame_pose(torch.as_tensor(last))).numpy().astype(np.float32)
+    cub = np.concatenate([obs["cuboid_centers"], obs["cuboid_quaternions"], obs["cuboid_dims"]], axis=-1)
+    cyl = np.concatenate([obs["cylinder_centers"], obs["cylinder_quaternions"], obs["cylinder_radii"],
+                          obs["cylinder_heights"]], axis=-1)  # fmt: skip
+    # Zero-size rows are padding: make them all-zero rows, as the contract pads.
+    cub[(obs["cuboid_dims"] <= 0).any(-1)] = 0.0
+    cyl[((obs["cylinder_radii"] <= 0) | (obs["cylinder_heights"] <= 0))[..., 0]] = 0.0
+    return [Episode(sols[i, : lengths[i]], targets[i], cub[i], cyl[i], task, split, scene_index=i) for i in range(n)]
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(
+        prog="python -m dataset_builders.convert_reference", description=__doc__.split("\n\n")[0]
+    )
+    p.add_argument("hdf5", type=Path, nargs="+", help="reference .hdf5 file(s)")
+    p.add_argument("--root", type=Path, required=True)
+    p.add_argument("--repo-id", default="local/avoid_everything_reference")
+    p.add_argument("--family", default="cubby", help="scene family, used in the `task` string")
+    p.add_argument("--split", choices=SPLITS, default="train")
+    p.add_argument("--fps", type=int, default=18, help="the reference's timestep is 0.055 s")
+    p.add_argument("--push-to-hub", action="store_true")
+    args = p.parse_args(argv)
+    episodes = [ep for path in args.hdf5 for ep in read_reference(path, f"{args.family}/reference", args.split)]
+    k = max(len(e.cuboids) for e in episodes)
+    m = max(len(e.cylinders) for e in episodes)
+    write_dataset(args.root, args.repo_id, episodes, args.fps, k, m)
+    print(f"{len(episodes)} episodes written to {args.root}")
+    if args.push_to_hub:
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        LeRobotDataset(args.repo_id, root=args.root).push_to_hub(tags=["avoid-everything", "franka-panda"])
+
+
+if __name__ == "__main__":
+    main()

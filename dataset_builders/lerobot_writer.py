@@ -1,0 +1,99 @@
+"""Write expert trajectories as a LeRobotDataset v3 with exactly the features of the data contract.
+
+One episode per trajectory; frame t holds the state at t and, as the action, the state at t + 1 (the last
+frame's action repeats its state: "stay"). Episodes are written split by split (train, val, test), so each
+split is a contiguous episode range, recorded in `meta/info.json` under `splits` as LeRobot expects.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_avoid_everything.geometry.scene import CUBOID_DIM, CYLINDER_DIM
+from lerobot_avoid_everything.robot.constants import JOINT_NAMES
+
+SPLITS = ("train", "val", "test")
+ROBOT_TYPE = "franka_panda"
+
+
+@dataclass
+class Episode:
+    trajectory: np.ndarray  # (T, 7) rad
+    target: np.ndarray  # (7,) xyz + wxyz
+    cuboids: np.ndarray  # (K', 10) rows of this scene (padded later)
+    cylinders: np.ndarray  # (M', 9)
+    task: str  # "<family>/<problem type>"
+    split: str = "train"
+    scene_index: int = -1
+
+
+def features(max_cuboids: int, max_cylinders: int) -> dict:
+    joints = list(JOINT_NAMES)
+    return {
+        "observation.state": {"dtype": "float32", "shape": (7,), "names": joints},
+        "observation.target": {"dtype": "float32", "shape": (7,), "names": ["x", "y", "z", "qw", "qx", "qy", "qz"]},
+        "observation.scene.cuboids": {"dtype": "float32", "shape": (max_cuboids, CUBOID_DIM), "names": None},
+        "observation.scene.cylinders": {"dtype": "float32", "shape": (max_cylinders, CYLINDER_DIM), "names": None},
+        "action": {"dtype": "float32", "shape": (7,), "names": joints},
+    }
+
+
+def _pad(rows: np.ndarray, n: int, width: int, name: str) -> np.ndarray:
+    rows = np.asarray(rows, dtype=np.float32).reshape(-1, width)
+    if len(rows) > n:
+        raise ValueError(f"a scene has {len(rows)} {name} rows but the dataset holds {n}; raise --max-{name}")
+    out = np.zeros((n, width), dtype=np.float32)
+    out[: len(rows)] = rows
+    return out
+
+
+def write_dataset(
+    root: Path,
+    repo_id: str,
+    episodes: list[Episode],
+    fps: int,
+    max_cuboids: int,
+    max_cylinders: int,
+    progress: bool = True,
+):
+    """Create the dataset at `root` (replacing an unfinished one) and return it, finalized."""
+    from lerobot.datasets.io_utils import write_info
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from tqdm import tqdm
+
+    if root.exists():
+        shutil.rmtree(root)
+    ds = LeRobotDataset.create(
+        repo_id, fps=fps, features=features(max_cuboids, max_cylinders), root=root, robot_type=ROBOT_TYPE,
+        use_videos=False,
+    )  # fmt: skip
+    ordered = [e for split in SPLITS for e in episodes if e.split == split]
+    for ep in tqdm(ordered, desc="writing episodes", disable=not progress, unit="ep"):
+        cub = _pad(ep.cuboids, max_cuboids, CUBOID_DIM, "cuboids")
+        cyl = _pad(ep.cylinders, max_cylinders, CYLINDER_DIM, "cylinders")
+        traj = np.asarray(ep.trajectory, dtype=np.float32)
+        target = np.asarray(ep.target, dtype=np.float32)
+        for t in range(len(traj)):
+            ds.add_frame({
+                "observation.state": traj[t],
+                "observation.target": target,
+                "observation.scene.cuboids": cub,
+                "observation.scene.cylinders": cyl,
+                "action": traj[min(t + 1, len(traj) - 1)],
+                "task": ep.task,
+            })  # fmt: skip
+        ds.save_episode()
+    ds.finalize()
+    splits, start = {}, 0
+    for split in SPLITS:
+        n = sum(1 for e in ordered if e.split == split)
+        if n:
+            splits[split] = f"{start}:{start + n}"
+        start += n
+    ds.meta.info.splits = splits
+    write_info(ds.meta.info, ds.root)
+    return ordered, splits

@@ -1,0 +1,1 @@
+"""Dataset and model card templates, rendered by the builders and training scripts on push."""

@@ -1,0 +1,150 @@
+"""The planning expert: OMPL in joint space, then shortcutting and a time-parameterised spline.
+
+Appendix B of the paper: an asymptotically optimal planner with a path-length objective (the paper used AIT*,
+which the PyPI build of OMPL lacks; AORRTC and BIT* are here, RRTConnect for speed), every state within the
+margin (5 mm) of an obstacle or in self-collision invalid, joint ranges shrunk to 95 %, then shortcutting and
+a smooth spline within the velocity and acceleration limits, resampled at the dataset's timestep, at most 60
+steps, every waypoint and every segment between waypoints re-checked. Failures come back with a reason.
+
+Default: 1 s of BIT* rather than the paper's 20 s of AIT*. BIT* is asymptotically optimal with the
+path-length objective; shortcutting removes most of what more planning time would, and at 1 s a two-core
+machine generates data at a useful rate (benchmarks/RESULTS.md compares path lengths to 20 s BIT*). AORRTC is
+selectable, but OMPL 2.0.1's Python build returns a broken path from it with several goal states; such paths
+are caught and reported as failures.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from lerobot_avoid_everything.expert.trajectory import shortcut, time_parameterize
+from lerobot_avoid_everything.robot import constants as C
+
+PLANNERS = ("aorrtc", "bitstar", "rrtconnect")
+
+
+@dataclass
+class ExpertConfig:
+    planner: str = "bitstar"
+    time_limit: float = 1.0  # s per problem
+    margin: float = 0.005  # m; the conservative DAgger expert uses 0.02
+    joint_range_fraction: float = 0.95
+    edge_resolution: float = 0.01  # rad (max over joints) between checked states along an edge
+    shortcut_iterations: int = 300
+    fps: int = 18  # dataset frames per second: timestep 1/18 s ≈ the reference's 0.055 s
+    max_steps: int = 60
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.planner not in PLANNERS:
+            raise ValueError(f"`planner` must be one of {PLANNERS}, got {self.planner!r}")
+        for name in ("time_limit", "edge_resolution"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"`{name}` must be positive, got {getattr(self, name)}")
+        if not 0 <= self.margin < 0.2:
+            raise ValueError(f"`margin` must be in [0, 0.2) m, got {self.margin}")
+        if not 0 < self.joint_range_fraction <= 1:
+            raise ValueError(f"`joint_range_fraction` must be in (0, 1], got {self.joint_range_fraction}")
+        if self.fps < 1 or self.max_steps < 2:
+            raise ValueError(f"`fps` >= 1 and `max_steps` >= 2 required, got {self.fps}, {self.max_steps}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class ExpertResult:
+    success: bool
+    reason: str  # "ok" or why it failed
+    trajectory: np.ndarray | None  # (T, 7) at 1/fps, start to goal
+    planning_time: float
+    smoothing_time: float
+
+
+def _shrunk_bounds(fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    mid = (C.JOINT_LIMITS_LOWER + C.JOINT_LIMITS_UPPER) / 2
+    half = (C.JOINT_LIMITS_UPPER - C.JOINT_LIMITS_LOWER) / 2 * fraction
+    return mid - half, mid + half
+
+
+def plan_path(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig) -> tuple[np.ndarray | None, str]:
+    """An OMPL path `(N, 7)` from `start` to any of `goals`, or (None, reason)."""
+    import ompl.base as ob
+    import ompl.geometric as og
+    import ompl.util as ou
+
+    ou.setLogLevel(ou.LogLevel.LOG_NONE) if hasattr(ou, "LogLevel") else None
+    ou.RNG.setSeed(int(cfg.seed) % (2**31 - 1) + 1)
+    lo, hi = _shrunk_bounds(cfg.joint_range_fraction)
+    if not ((start >= lo) & (start <= hi)).all():
+        return None, "start_outside_joint_range"
+    goals = goals[((goals >= lo) & (goals <= hi)).all(axis=1)]
+    if len(goals) == 0:
+        return None, "goal_outside_joint_range"
+    if not checker.is_valid(start):
+        return None, "start_in_collision"
+    space = ob.RealVectorStateSpace(C.DOF)
+    bounds = ob.RealVectorBounds(C.DOF)
+    for i in range(C.DOF):
+        bounds.setLow(i, float(lo[i]))
+        bounds.setHigh(i, float(hi[i]))
+    space.setBounds(bounds)
+    si = ob.SpaceInformation(space)
+    buf = np.empty(C.DOF)
+
+    def valid(state) -> bool:
+        for i in range(C.DOF):
+            buf[i] = state[i]
+        return checker.is_valid(buf)
+
+    si.setStateValidityChecker(valid)
+    # OMPL's resolution is a fraction of the space's extent; convert from rad per joint (conservatively).
+    si.setStateValidityCheckingResolution(cfg.edge_resolution / space.getMaximumExtent())
+    si.setup()
+    pdef = ob.ProblemDefinition(si)
+    s = space.allocState()
+    for i in range(C.DOF):
+        s[i] = float(start[i])
+    pdef.addStartState(s)
+    goal = ob.GoalStates(si)
+    for g in goals:
+        gs = space.allocState()
+        for i in range(C.DOF):
+            gs[i] = float(g[i])
+        goal.addState(gs)
+    pdef.setGoal(goal)
+    pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
+    planner = {"aorrtc": og.AORRTC, "bitstar": og.BITstar, "rrtconnect": og.RRTConnect}[cfg.planner](si)
+    planner.setProblemDefinition(pdef)
+    planner.setup()
+    status = planner.solve(cfg.time_limit)
+    if not pdef.hasExactSolution():
+        return None, f"no_plan ({status.asString() if hasattr(status, 'asString') else status})"
+    path = pdef.getSolutionPath()
+    # Copy each state as soon as it is read: the bindings hand out views that later reads may reuse.
+    out = np.empty((path.getStateCount(), C.DOF))
+    for k in range(len(out)):
+        st = path.getState(k)
+        out[k] = [st[i] for i in range(C.DOF)]
+    # Guard against planner bugs (AORRTC in OMPL 2.0.1's Python build returns [goal, goal] with GoalStates).
+    if np.abs(out[0] - start).max() > 1e-6 or np.abs(goals - out[-1]).max(axis=1).min() > 1e-6:
+        return None, "planner_returned_invalid_path"
+    return out, "ok"
+
+
+def solve(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig, rng: np.random.Generator) -> ExpertResult:
+    """Plan, shortcut and time-parameterise one problem."""
+    t0 = time.perf_counter()
+    path, reason = plan_path(checker, np.asarray(start, dtype=np.float64), np.asarray(goals, dtype=np.float64), cfg)
+    t1 = time.perf_counter()
+    if path is None:
+        return ExpertResult(False, reason, None, t1 - t0, 0.0)
+    path = shortcut(path, checker, cfg.shortcut_iterations, cfg.edge_resolution, rng)
+    traj, reason = time_parameterize(
+        path, 1.0 / cfg.fps, C.VELOCITY_LIMITS, C.ACCELERATION_LIMITS, checker, cfg.max_steps, cfg.edge_resolution
+    )
+    t2 = time.perf_counter()
+    return ExpertResult(traj is not None, reason, traj, t1 - t0, t2 - t1)

@@ -1,0 +1,96 @@
+"""Path post-processing for the expert: shortcutting and a time-parameterised, re-checked cubic spline."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from lerobot_avoid_everything.robot import constants as C
+
+
+def path_length(path: np.ndarray) -> float:
+    """Joint-space length (sum of L2 segment lengths, rad)."""
+    return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+
+
+def shortcut(path: np.ndarray, checker, iterations: int, resolution: float, rng: np.random.Generator) -> np.ndarray:
+    """Random shortcutting: join two states of the path when the straight segment between them is valid.
+
+    Besides waypoints, the endpoints may be points part-way along segments, which lets corners be cut.
+    """
+    pts = [p.copy() for p in path]
+    for _ in range(iterations):
+        if len(pts) < 3:
+            break
+        i, j = sorted(rng.choice(len(pts) - 1, 2, replace=False))
+        if j == i:
+            continue
+        a = pts[i] + rng.uniform() * (pts[i + 1] - pts[i])
+        b = pts[j] + rng.uniform() * (pts[j + 1] - pts[j])
+        old = path_length(np.array([a, *pts[i + 1 : j + 1], b]))
+        if np.linalg.norm(b - a) < old - 1e-9 and checker.motion_valid(a, b, resolution):
+            pts = [*pts[: i + 1], a, b, *pts[j + 1 :]]
+    # Drop repeated states (zero-length segments break the spline's parameterisation).
+    out = [pts[0]]
+    for p in pts[1:]:
+        if np.linalg.norm(p - out[-1]) > 1e-6:
+            out.append(p)
+    return np.array(out)
+
+
+def time_parameterize(
+    path: np.ndarray,
+    dt: float,
+    velocity_limits: np.ndarray,
+    acceleration_limits: np.ndarray,
+    checker,
+    max_steps: int,
+    resolution: float,
+    attempts: int = 5,
+) -> tuple[np.ndarray | None, str]:
+    """A cubic spline through the path, slowed uniformly until within the limits, sampled every `dt`.
+
+    The spline starts and ends at rest. Every sample and every segment between samples is checked; where the
+    spline leaves the free space, the path is densified so the spline hugs it more tightly, and fitting is
+    retried. Returns `(trajectory (T, 7), "ok")` or `(None, reason)`.
+    """
+    from scipy.interpolate import CubicSpline
+
+    waypoints = np.asarray(path, dtype=np.float64)
+    if len(waypoints) < 2:
+        return None, "path_too_short"
+    for _ in range(attempts):
+        # Centripetal parameterisation (square root of chord length): less overshoot at sharp corners.
+        s = np.concatenate([[0.0], np.cumsum(np.sqrt(np.linalg.norm(np.diff(waypoints, axis=0), axis=1)))])
+        if s[-1] < 1e-9:
+            return waypoints[[0, -1]], "ok"
+        spline = CubicSpline(s, waypoints, bc_type="clamped", axis=0)
+        dense = np.linspace(0.0, s[-1], 4000)
+        d1 = np.abs(spline(dense, 1)).max(axis=0)
+        d2 = np.abs(spline(dense, 2)).max(axis=0)
+        tau = max((d1 / velocity_limits).max(), math.sqrt((d2 / acceleration_limits).max()))  # s per unit length
+        steps = math.ceil(s[-1] * tau / dt) + 1
+        if steps > max_steps:
+            return None, "too_long"
+        # Stretch to a whole number of steps (slower, so still within the limits) and sample.
+        tau = (steps - 1) * dt / s[-1]
+        traj = spline(np.arange(steps) * dt / tau)
+        traj[0], traj[-1] = waypoints[0], waypoints[-1]
+        if not ((traj >= C.JOINT_LIMITS_LOWER) & (traj <= C.JOINT_LIMITS_UPPER)).all():
+            waypoints = _densify(waypoints)
+            continue
+        ok = checker.valid_batch(traj).all() and all(
+            checker.motion_valid(traj[k], traj[k + 1], resolution) for k in range(len(traj) - 1)
+        )
+        if ok:
+            return traj, "ok"
+        waypoints = _densify(waypoints)
+    return None, "spline_in_collision"
+
+
+def _densify(waypoints: np.ndarray) -> np.ndarray:
+    mid = (waypoints[:-1] + waypoints[1:]) / 2
+    out = np.empty((len(waypoints) + len(mid), waypoints.shape[1]))
+    out[0::2], out[1::2] = waypoints, mid
+    return out

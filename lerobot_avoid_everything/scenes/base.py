@@ -1,0 +1,172 @@
+"""Scenes and planning problems shared by every family: the data types, target poses, IK-backed sampling.
+
+A family (cubby, merged cubby, dresser, tabletop) samples a `Scene` of boxes and cylinders and candidate
+target poses in it; `sample_problems` turns those into `Problem`s of the three types of the papers:
+task-oriented (from one target's IK solution to another target), neutral start (from a random neutral pose)
+and neutral goal (from a target's solution back to a neutral pose). Targets count only if some IK solution
+is collision-free at the expert's margin. Everything draws from a `numpy.random.Generator`, so the same seed
+gives the same scenes and problems on any machine.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from lerobot_avoid_everything.geometry.scene import Cuboid, Cylinder, pack_scene
+from lerobot_avoid_everything.robot import constants as C
+
+PROBLEM_TYPES = ("task-oriented", "neutral-start", "neutral-goal")
+MAX_PRIMITIVES = 40  # scenes with this many primitives or more are rejected (FACTS §5)
+TARGET_MARGIN = 0.005  # m, targets at least this far from every obstacle
+
+
+@dataclass
+class Scene:
+    family: str
+    cuboids: list[Cuboid]
+    cylinders: list[Cylinder] = field(default_factory=list)
+    params: dict = field(default_factory=dict)
+
+    @property
+    def num_primitives(self) -> int:
+        return len(self.cuboids) + len(self.cylinders)
+
+    def arrays(self, max_cuboids: int | None = None, max_cylinders: int | None = None):
+        return pack_scene(self.cuboids, self.cylinders, max_cuboids, max_cylinders)
+
+
+@dataclass
+class Problem:
+    problem_type: str
+    start: np.ndarray  # (7,) rad
+    target_pose: np.ndarray  # (7,) right_gripper xyz + quaternion wxyz, base frame
+    goals: np.ndarray  # (G, 7) collision-free joint configurations reaching the target
+
+
+def quaternion_from_matrix(R: np.ndarray) -> np.ndarray:
+    from lerobot_avoid_everything.geometry.transforms import matrix_to_quaternion
+
+    return matrix_to_quaternion(torch.as_tensor(R, dtype=torch.float64)).numpy()
+
+
+def pose_from_axes(position: np.ndarray, x_axis: np.ndarray, z_axis: np.ndarray) -> np.ndarray:
+    """4x4 pose whose z axis is `z_axis` (the approach direction) and x axis is `x_axis` made orthogonal to it."""
+    z = z_axis / np.linalg.norm(z_axis)
+    x = x_axis - np.dot(x_axis, z) * z
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(z, x), z, position
+    return T
+
+
+def pose_to_vector(T: np.ndarray) -> np.ndarray:
+    return np.concatenate([T[:3, 3], quaternion_from_matrix(T[:3, :3])])
+
+
+def yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
+    return (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+
+
+def rotate_z(points: np.ndarray, yaw: float, pivot: np.ndarray) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return (np.asarray(points) - pivot) @ R.T + pivot
+
+
+def floor_slab() -> Cuboid:
+    """The floor under the robot (Avoid Everything's cubby addition): a 3 m slab whose top is z = 0."""
+    return Cuboid((0.0, 0.0, -0.01), (3.0, 3.0, 0.02))
+
+
+# Problems live inside the expert's joint range (95 % of the limits, appendix B) so that it can plan them.
+_MID = (C.JOINT_LIMITS_LOWER + C.JOINT_LIMITS_UPPER) / 2
+_HALF = (C.JOINT_LIMITS_UPPER - C.JOINT_LIMITS_LOWER) / 2 * 0.95
+RANGE_LOWER, RANGE_UPPER = _MID - _HALF, _MID + _HALF
+
+
+def neutral_sample(rng: np.random.Generator) -> np.ndarray:
+    """A random "neutral" configuration: the neutral pose plus U(0, 0.25) per joint, inside the 95 % range."""
+    q = C.NEUTRAL_CONFIG + rng.uniform(0.0, 0.25, C.DOF)
+    return np.clip(q, RANGE_LOWER, RANGE_UPPER)
+
+
+def valid_ik(T: np.ndarray, checker, max_solutions: int = 8) -> np.ndarray:
+    """Collision-free IK solutions `(S, 7)` of one target pose inside the 95 % joint range, nearest neutral first."""
+    from lerobot_avoid_everything.robot.ik import inverse_kinematics
+
+    (solutions,) = inverse_kinematics(T[None], num_q7_samples=16)
+    solutions = solutions[((solutions >= RANGE_LOWER) & (solutions <= RANGE_UPPER)).all(axis=1)]
+    if len(solutions) == 0:
+        return solutions
+    ok = checker.valid_batch(solutions)
+    return solutions[ok][:max_solutions]
+
+
+def sample_problems(
+    scene: Scene,
+    target_groups: list[list[np.ndarray]],
+    rng: np.random.Generator,
+    num_problems: int,
+    checker,
+    problem_types: tuple[str, ...] = PROBLEM_TYPES,
+    distinct_groups: bool = True,
+) -> list[Problem]:
+    """Problems between reachable targets of a scene.
+
+    `target_groups` holds candidate 4x4 target poses per region (e.g. per cubby pocket); a task-oriented problem
+    goes between two regions when `distinct_groups` (cubby: start and goal in different pockets).
+    """
+    for t in problem_types:
+        if t not in PROBLEM_TYPES:
+            raise ValueError(f"problem type {t!r} is not one of {PROBLEM_TYPES}")
+    reachable: list[list[tuple[np.ndarray, np.ndarray]]] = []
+    for group in target_groups:
+        found = []
+        for T in group:
+            sols = valid_ik(T, checker)
+            if len(sols):
+                found.append((T, sols))
+        reachable.append(found)
+    nonempty = [g for g in reachable if g]
+    if not nonempty:
+        return []
+    problems: list[Problem] = []
+    attempts = 0
+    while len(problems) < num_problems and attempts < 20 * num_problems:
+        attempts += 1
+        kind = problem_types[int(rng.integers(len(problem_types)))]
+        if kind == "task-oriented":
+            if distinct_groups and len(nonempty) < 2:
+                continue
+            ga, gb = (
+                rng.choice(len(nonempty), 2, replace=False) if distinct_groups else rng.integers(len(nonempty), size=2)
+            )
+            (Ta, sa), (Tb, sb) = (
+                nonempty[ga][rng.integers(len(nonempty[ga]))],
+                nonempty[gb][rng.integers(len(nonempty[gb]))],
+            )
+            if Ta is Tb:
+                continue
+            problems.append(Problem(kind, sa[0], pose_to_vector(Tb), sb))
+        elif kind == "neutral-start":
+            start = neutral_sample(rng)
+            if not checker.is_valid(start):
+                continue
+            g = nonempty[rng.integers(len(nonempty))]
+            T, sols = g[rng.integers(len(g))]
+            problems.append(Problem(kind, start, pose_to_vector(T), sols))
+        else:
+            goal = neutral_sample(rng)
+            if not checker.is_valid(goal):
+                continue
+            g = nonempty[rng.integers(len(nonempty))]
+            _, sols = g[rng.integers(len(g))]
+            from lerobot_avoid_everything.robot.kinematics import frame_pose
+
+            T_goal = frame_pose(torch.as_tensor(goal)[None])[0].numpy()
+            problems.append(Problem(kind, sols[0], pose_to_vector(T_goal), goal[None]))
+    return problems

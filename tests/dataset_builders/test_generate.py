@@ -1,0 +1,149 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from dataset_builders.generate import GenerationConfig, build
+from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
+from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
+from lerobot_avoid_everything.robot import constants as C
+from lerobot_avoid_everything.robot.kinematics import frame_pose
+
+CONTRACT = {
+    "observation.state": (7,),
+    "observation.target": (7,),
+    "observation.scene.cuboids": (40, 10),
+    "observation.scene.cylinders": (16, 9),
+    "action": (7,),
+}
+FAST_EXPERT = {"time_limit": 0.3}
+
+
+def _episodes(ds):
+    """Per episode: states (T, 7), actions, target, cuboids, cylinders, task."""
+    out = []
+    hf = ds.hf_dataset.with_format("numpy")
+    idx = np.asarray(hf["episode_index"])
+    for e in range(ds.num_episodes):
+        rows = np.nonzero(idx == e)[0]
+        first = ds[int(rows[0])]
+        out.append({
+            "states": np.stack([np.asarray(v) for v in hf[rows]["observation.state"]]),
+            "actions": np.stack([np.asarray(v) for v in hf[rows]["action"]]),
+            "target": first["observation.target"].numpy(),
+            "cuboids": first["observation.scene.cuboids"].numpy(),
+            "cylinders": first["observation.scene.cylinders"].numpy(),
+            "task": first["task"],
+        })  # fmt: skip
+    return out
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    root = tmp_path_factory.mktemp("gen") / "cubby"
+    cfg = GenerationConfig(family="cubby", num_scenes=4, problems_per_scene=3, seed=0, scenes_per_shard=2,
+                           split=(0.5, 0.25, 0.25), expert=FAST_EXPERT)  # fmt: skip
+    summary = build(cfg, root, "local/test_cubby", workers=1, progress=False)
+    return root, summary
+
+
+def test_dataset_holds_the_contract_and_valid_trajectories(generated):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root, summary = generated
+    ds = LeRobotDataset("local/test_cubby", root=root)
+    for key, shape in CONTRACT.items():
+        assert tuple(ds.meta.features[key]["shape"]) == shape
+    assert ds.meta.features["observation.state"]["names"] == list(C.JOINT_NAMES)
+    assert ds.num_episodes == summary["statistics"]["solved"] > 0
+    dt = 1.0 / ds.fps
+    for ep in _episodes(ds):
+        q = ep["states"].astype(np.float64)
+        assert ep["task"].startswith("cubby/")
+        np.testing.assert_allclose(ep["actions"][:-1], ep["states"][1:])
+        np.testing.assert_allclose(ep["actions"][-1], ep["states"][-1])
+        checker = PlannerCollisionChecker(ep["cuboids"], ep["cylinders"], margin=0.005 - 1e-4)  # float32 storage
+        assert checker.valid_batch(q).all()
+        assert all(checker.motion_valid(q[k], q[k + 1], 0.01) for k in range(len(q) - 1))
+        assert ((q >= C.JOINT_LIMITS_LOWER) & (q <= C.JOINT_LIMITS_UPPER)).all()
+        assert (np.abs(np.diff(q, axis=0)) <= C.VELOCITY_LIMITS * dt * (1 + 1e-4)).all()
+        T_end = frame_pose(torch.as_tensor(q[-1:]))[0].numpy()
+        T_target = pose_to_matrix(torch.as_tensor(ep["target"], dtype=torch.float64)).numpy()
+        assert np.linalg.norm(T_end[:3, 3] - T_target[:3, 3]) < 0.01
+        cos = (np.trace(T_end[:3, :3].T @ T_target[:3, :3]) - 1) / 2
+        assert np.degrees(np.arccos(np.clip(cos, -1, 1))) < 15.0
+
+
+def test_split_by_scene_and_card(generated):
+    root, summary = generated
+    info = json.loads((root / "meta" / "info.json").read_text())
+    assert info["splits"] == summary["splits"]
+    scenes = summary["episode_scene_index"]
+    ranges = {k: range(*map(int, v.split(":"))) for k, v in info["splits"].items()}
+    by_split = {k: {scenes[i] for i in r} for k, r in ranges.items()}
+    names = list(by_split)
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            assert not by_split[a] & by_split[b], "a scene appears in two splits"
+    card = (root / "README.md").read_text()
+    assert '"problems_per_scene": 3' in card and "solve rate" in card and "time_limit" in card
+
+
+def _generate_cmd(root: Path, extra: list[str]) -> list[str]:
+    return [sys.executable, "-m", "dataset_builders.generate", "--family", "tabletop", "--problems-per-scene", "2",
+            "--time-limit", "0.3", "--scenes-per-shard", "1", "--root", str(root), "--repo-id", "local/t", *extra]  # fmt: skip
+
+
+def test_kill_and_resume_loses_and_duplicates_nothing(tmp_path):
+    root = tmp_path / "tab"
+    shards = tmp_path / "tab.shards"
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.Popen(_generate_cmd(root, ["--num-scenes", "6"]), env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.time() + 240
+    while time.time() < deadline and len(list(shards.glob("shard_*.npz"))) < 2:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = {p.name: p.stat().st_mtime_ns for p in shards.glob("shard_*.npz")}
+    assert 2 <= len(before) < 6, "the kill should land mid-run"
+    subprocess.run(_generate_cmd(root, ["--num-scenes", "6"]), env=env, check=True, capture_output=True)
+    after = {p.name: p.stat().st_mtime_ns for p in shards.glob("shard_*.npz")}
+    assert len(after) == 6
+    assert all(after[name] == mtime for name, mtime in before.items()), "finished shards were redone"
+    meta = json.loads((root / "meta" / "avoid_everything.json").read_text())
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset("local/t", root=root)
+    assert ds.num_episodes == meta["statistics"]["solved"] == len(meta["episode_scene_index"])
+    counts = np.bincount(meta["episode_scene_index"])
+    assert counts.max() <= 2  # at most problems-per-scene episodes per scene: nothing duplicated
+
+
+def test_ray_on_two_local_cpus(tmp_path):
+    root = tmp_path / "ray"
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "RAY_USAGE_STATS_ENABLED": "0"}
+    out = subprocess.run(_generate_cmd(root, ["--num-scenes", "2", "--ray", "--workers", "2"]), env=env,
+                         capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset("local/t", root=root)
+    assert ds.num_episodes >= 1
+    assert len(list((tmp_path / "ray.shards").glob("shard_*.npz"))) == 2
+
+
+def test_bad_generation_parameters_are_named(tmp_path):
+    with pytest.raises(ValueError, match="family"):
+        GenerationConfig(family="kitchen")
+    with pytest.raises(ValueError, match="split"):
+        GenerationConfig(split=(0.5, 0.5, 0.5))
+    with pytest.raises(ValueError, match="time_limit"):
+        build(GenerationConfig(expert={"time_limit": 0}), tmp_path / "x", "local/x")
