@@ -61,10 +61,12 @@ def write_dataset(
     progress: bool = True,
 ):
     """Create the dataset at `root` (replacing an unfinished one) and return it, finalized."""
+    import datasets
     from lerobot.datasets.io_utils import write_info
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from tqdm import tqdm
 
+    datasets.disable_progress_bars()  # one "Map" bar per saved episode otherwise; ours counts episodes
     if root.exists():
         shutil.rmtree(root)
     ds = LeRobotDataset.create(

@@ -1,9 +1,10 @@
 """The README's main job on its embedded default: `python -m lerobot_avoid_everything.demo`.
 
-The full chain (generate a cubby dataset with the expert, train the CPU preset with `lerobot-train`, evaluate
-in MuJoCo against the classical baseline) lands with the later issues. Until then this runs what exists, end
-to end, and says where it stops: the robot model, IK, the collision model against MuJoCo, and the planner
-collision checker on random cluttered scenes. The report is printed and written as JSON under `--output-dir`.
+The full chain is: generate a cubby dataset with the expert, train the CPU preset with `lerobot-train`,
+evaluate in MuJoCo against the classical baseline. Training and evaluation land with their issues; until then
+this runs what exists, end to end, and says where it stops: the robot model, IK, the collision model against
+MuJoCo, the planner collision checker, and a small expert dataset written as a LeRobotDataset. The report is
+printed and written as JSON under `--output-dir`.
 """
 
 from __future__ import annotations
@@ -17,7 +18,6 @@ from pathlib import Path
 import numpy as np
 
 STAGES_NOT_YET_BUILT = (
-    "expert dataset generation (issue: expert demonstrations)",
     "lerobot-train --policy.type=avoid_everything (issue: the Mπformer policy)",
     "MuJoCo evaluation and classical baselines (issue: evaluation)",
 )
@@ -77,6 +77,16 @@ def run(output_dir: Path, seed: int = 0) -> dict:
     rate = len(batch) / (time.perf_counter() - t0)
     report["planner_checker"] = {"configs_per_s": rate, "valid_fraction": float(valid.mean()), "primitives": 12}
     print(f"{rate:,.0f} configurations/s on one core against 12 random primitives; {100 * valid.mean():.1f} % valid")
+
+    _stage("expert dataset (cubby, LeRobotDataset v3)")
+    from dataset_builders.generate import GenerationConfig, build
+
+    gen = GenerationConfig(family="cubby", num_scenes=4, problems_per_scene=3, seed=seed, expert={"time_limit": 0.5})
+    summary = build(gen, output_dir / "dataset", "local/avoid_everything_demo_cubby", workers=2)
+    s = summary["statistics"]
+    report["dataset"] = {"root": str(output_dir / "dataset"), **s, "splits": summary["splits"]}
+    print(f"{s['solved']}/{s['problems']} problems solved, {s['mean_time_per_problem_s']:.2f} s per problem,"
+          f" mean length {s['mean_length']:.0f} steps; dataset at {output_dir / 'dataset'}")  # fmt: skip
 
     _stage("not built yet")
     for stage in STAGES_NOT_YET_BUILT:

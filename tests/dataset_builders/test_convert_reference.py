@@ -69,3 +69,12 @@ def test_unknown_layout_names_the_missing_key(tmp_path):
         del f["cylinder_heights"]
     with pytest.raises(KeyError, match="cylinder_heights"):
         read_reference(tmp_path / "partial.hdf5", "cubby/reference", "train")
+
+
+@pytest.mark.parametrize("module", ["dataset_builders.generate", "dataset_builders.convert_reference"])
+def test_cli_help(module):
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, check=True)
+    assert "--root" in out.stdout

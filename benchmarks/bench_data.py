@@ -1,0 +1,107 @@
+"""Expert-data generation and loading speed: `python benchmarks/bench_data.py [--problems N] [--reference-problems N]`.
+
+Rewrites the `data` section of benchmarks/RESULTS.md with, per family: solve rate, solved problems per
+core-second (planning + smoothing, one core), and path length of the default expert relative to a 20 s BIT*
+run on the same problems (the baseline, same process, same smoothing); and the training-side loading rate of
+a generated dataset through LeRobot's `LeRobotDataset` and a torch DataLoader.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _results import machine, write_section  # noqa: E402
+
+from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker  # noqa: E402
+from lerobot_avoid_everything.expert import ExpertConfig, path_length, solve  # noqa: E402
+from lerobot_avoid_everything.scenes import FAMILIES, sample_scene_and_problems  # noqa: E402
+
+
+def family_row(family: str, n_problems: int, n_reference: int, seed: int = 0) -> str:
+    cfg = ExpertConfig()
+    reference = ExpertConfig(planner="bitstar", time_limit=20.0)
+    solved = attempted = 0
+    busy = 0.0
+    ratios = []
+    scene_index = 0
+    while attempted < n_problems:
+        rng = np.random.default_rng([seed, scene_index])
+        scene_index += 1
+        scene, problems = sample_scene_and_problems(family, rng, 4)
+        checker = PlannerCollisionChecker(*scene.arrays(), margin=cfg.margin)
+        for p in problems[: n_problems - attempted]:
+            attempted += 1
+            r = solve(checker, p.start, p.goals, cfg, rng)
+            busy += r.planning_time + r.smoothing_time
+            if not r.success:
+                continue
+            solved += 1
+            if len(ratios) < n_reference:
+                ref = solve(checker, p.start, p.goals, reference, rng)
+                if ref.success:
+                    ratios.append(path_length(r.trajectory) / path_length(ref.trajectory))
+    ratio = f"{np.mean(ratios):.3f} (n = {len(ratios)})" if ratios else "–"
+    return f"| {family} | {solved}/{attempted} ({100 * solved / attempted:.0f} %) | {solved / busy:.2f} | {ratio} |"
+
+
+def loader_rows(tmp: Path) -> list[str]:
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from dataset_builders.generate import GenerationConfig, build
+
+    cfg = GenerationConfig(family="tabletop", num_scenes=4, problems_per_scene=4, expert={"time_limit": 0.3})
+    build(cfg, tmp / "ds", "local/bench", progress=False)
+    ds = LeRobotDataset("local/bench", root=tmp / "ds")
+    rows = []
+    for workers in (0, 2):
+        loader = torch.utils.data.DataLoader(ds, batch_size=50, shuffle=True, num_workers=workers, drop_last=True)
+        n, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < 3.0:
+            for batch in loader:
+                n += len(batch["action"])
+        rows.append(
+            f"| LeRobotDataset + DataLoader, batch 50, {workers} workers | {n / (time.perf_counter() - t0):,.0f} |"
+        )
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--problems", type=int, default=24)
+    ap.add_argument("--reference-problems", type=int, default=3)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    rows = [family_row(f, args.problems, args.reference_problems) for f in FAMILIES]
+    with tempfile.TemporaryDirectory() as tmp:
+        load = loader_rows(Path(tmp))
+    d = ExpertConfig()
+    md = f"""## Expert data: generation and loading
+
+Machine: {machine()}. Command: `python benchmarks/bench_data.py --problems {args.problems} --reference-problems {args.reference_problems}`.
+Default expert: {d.planner}, {d.time_limit} s, margin {d.margin} m, {d.shortcut_iterations} shortcut iterations,
+{d.fps} fps, at most {d.max_steps} steps. Rates are solved problems per second of planning + smoothing on one
+core (scene and target sampling excluded). Path length ratio: the default expert's joint-space length over a
+20 s BIT* run (same shortcutting and smoothing) on the same solved problems.
+
+| family | solved | solved / core-second | path length vs 20 s BIT* |
+|---|---|---|---|
+{chr(10).join(rows)}
+
+| training-side loading (contract features, no point clouds in the loader) | samples/s |
+|---|---|
+{chr(10).join(load)}
+"""
+    write_section("data", md)
+    print(md)
+
+
+if __name__ == "__main__":
+    main()
