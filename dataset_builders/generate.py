@@ -70,7 +70,12 @@ def generate_shard(cfg: GenerationConfig, shard: int, shard_dir: str) -> dict:
     first = shard * cfg.scenes_per_shard
     for scene_index in range(first, min(first + cfg.scenes_per_shard, cfg.num_scenes)):
         rng = np.random.default_rng([cfg.seed, scene_index])
-        scene, problems = sample_scene_and_problems(cfg.family, rng, cfg.problems_per_scene, expert_cfg.margin)
+        try:
+            scene, problems = sample_scene_and_problems(cfg.family, rng, cfg.problems_per_scene, expert_cfg.margin)
+        except RuntimeError as exc:  # no acceptable scene for this index: record it, never drop it silently
+            records.append({"scene_index": scene_index, "problem": -1, "type": "none", "success": False,
+                            "reason": f"no_scene: {exc}", "planning_time": 0.0, "smoothing_time": 0.0, "length": 0})  # fmt: skip
+            continue
         cub, cyl = scene.arrays()
         checker = PlannerCollisionChecker(cub, cyl, margin=expert_cfg.margin)
         arrays[f"cuboids_{scene_index}"], arrays[f"cylinders_{scene_index}"] = cub, cyl
@@ -101,7 +106,7 @@ def load_shards(cfg: GenerationConfig, shard_dir: Path) -> tuple[list[Episode], 
             recs = json.loads(str(data["records"]))
             for r in recs:
                 records.append(r)
-                if not r["success"]:
+                if not r["success"]:  # failed problems and scenes stay in the records, with their reason
                     continue
                 key = f"{r['scene_index']}_{r['problem']}"
                 episodes.append(Episode(
@@ -145,7 +150,7 @@ def _run_ray(cfg: GenerationConfig, todo: list[int], shard_dir: Path, workers: i
 
 
 class _Progress:
-    def __init__(self, total: int, already: int, problems_per_shard: int):
+    def __init__(self, total: int, already: int):
         from tqdm import tqdm
 
         self.bar = tqdm(total=total, initial=already, desc="shards", unit="shard")
@@ -163,7 +168,8 @@ class _Progress:
         self.bar.close()
 
 
-def summarize(records: list[dict]) -> dict:
+def summarize(all_records: list[dict]) -> dict:
+    records = [r for r in all_records if r["problem"] >= 0]
     ok = [r for r in records if r["success"]]
     reasons: dict[str, int] = {}
     for r in records:
@@ -179,6 +185,7 @@ def summarize(records: list[dict]) -> dict:
         "mean_time_per_problem_s": float(np.mean(times)) if times else 0.0,
         "mean_length": float(np.mean(lengths)) if lengths else 0.0,
         "max_length": int(max(lengths)) if lengths else 0,
+        "scenes_without_problems": sum(1 for r in all_records if r["problem"] < 0),
     }
 
 
@@ -217,7 +224,7 @@ def build(cfg: GenerationConfig, root: Path, repo_id: str, workers: int = 1, use
         )
     manifest.write_text(json.dumps(params, indent=2))
     todo = [s for s in range(cfg.num_shards) if not (shard_dir / f"shard_{s:05d}.npz").exists()]
-    bar = _Progress(cfg.num_shards, cfg.num_shards - len(todo), cfg.scenes_per_shard * cfg.problems_per_scene)
+    bar = _Progress(cfg.num_shards, cfg.num_shards - len(todo))
     try:
         if use_ray:
             _run_ray(cfg, todo, shard_dir, workers, ray_address, bar)

@@ -59,8 +59,8 @@ def write_dataset(
     max_cuboids: int,
     max_cylinders: int,
     progress: bool = True,
-):
-    """Create the dataset at `root` (replacing an unfinished one) and return it, finalized."""
+) -> tuple[list[Episode], dict[str, str]]:
+    """Write the dataset at `root` (replacing an unfinished one); returns (episodes in written order, splits)."""
     import datasets
     from lerobot.datasets.io_utils import write_info
     from lerobot.datasets.lerobot_dataset import LeRobotDataset

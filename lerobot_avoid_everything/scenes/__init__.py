@@ -20,7 +20,7 @@ def sample_scene_and_problems(
     num_problems: int,
     margin: float = 0.005,
     problem_types: tuple[str, ...] = PROBLEM_TYPES,
-    max_tries: int = 20,
+    max_tries: int = 100,
 ) -> tuple[Scene, list[Problem]]:
     """A scene of `family` (fewer than 40 primitives, neutral pose free) with up to `num_problems` problems."""
     from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker

@@ -209,10 +209,11 @@ def sample_dresser(rng: np.random.Generator) -> Scene:
     for lo, hi in cells:
         w, h = hi[0] - lo[0] - 0.01, hi[1] - lo[1] - 0.01
         cx, cz = (lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2
-        if len(parts) + 5 < 38 and rng.uniform() < 0.6 and h > 0.08 and w > 0.25:
-            out = rng.uniform(0.12, max(0.13, 0.9 * depth))
-            y_front = depth / 2 + out
+        if len(parts) + 5 < 38 and rng.uniform() < 0.6 and h > 0.08 and w > 0.35:
             dd = depth - 2 * t
+            # Far enough out for the hand and wrist to clear the dresser front, still hanging in its slides.
+            out = rng.uniform(min(0.18, 0.8 * dd), 0.9 * dd)
+            y_front = depth / 2 + out
             yc = y_front - dd / 2
             bottom_z = cz - h / 2 + t / 2
             parts += [
@@ -245,7 +246,7 @@ def _dresser_targets(scene: Scene, rng: np.random.Generator, per_group: int) -> 
         targets = []
         for _ in range(per_group):
             # Over the pulled-out part of the drawer (outside the dresser body), a few cm above its bottom.
-            y_lo = max(d["y"][0], d["outside_y"] + 0.02)
+            y_lo = max(d["y"][0], d["outside_y"] + 0.07)  # the hand (and its spheres) clear of the front
             if y_lo >= d["y"][1] - 0.02:
                 break
             local = np.array([rng.uniform(d["x"][0] + 0.03, d["x"][1] - 0.03), rng.uniform(y_lo, d["y"][1] - 0.02),
