@@ -25,8 +25,8 @@ from lerobot_avoid_everything.expert import ExpertConfig, path_length, solve  # 
 from lerobot_avoid_everything.scenes import FAMILIES, sample_scene_and_problems  # noqa: E402
 
 
-def family_row(family: str, n_problems: int, n_reference: int, seed: int = 0) -> str:
-    cfg = ExpertConfig()
+def family_row(family: str, n_problems: int, n_reference: int, time_limit: float, seed: int = 0) -> str:
+    cfg = ExpertConfig(time_limit=time_limit)
     reference = ExpertConfig(planner="bitstar", time_limit=20.0)
     solved = attempted = 0
     busy = 0.0
@@ -77,15 +77,16 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--problems", type=int, default=24)
     ap.add_argument("--reference-problems", type=int, default=3)
+    ap.add_argument("--time-limit", type=float, default=ExpertConfig().time_limit)
     args = ap.parse_args()
     torch.set_num_threads(1)
-    rows = [family_row(f, args.problems, args.reference_problems) for f in FAMILIES]
+    rows = [family_row(f, args.problems, args.reference_problems, args.time_limit) for f in FAMILIES]
     with tempfile.TemporaryDirectory() as tmp:
         load = loader_rows(Path(tmp))
-    d = ExpertConfig()
+    d = ExpertConfig(time_limit=args.time_limit)
     md = f"""## Expert data: generation and loading
 
-Machine: {machine()}. Command: `python benchmarks/bench_data.py --problems {args.problems} --reference-problems {args.reference_problems}`.
+Machine: {machine()}. Command: `python benchmarks/bench_data.py --problems {args.problems} --reference-problems {args.reference_problems} --time-limit {args.time_limit}`.
 Default expert: {d.planner}, {d.time_limit} s, margin {d.margin} m, {d.shortcut_iterations} shortcut iterations,
 {d.fps} fps, at most {d.max_steps} steps. Rates are solved problems per second of planning + smoothing on one
 core (scene and target sampling excluded). Path length ratio: the default expert's joint-space length over a

@@ -6,9 +6,10 @@ margin (5 mm) of an obstacle or in self-collision invalid, joint ranges shrunk t
 a smooth spline within the velocity and acceleration limits, resampled at the dataset's timestep, at most 60
 steps, every waypoint and every segment between waypoints re-checked. Failures come back with a reason.
 
-Default: 1 s of BIT* rather than the paper's 20 s of AIT*. BIT* is asymptotically optimal with the
-path-length objective; shortcutting removes most of what more planning time would, and at 1 s a two-core
-machine generates data at a useful rate (benchmarks/RESULTS.md compares path lengths to 20 s BIT*). AORRTC is
+Default: 0.1 s of BIT* rather than the paper's 20 s of AIT*. BIT* is asymptotically optimal with the
+path-length objective, but after shortcutting, longer planning barely shortens the paths (benchmarks/RESULTS.md:
+within a few per cent of 20 s BIT* on the same problems) while the expert's time per problem, the cost of the
+whole dataset, scales with the limit. AORRTC is
 selectable, but OMPL 2.0.1's Python build returns a broken path from it with several goal states; such paths
 are caught and reported as failures.
 """
@@ -29,7 +30,7 @@ PLANNERS = ("aorrtc", "bitstar", "rrtconnect")
 @dataclass
 class ExpertConfig:
     planner: str = "bitstar"
-    time_limit: float = 1.0  # s per problem
+    time_limit: float = 0.1  # s per problem
     margin: float = 0.005  # m; the conservative DAgger expert uses 0.02
     joint_range_fraction: float = 0.95
     edge_resolution: float = 0.01  # rad (max over joints) between checked states along an edge

@@ -1,0 +1,90 @@
+"""The Mπformer network (appendix A; shared/reference/FACTS.md §2–3): PointNet++ encoder, transformer, Δq head.
+
+Inputs are the assembled point cloud `(B, P, 3)` with per-point features `(B, P, F)` and the normalised joints
+`(B, 7)`; the output is the normalised joint step Δq `(B, 7)`. Assembling the cloud from the data contract is
+the policy's job (`modeling_avoid_everything.py`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from lerobot_avoid_everything.policy.point_ops import ball_query, farthest_point_sample, gather_points
+
+# Workspace box for the positional encoding of point-token centres (FACTS §3).
+WORKSPACE_LOW = (-1.5, -1.5, -0.1)
+WORKSPACE_HIGH = (1.5, 1.5, 1.5)
+
+
+class SetAbstraction(nn.Module):
+    """FPS keeps `ratio` of the points; each centre's ball of ≤ K neighbours goes through a shared MLP
+    (neighbour feature ⊕ offset from the centre), then max-pool. BatchNorm + ReLU between layers, plain last."""
+
+    def __init__(self, ratio: float, radius: float, max_neighbors: int, in_features: int, widths: tuple[int, ...]):
+        super().__init__()
+        self.ratio, self.radius, self.max_neighbors = ratio, radius, max_neighbors
+        layers: list[nn.Module] = []
+        width = in_features + 3
+        for i, w in enumerate(widths):
+            layers.append(nn.Conv2d(width, w, 1, bias=i == len(widths) - 1))
+            if i < len(widths) - 1:
+                layers += [nn.BatchNorm2d(w), nn.ReLU(inplace=True)]
+            width = w
+        self.mlp = nn.Sequential(*layers)
+
+    def forward(self, xyz: torch.Tensor, features: torch.Tensor, random_start: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        num_centres = max(1, int(round(xyz.shape[1] * self.ratio)))
+        centre_idx = farthest_point_sample(xyz, num_centres, random_start).to(xyz.device)
+        centres = gather_points(xyz, centre_idx)  # (B, M, 3)
+        nbr = ball_query(xyz, centres, self.radius, self.max_neighbors)  # (B, M, K)
+        grouped = torch.cat([gather_points(features, nbr), gather_points(xyz, nbr) - centres[:, :, None]], dim=-1)
+        out = self.mlp(grouped.permute(0, 3, 1, 2))  # (B, C, M, K)
+        return centres, out.amax(dim=-1).transpose(1, 2)  # (B, M, C)
+
+
+def sinusoidal_position_encoding(xyz: torch.Tensor, dim: int) -> torch.Tensor:
+    """Fixed 3-D sinusoidal encoding `(B, M, dim)` of positions normalised over the workspace box to [0, 1]."""
+    low = torch.tensor(WORKSPACE_LOW, device=xyz.device, dtype=xyz.dtype)
+    high = torch.tensor(WORKSPACE_HIGH, device=xyz.device, dtype=xyz.dtype)
+    u = ((xyz - low) / (high - low)).clamp(0.0, 1.0)
+    per_axis = dim // 3 // 2 * 2  # an even number of channels per axis
+    freqs = torch.exp(torch.arange(0, per_axis, 2, device=xyz.device, dtype=xyz.dtype) * (-math.log(10000.0) / per_axis))
+    angles = u[..., None] * 2 * math.pi * 100 * freqs  # (B, M, 3, per_axis / 2)
+    enc = torch.cat([angles.sin(), angles.cos()], dim=-1).flatten(-2)  # (B, M, 3 * per_axis)
+    return nn.functional.pad(enc, (0, dim - enc.shape[-1]))
+
+
+class MPiFormer(nn.Module):
+    def __init__(self, cfg):
+        super().__init__()
+        d = self.dim = cfg.dim_model
+        self.sa = nn.ModuleList()
+        in_features = cfg.point_feature_dim
+        for radius, widths in zip(cfg.sa_radii, cfg.sa_widths, strict=True):
+            self.sa.append(SetAbstraction(cfg.sa_ratio, radius, cfg.sa_max_neighbors, in_features, tuple(widths)))
+            in_features = widths[-1]
+        self.point_proj = nn.Linear(in_features, d) if in_features != d else nn.Identity()
+        self.joint_token = nn.Linear(7, d)
+        self.action_token = nn.Parameter(torch.zeros(1, 1, d))
+        self.token_type = nn.Embedding(3, d)  # point tokens, joint token, action token
+        layer = nn.TransformerEncoderLayer(
+            d, cfg.n_heads, cfg.dim_feedforward, cfg.dropout, activation="gelu", batch_first=True, norm_first=True
+        )
+        self.transformer = nn.TransformerEncoder(layer, cfg.n_layers, norm=nn.LayerNorm(d), enable_nested_tensor=False)
+        self.head = nn.Linear(d, 7)
+        nn.init.normal_(self.action_token, std=0.02)
+
+    def forward(self, xyz: torch.Tensor, features: torch.Tensor, q_normalized: torch.Tensor, random_start: bool = False):
+        for sa in self.sa:
+            xyz, features = sa(xyz, features, random_start)
+        tokens = self.point_proj(features) + sinusoidal_position_encoding(xyz, self.dim)
+        B = tokens.shape[0]
+        joint = self.joint_token(q_normalized)[:, None]
+        action = self.action_token.expand(B, -1, -1)
+        types = self.token_type.weight
+        seq = torch.cat([tokens + types[0], joint + types[1], action + types[2]], dim=1)
+        out = self.transformer(seq)
+        return self.head(out[:, -1])
