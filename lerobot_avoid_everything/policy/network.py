@@ -35,7 +35,9 @@ class SetAbstraction(nn.Module):
             width = w
         self.mlp = nn.Sequential(*layers)
 
-    def forward(self, xyz: torch.Tensor, features: torch.Tensor, random_start: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(
+        self, xyz: torch.Tensor, features: torch.Tensor, random_start: bool
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         num_centres = max(1, int(round(xyz.shape[1] * self.ratio)))
         centre_idx = farthest_point_sample(xyz, num_centres, random_start).to(xyz.device)
         centres = gather_points(xyz, centre_idx)  # (B, M, 3)
@@ -51,7 +53,9 @@ def sinusoidal_position_encoding(xyz: torch.Tensor, dim: int) -> torch.Tensor:
     high = torch.tensor(WORKSPACE_HIGH, device=xyz.device, dtype=xyz.dtype)
     u = ((xyz - low) / (high - low)).clamp(0.0, 1.0)
     per_axis = dim // 3 // 2 * 2  # an even number of channels per axis
-    freqs = torch.exp(torch.arange(0, per_axis, 2, device=xyz.device, dtype=xyz.dtype) * (-math.log(10000.0) / per_axis))
+    freqs = torch.exp(
+        torch.arange(0, per_axis, 2, device=xyz.device, dtype=xyz.dtype) * (-math.log(10000.0) / per_axis)
+    )
     angles = u[..., None] * 2 * math.pi * 100 * freqs  # (B, M, 3, per_axis / 2)
     enc = torch.cat([angles.sin(), angles.cos()], dim=-1).flatten(-2)  # (B, M, 3 * per_axis)
     return nn.functional.pad(enc, (0, dim - enc.shape[-1]))
@@ -77,7 +81,9 @@ class MPiFormer(nn.Module):
         self.head = nn.Linear(d, 7)
         nn.init.normal_(self.action_token, std=0.02)
 
-    def forward(self, xyz: torch.Tensor, features: torch.Tensor, q_normalized: torch.Tensor, random_start: bool = False):
+    def forward(
+        self, xyz: torch.Tensor, features: torch.Tensor, q_normalized: torch.Tensor, random_start: bool = False
+    ):
         for sa in self.sa:
             xyz, features = sa(xyz, features, random_start)
         tokens = self.point_proj(features) + sinusoidal_position_encoding(xyz, self.dim)

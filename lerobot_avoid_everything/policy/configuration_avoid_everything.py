@@ -1,0 +1,132 @@
+"""Configuration of the Avoid Everything policy (the Mπformer), registered with LeRobot as `avoid_everything`.
+
+Defaults are the paper's (Fishman et al., "Avoid Everything", CoRL 2024, appendix A/C/E; shared/reference/
+FACTS.md §2–4). The `configs/` presets scale the network down for CPU work.
+
+Input/output contract (keys from the data contract of shared/DESIGN.md):
+- `observation.state (B, 7)`: joint angles, rad.
+- `observation.target (B, 7)`: target `right_gripper` pose, xyz + quaternion wxyz, base frame.
+- obstacles, either `observation.scene.cuboids (B, K, 10)` + `observation.scene.cylinders (B, M, 9)` (fully
+  observed; the policy samples the surface) or `observation.environment_state (B, N, 3)` (a point cloud).
+- `action (B, 7)`: the next absolute joint configuration, rad (training target, and `select_action`'s output).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.optim import AdamWConfig
+from lerobot.optim.schedulers import LRSchedulerConfig
+
+from lerobot_avoid_everything.policy.schedulers import LinearWarmupConstantSchedulerConfig
+
+
+@PreTrainedConfig.register_subclass("avoid_everything")
+@dataclass
+class AvoidEverythingConfig(PreTrainedConfig):
+    # -- point cloud input (FACTS §2)
+    num_robot_points: int = 2048  # taken evenly from the fixed 2,048-point sample
+    num_obstacle_points: int = 4096
+    num_target_points: int = 128
+    point_feature_dim: int = 4  # learned class embedding (+ per-robot-point embedding)
+
+    # -- PointNet++ encoder (FACTS §3)
+    sa_ratio: float = 0.25
+    sa_radii: tuple[float, ...] = (0.05, 0.30, 0.50)
+    sa_max_neighbors: int = 64
+    sa_widths: tuple[tuple[int, ...], ...] = ((64, 64, 64), (128, 128, 256), (256, 512, 512))
+
+    # -- transformer
+    dim_model: int = 512
+    n_heads: int = 8
+    n_layers: int = 8
+    dim_feedforward: int = 2048
+    dropout: float = 0.1
+
+    # -- losses and training (FACTS §4)
+    collision_loss_weight: float = 5.0
+    collision_margin: float = 0.03  # m, hinge max(0, margin - sdf)
+    input_noise_std: float = 0.015  # rad, on the input configuration, training only
+    deterministic: bool = False  # fixed FPS start and fixed obstacle samples at inference (evaluation)
+    obstacle_sampling_seed: int = 0  # used when `deterministic`
+
+    # -- optimiser and schedule presets (appendix E)
+    optimizer_lr: float = 5e-5
+    optimizer_warmup_start_lr: float = 1e-5
+    optimizer_warmup_steps: int = 5000
+    optimizer_weight_decay: float = 1e-4
+    optimizer_betas: tuple[float, float] = (0.9, 0.95)
+    optimizer_grad_clip_norm: float = 1.0
+
+    # Joints are normalised by the fixed limits inside the model, never by dataset statistics (LeRobot replaces
+    # dataset stats on fine-tuning), so every feature passes the normaliser unchanged.
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "STATE": NormalizationMode.IDENTITY,
+            "ENV": NormalizationMode.IDENTITY,
+            "ACTION": NormalizationMode.IDENTITY,
+        }
+    )
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not 1 <= self.num_robot_points <= 2048:
+            raise ValueError(f"`num_robot_points` must be in [1, 2048], got {self.num_robot_points}")
+        for name in ("num_obstacle_points", "num_target_points", "point_feature_dim", "sa_max_neighbors"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"`{name}` must be >= 1, got {getattr(self, name)}")
+        if self.num_target_points > 128:
+            raise ValueError(f"`num_target_points` must be <= 128 (the gripper sample), got {self.num_target_points}")
+        if not 0.0 < self.sa_ratio <= 1.0:
+            raise ValueError(f"`sa_ratio` must be in (0, 1], got {self.sa_ratio}")
+        if len(self.sa_radii) != len(self.sa_widths) or not self.sa_radii:
+            raise ValueError(
+                f"`sa_radii` ({len(self.sa_radii)}) and `sa_widths` ({len(self.sa_widths)}) need one entry per SA layer"
+            )
+        if self.dim_model % self.n_heads:
+            raise ValueError(f"`dim_model` ({self.dim_model}) must be divisible by `n_heads` ({self.n_heads})")
+        if self.dim_model < 6:
+            raise ValueError(f"`dim_model` must be >= 6 for the 3-D position encoding, got {self.dim_model}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"`dropout` must be in [0, 1), got {self.dropout}")
+
+    # -- LeRobot hooks
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(
+            lr=self.optimizer_lr,
+            betas=self.optimizer_betas,
+            weight_decay=self.optimizer_weight_decay,
+            grad_clip_norm=self.optimizer_grad_clip_norm,
+        )
+
+    def get_scheduler_preset(self) -> LRSchedulerConfig:
+        return LinearWarmupConstantSchedulerConfig(
+            num_warmup_steps=self.optimizer_warmup_steps,
+            start_factor=self.optimizer_warmup_start_lr / self.optimizer_lr,
+        )
+
+    def validate_features(self) -> None:
+        missing = [k for k in ("observation.state", "observation.target") if k not in self.input_features]
+        if missing:
+            raise ValueError(f"avoid_everything needs input feature(s) {missing}; got {sorted(self.input_features)}")
+        has_scene = (
+            "observation.scene.cuboids" in self.input_features and "observation.scene.cylinders" in self.input_features
+        )
+        if not has_scene and "observation.environment_state" not in self.input_features:
+            raise ValueError(
+                "avoid_everything needs obstacles: `observation.scene.cuboids` + `observation.scene.cylinders`"
+                " or `observation.environment_state`"
+            )
+
+    @property
+    def observation_delta_indices(self) -> None:
+        return None
+
+    @property
+    def action_delta_indices(self) -> None:
+        return None
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None

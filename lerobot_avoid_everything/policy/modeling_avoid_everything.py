@@ -1,0 +1,163 @@
+"""`AvoidEverythingPolicy`: the Mπformer (Fishman et al., "Avoid Everything", CoRL 2024) as a LeRobot policy.
+
+The policy builds its own point cloud on the batch's device from the data contract (see the configuration's
+docstring for the keys): robot points by forward kinematics of `observation.state`, the open gripper placed at
+`observation.target`, and obstacle points sampled from `observation.scene.*` or taken from
+`observation.environment_state`. Each point carries a learned class embedding (robot 0, obstacle 1, target 2)
+plus, for robot points, a learned per-point vector. The network predicts a normalised joint step Δq; the
+policy returns the next absolute configuration `unnormalize(clamp(q_n + Δq, -1, 1))`.
+
+Training loss (appendix C, FACTS §4): task-space behaviour cloning on the 1,024 loss points of the predicted
+and the expert next configuration (mean squared L2 + mean L1), plus `collision_loss_weight` × the mean hinge
+`max(0, collision_margin − sdf)` of the predicted loss points against the scene primitives.
+"""
+
+from __future__ import annotations
+
+import torch
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
+from torch import Tensor, nn
+
+from lerobot_avoid_everything.geometry.sampling import sample_scene_surface
+from lerobot_avoid_everything.geometry.sdf import scene_sdf
+from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
+from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
+from lerobot_avoid_everything.policy.network import MPiFormer
+from lerobot_avoid_everything.policy.point_ops import farthest_point_sample, gather_points
+from lerobot_avoid_everything.robot.constants import (
+    EEF_FRAME,
+    JOINT_LIMITS_LOWER,
+    JOINT_LIMITS_UPPER,
+    normalize_joints,
+    unnormalize_joints,
+)
+from lerobot_avoid_everything.robot.kinematics import frame_pose
+from lerobot_avoid_everything.robot.points import gripper_points, robot_points
+
+OBS_TARGET = "observation.target"
+OBS_CUBOIDS = "observation.scene.cuboids"
+OBS_CYLINDERS = "observation.scene.cylinders"
+ROBOT, OBSTACLE, TARGET = 0, 1, 2
+
+
+def _check_key(batch: dict, key: str, shape_tail: tuple) -> Tensor:
+    if key not in batch:
+        raise KeyError(f"batch is missing `{key}` (has {sorted(k for k in batch if isinstance(k, str))})")
+    x = batch[key]
+    if (
+        not isinstance(x, Tensor)
+        or x.ndim != len(shape_tail) + 1
+        or any(s is not None and d != s for d, s in zip(x.shape[1:], shape_tail, strict=True))
+    ):
+        want = "(B, " + ", ".join("*" if s is None else str(s) for s in shape_tail) + ")"
+        got = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
+        raise ValueError(f"`{key}` must have shape {want}, got {got}")
+    return x
+
+
+class AvoidEverythingPolicy(PreTrainedPolicy):
+    config_class = AvoidEverythingConfig
+    name = "avoid_everything"
+
+    def __init__(self, config: AvoidEverythingConfig, **kwargs):
+        # LeRobot passes dataset_stats / dataset_meta; joint normalisation uses the fixed limits instead.
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        self.model = MPiFormer(config)
+        f = config.point_feature_dim
+        self.class_embedding = nn.Embedding(3, f)
+        self.robot_point_embedding = nn.Parameter(torch.randn(config.num_robot_points, f) * 0.02)
+        robot_idx = torch.linspace(0, 2047, config.num_robot_points).round().long()
+        target_idx = torch.linspace(0, 127, config.num_target_points).round().long()
+        self.register_buffer("robot_point_index", robot_idx, persistent=False)
+        self.register_buffer("target_point_index", target_idx, persistent=False)
+        self.reset()
+
+    def get_optim_params(self) -> dict:
+        return self.parameters()
+
+    def reset(self) -> None:
+        """Nothing to reset: the policy is reactive (one step per call, no action queue)."""
+
+    # -- point cloud assembly --------------------------------------------------------------------------------
+    def _obstacle_points(self, batch: dict[str, Tensor], B: int, dtype: torch.dtype) -> Tensor:
+        n = self.config.num_obstacle_points
+        if OBS_ENV_STATE in batch:
+            cloud = _check_key(batch, OBS_ENV_STATE, (None, 3)).to(dtype)
+            if cloud.shape[1] == n:
+                return cloud
+            if cloud.shape[1] > n:  # downsample: FPS keeps the cloud's coverage
+                idx = farthest_point_sample(cloud, n, random_start=self.training).to(cloud.device)
+            else:  # too few points: repeat some (max-pooling makes duplicates harmless)
+                idx = torch.randint(0, cloud.shape[1], (B, n), device=cloud.device)
+                idx[:, : cloud.shape[1]] = torch.arange(cloud.shape[1], device=cloud.device)
+            return gather_points(cloud, idx)
+        cub = _check_key(batch, OBS_CUBOIDS, (None, 10)).to(dtype)
+        cyl = _check_key(batch, OBS_CYLINDERS, (None, 9)).to(dtype)
+        generator = None
+        if self.config.deterministic:
+            generator = torch.Generator(device=cub.device).manual_seed(self.config.obstacle_sampling_seed)
+        return sample_scene_surface(cub, cyl, n, generator)
+
+    def _point_cloud(self, q: Tensor, target: Tensor, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+        B = q.shape[0]
+        robot = robot_points(q).index_select(1, self.robot_point_index)
+        tgt = gripper_points(pose_to_matrix(target)).index_select(1, self.target_point_index)
+        obstacles = self._obstacle_points(batch, B, q.dtype)
+        xyz = torch.cat([robot, obstacles, tgt], dim=1)
+        emb = self.class_embedding.weight
+        feats = torch.cat(
+            [
+                (emb[ROBOT] + self.robot_point_embedding).expand(B, -1, -1),
+                emb[OBSTACLE].expand(B, obstacles.shape[1], -1),
+                emb[TARGET].expand(B, tgt.shape[1], -1),
+            ],
+            dim=1,
+        )
+        return xyz, feats
+
+    def _next_configuration(self, q: Tensor, batch: dict[str, Tensor]) -> Tensor:
+        target = _check_key(batch, OBS_TARGET, (7,)).to(q.dtype)
+        xyz, feats = self._point_cloud(q, target, batch)
+        q_n = normalize_joints(q)
+        delta = self.model(xyz, feats, q_n, random_start=not self.config.deterministic and self.training)
+        return unnormalize_joints((q_n + delta).clamp(-1.0, 1.0))
+
+    # -- LeRobot interface -----------------------------------------------------------------------------------
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        """`(B, 1, 7)`: the next absolute joint configuration (a chunk of one step)."""
+        q = _check_key(batch, OBS_STATE, (7,)).float()
+        return self._next_configuration(q, batch)[:, None]
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        """`(B, 7)`: the next absolute joint configuration, rad."""
+        self.eval()
+        return self.predict_action_chunk(batch)[:, 0]
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        q = _check_key(batch, OBS_STATE, (7,)).float()
+        q_next = _check_key(batch, ACTION, (7,)).float()
+        if self.training and self.config.input_noise_std > 0:
+            lo = torch.as_tensor(JOINT_LIMITS_LOWER, dtype=q.dtype, device=q.device)
+            hi = torch.as_tensor(JOINT_LIMITS_UPPER, dtype=q.dtype, device=q.device)
+            q = torch.maximum(torch.minimum(q + torch.randn_like(q) * self.config.input_noise_std, hi), lo)
+        q_pred = self._next_configuration(q, batch)
+        pred_pts = robot_points(q_pred, "loss")
+        with torch.no_grad():
+            expert_pts = robot_points(q_next, "loss")
+        diff = pred_pts - expert_pts
+        bc = diff.square().sum(-1).mean() + diff.abs().sum(-1).mean()
+        if OBS_CUBOIDS in batch and OBS_CYLINDERS in batch:
+            sdf = scene_sdf(pred_pts, batch[OBS_CUBOIDS].float(), batch[OBS_CYLINDERS].float())
+            collision = torch.relu(self.config.collision_margin - sdf).mean()
+        else:  # a point-cloud-only batch has no signed distance to learn from
+            collision = torch.zeros((), device=q.device)
+        loss = bc + self.config.collision_loss_weight * collision
+        with torch.no_grad():
+            err = (frame_pose(q_pred, EEF_FRAME)[:, :3, 3] - frame_pose(q_next, EEF_FRAME)[:, :3, 3]).norm(dim=-1)
+        info = {"bc": bc.item(), "collision": collision.item(), "position_error_cm": err.mean().item() * 100}
+        return loss, info
