@@ -1,10 +1,10 @@
 """The README's main job on its embedded default: `python -m lerobot_avoid_everything.demo`.
 
 The full chain is: generate a cubby dataset with the expert, train the CPU preset with `lerobot-train`,
-evaluate in MuJoCo against the classical baseline. Training and evaluation land with their issues; until then
-this runs what exists, end to end, and says where it stops: the robot model, IK, the collision model against
-MuJoCo, the planner collision checker, and a small expert dataset written as a LeRobotDataset. The report is
-printed and written as JSON under `--output-dir`.
+evaluate in MuJoCo against the classical baseline. Evaluation lands with its issue; until then this runs what
+exists, end to end, and says where it stops: the robot model, IK, the collision model against MuJoCo, the
+planner collision checker, a small expert dataset written as a LeRobotDataset, and a short `lerobot-train`
+run of the CPU preset on it. The report is printed and written as JSON under `--output-dir`.
 """
 
 from __future__ import annotations
@@ -17,10 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-STAGES_NOT_YET_BUILT = (
-    "lerobot-train --policy.type=avoid_everything (issue: the Mπformer policy)",
-    "MuJoCo evaluation and classical baselines (issue: evaluation)",
-)
+STAGES_NOT_YET_BUILT = ("MuJoCo evaluation and classical baselines (issue: evaluation)",)
 
 
 def _stage(name: str) -> None:
@@ -81,12 +78,17 @@ def run(output_dir: Path, seed: int = 0) -> dict:
     _stage("expert dataset (cubby, LeRobotDataset v3)")
     from dataset_builders.generate import GenerationConfig, build
 
-    gen = GenerationConfig(family="cubby", num_scenes=4, problems_per_scene=3, seed=seed, expert={"time_limit": 0.5})
+    gen = GenerationConfig(family="cubby", num_scenes=6, problems_per_scene=3, seed=seed)
     summary = build(gen, output_dir / "dataset", "local/avoid_everything_demo_cubby", workers=2)
     s = summary["statistics"]
     report["dataset"] = {"root": str(output_dir / "dataset"), **s, "splits": summary["splits"]}
     print(f"{s['solved']}/{s['problems']} problems solved, {s['mean_time_per_problem_s']:.2f} s per problem,"
           f" mean length {s['mean_length']:.0f} steps; dataset at {output_dir / 'dataset'}")  # fmt: skip
+
+    _stage("lerobot-train --policy.type=avoid_everything (CPU preset, short run)")
+    report["training"] = train(output_dir, steps=60)
+    t = report["training"]
+    print(f"BC loss {t['first_bc']:.3f} -> {t['last_bc']:.3f} in {t['steps']} steps; checkpoint {t['checkpoint']}")
 
     _stage("not built yet")
     for stage in STAGES_NOT_YET_BUILT:
@@ -94,10 +96,35 @@ def run(output_dir: Path, seed: int = 0) -> dict:
     report["stages_not_built"] = list(STAGES_NOT_YET_BUILT)
 
     output_dir.mkdir(parents=True, exist_ok=True)
-    path = output_dir / "foundation_report.json"
+    path = output_dir / "report.json"
     path.write_text(json.dumps(report, indent=2))
     print(f"\nreport written to {path}")
     return report
+
+
+def train(output_dir: Path, steps: int) -> dict:
+    """Train the CPU preset on the demo dataset with LeRobot's own `lerobot-train`, streaming its log."""
+    import re
+    import subprocess
+    import sys
+
+    preset = Path(__file__).resolve().parents[1] / "configs" / "train_cpu.json"
+    exe = Path(sys.executable).with_name("lerobot-train")
+    run_dir = output_dir / "train"
+    cmd = [str(exe), f"--config_path={preset}", "--dataset.repo_id=local/avoid_everything_demo_cubby",
+           f"--dataset.root={output_dir / 'dataset'}", f"--output_dir={run_dir}", f"--steps={steps}",
+           f"--save_freq={steps}", "--log_freq=10"]  # fmt: skip
+    print(" ".join(cmd), flush=True)
+    bcs = []
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) as proc:
+        for line in proc.stdout:
+            if m := re.search(r"step:(\S+) .* bc:([0-9.]+)", line):
+                bcs.append(float(m.group(2)))
+                print(f"  step {m.group(1)}: bc {m.group(2)}", flush=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"lerobot-train failed with exit code {proc.returncode}")
+    return {"steps": steps, "first_bc": bcs[0], "last_bc": bcs[-1],
+            "checkpoint": str(run_dir / "checkpoints" / "last" / "pretrained_model")}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> None:

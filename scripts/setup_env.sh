@@ -39,8 +39,8 @@ fi
 # FFmpeg's shared libraries let LeRobot's video decoder (torchcodec) load instead of warning on every dataset
 # load; best effort, only as root with apt (Debian 12 names first, then Debian 13's).
 if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && ! ldconfig -p 2>/dev/null | grep -q libavformat; then
-  apt-get install -y -qq libavutil57 libavcodec59 libavformat59 >/dev/null 2>&1 ||
-    apt-get install -y -qq libavutil59 libavcodec61 libavformat61 >/dev/null 2>&1 ||
+  apt-get install -y -qq libavutil57 libavcodec59 libavformat59 libavdevice59 >/dev/null 2>&1 ||
+    apt-get install -y -qq libavutil59 libavcodec61 libavformat61 libavdevice61 >/dev/null 2>&1 ||
     echo "note: FFmpeg libraries not installed; LeRobot will print a torchcodec warning when loading datasets" >&2
 fi
 

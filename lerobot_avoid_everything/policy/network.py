@@ -47,17 +47,19 @@ class SetAbstraction(nn.Module):
         return centres, out.amax(dim=-1).transpose(1, 2)  # (B, M, C)
 
 
-def sinusoidal_position_encoding(xyz: torch.Tensor, dim: int) -> torch.Tensor:
-    """Fixed 3-D sinusoidal encoding `(B, M, dim)` of positions normalised over the workspace box to [0, 1]."""
+def sinusoidal_position_encoding(xyz: torch.Tensor, dim: int, max_octaves: float = 8.0) -> torch.Tensor:
+    """Fixed 3-D sinusoidal encoding `(B, M, dim)` of positions normalised over the workspace box to [0, 1].
+
+    Frequencies are log-spaced from π to π·2^max_octaves per unit, so the finest wavelength is about 2 cm over
+    the 3 m box (finer ones only add noise at the scale of the SA3 centres).
+    """
     low = torch.tensor(WORKSPACE_LOW, device=xyz.device, dtype=xyz.dtype)
     high = torch.tensor(WORKSPACE_HIGH, device=xyz.device, dtype=xyz.dtype)
     u = ((xyz - low) / (high - low)).clamp(0.0, 1.0)
-    per_axis = dim // 3 // 2 * 2  # an even number of channels per axis
-    freqs = torch.exp(
-        torch.arange(0, per_axis, 2, device=xyz.device, dtype=xyz.dtype) * (-math.log(10000.0) / per_axis)
-    )
-    angles = u[..., None] * 2 * math.pi * 100 * freqs  # (B, M, 3, per_axis / 2)
-    enc = torch.cat([angles.sin(), angles.cos()], dim=-1).flatten(-2)  # (B, M, 3 * per_axis)
+    n_freq = max(1, dim // 6)  # sin and cos per frequency per axis
+    freqs = math.pi * torch.logspace(0.0, max_octaves, n_freq, base=2.0, device=xyz.device, dtype=xyz.dtype)
+    angles = u[..., None] * freqs  # (B, M, 3, n_freq)
+    enc = torch.cat([angles.sin(), angles.cos()], dim=-1).flatten(-2)  # (B, M, 6 n_freq)
     return nn.functional.pad(enc, (0, dim - enc.shape[-1]))
 
 
@@ -80,6 +82,10 @@ class MPiFormer(nn.Module):
         self.transformer = nn.TransformerEncoder(layer, cfg.n_layers, norm=nn.LayerNorm(d), enable_nested_tensor=False)
         self.head = nn.Linear(d, 7)
         nn.init.normal_(self.action_token, std=0.02)
+        # Start from small steps: a default-initialised head asks for ±1 rad steps, the clamp to the joint
+        # limits then saturates and passes no gradient, and training stalls.
+        nn.init.normal_(self.head.weight, std=1e-3)
+        nn.init.zeros_(self.head.bias)
 
     def forward(
         self, xyz: torch.Tensor, features: torch.Tensor, q_normalized: torch.Tensor, random_start: bool = False

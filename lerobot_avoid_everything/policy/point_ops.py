@@ -37,17 +37,15 @@ def farthest_point_sample(points: torch.Tensor, num_samples: int, random_start: 
         start = torch.randint(0, N, (B,), device=points.device)
     else:
         start = torch.zeros(B, dtype=torch.long, device=points.device)
-    if points.device.type == "cpu" and N >= 2:
+    if points.device.type == "cpu":
         try:
             import fpsample
         except ImportError:
             fpsample = None
         if fpsample is not None:
             pts = points.detach().float().numpy()
-            h = min(7, max(1, N.bit_length() - 1))  # kd-tree height: 2**h <= N
-            out = [
-                fpsample.bucket_fps_kdline_sampling(pts[b], num_samples, h=h, start_idx=int(start[b])) for b in range(B)
-            ]
+            # Exact FPS: the bucket / kd-line variants are faster but pick other points and ignore the start.
+            out = [fpsample.fps_sampling(pts[b], num_samples, start_idx=int(start[b])) for b in range(B)]
             return torch.from_numpy(np.stack(out).astype(np.int64))
     return _fps_torch(points.detach(), num_samples, start)
 

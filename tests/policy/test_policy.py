@@ -1,0 +1,161 @@
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from lerobot.configs.types import FeatureType, PolicyFeature
+from safetensors.torch import load_file
+
+from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
+from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
+from lerobot_avoid_everything.robot import constants as C
+
+ROOT = Path(__file__).resolve().parents[2]
+INPUTS = {
+    "observation.state": PolicyFeature(FeatureType.STATE, (7,)),
+    "observation.target": PolicyFeature(FeatureType.STATE, (7,)),
+    "observation.scene.cuboids": PolicyFeature(FeatureType.STATE, (40, 10)),
+    "observation.scene.cylinders": PolicyFeature(FeatureType.STATE, (16, 9)),
+}
+OUTPUTS = {"action": PolicyFeature(FeatureType.ACTION, (7,))}
+
+
+def _policy(**overrides) -> AvoidEverythingPolicy:
+    sa = overrides.pop("sa_widths", None)
+    cfg = AvoidEverythingConfig(input_features=INPUTS, output_features=OUTPUTS, device="cpu", **overrides)
+    if sa is not None:
+        cfg.sa_widths = tuple(tuple(w) for w in sa)
+    return AvoidEverythingPolicy(cfg)
+
+
+def _batch(dataset, n=8) -> dict:
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root, repo_id = dataset
+    ds = LeRobotDataset(repo_id, root=root)
+    loader = torch.utils.data.DataLoader(ds, batch_size=n, shuffle=False)
+    return next(iter(loader))
+
+
+def test_select_action_is_the_next_configuration(cubby_dataset, tiny_overrides):
+    policy = _policy(**tiny_overrides, deterministic=True)
+    batch = _batch(cubby_dataset)
+    a = policy.select_action(batch)
+    assert a.shape == (8, 7) and a.dtype == torch.float32
+    assert bool(C.within_limits(a.double(), 1e-6).all())
+    torch.testing.assert_close(policy.select_action(batch), a, rtol=0, atol=0)  # deterministic mode
+    assert policy.predict_action_chunk(batch).shape == (8, 1, 7)
+
+
+def test_forward_returns_the_paper_loss(cubby_dataset, tiny_overrides):
+    policy = _policy(**tiny_overrides)
+    policy.train()
+    loss, info = policy(_batch(cubby_dataset))
+    assert set(info) == {"bc", "collision", "position_error_cm"}
+    assert all(isinstance(v, float) for v in info.values())
+    assert loss.item() == pytest.approx(info["bc"] + 5.0 * info["collision"], rel=1e-5)
+    loss.backward()
+    grads = [p.grad for p in policy.parameters() if p.requires_grad]
+    assert all(g is not None and torch.isfinite(g).all() for g in grads)
+
+
+def test_collision_term_is_the_hinge_against_the_scene(cubby_dataset, tiny_overrides):
+    policy = _policy(**tiny_overrides, input_noise_std=0.0)
+    policy.train()
+    batch = _batch(cubby_dataset, 4)
+    # A box swallowing the whole arm: every loss point is deep inside, the hinge is large.
+    cub = torch.zeros_like(batch["observation.scene.cuboids"])
+    cub[:, 0] = torch.tensor([0.0, 0.0, 0.5, 1, 0, 0, 0, 3.0, 3.0, 3.0])
+    _, inside = policy(
+        {
+            **batch,
+            "observation.scene.cuboids": cub,
+            "observation.scene.cylinders": torch.zeros_like(batch["observation.scene.cylinders"]),
+        }
+    )
+    cub[:, 0, :3] = torch.tensor([10.0, 10.0, 10.0])  # far away: no point within the 3 cm margin
+    _, far = policy({**batch, "observation.scene.cuboids": cub})
+    assert inside["collision"] > 0.3
+    assert far["collision"] == 0.0
+
+
+def test_point_cloud_input_path(cubby_dataset, tiny_overrides):
+    features = {k: v for k, v in INPUTS.items() if "scene" not in k}
+    features["observation.environment_state"] = PolicyFeature(FeatureType.ENV, (300, 3))
+    cfg = AvoidEverythingConfig(input_features=features, output_features=OUTPUTS, device="cpu", deterministic=True,
+                                **{k: v for k, v in tiny_overrides.items() if k != "sa_widths"})  # fmt: skip
+    cfg.sa_widths = tuple(tuple(w) for w in tiny_overrides["sa_widths"])
+    policy = AvoidEverythingPolicy(cfg)
+    batch = _batch(cubby_dataset, 2)
+    cloud = torch.rand(2, 300, 3)
+    out = policy.select_action({"observation.state": batch["observation.state"], "observation.target": batch["observation.target"],
+                                "observation.environment_state": cloud})  # fmt: skip
+    assert out.shape == (2, 7)
+
+
+def test_bad_batches_are_named(cubby_dataset, tiny_overrides):
+    policy = _policy(**tiny_overrides)
+    batch = _batch(cubby_dataset, 2)
+    with pytest.raises(KeyError, match="observation.target"):
+        policy.select_action({k: v for k, v in batch.items() if k != "observation.target"})
+    with pytest.raises(ValueError, match="observation.scene.cuboids"):
+        policy.select_action({**batch, "observation.scene.cuboids": torch.zeros(2, 40, 9)})
+    with pytest.raises(ValueError, match="observation.state"):
+        policy.select_action({**batch, "observation.state": torch.zeros(2, 6)})
+    with pytest.raises(KeyError, match="action"):
+        policy.train()
+        policy({k: v for k, v in batch.items() if k != "action"})
+    with pytest.raises(ValueError, match="n_heads"):
+        AvoidEverythingConfig(dim_model=30, n_heads=4)
+
+
+def test_parameter_count_of_the_paper_network():
+    n = sum(p.numel() for p in _policy().parameters())
+    assert 25.0e6 < n < 26.5e6  # the paper reports about 25.9 M
+
+
+def _train(args: list[str]) -> subprocess.CompletedProcess:
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled"}
+    exe = Path(sys.executable).with_name("lerobot-train")
+    return subprocess.run([str(exe), *args], env=env, capture_output=True, text=True, timeout=900, cwd=ROOT)
+
+
+def test_lerobot_train_checkpoints_resume_and_reload(cubby_dataset, tiny_overrides, tmp_path):
+    root, repo_id = cubby_dataset
+    out = tmp_path / "run"
+    policy_args = [f"--policy.{k}={json.dumps(v).replace(' ', '')}" for k, v in tiny_overrides.items()]
+    common = ["--policy.type=avoid_everything", f"--dataset.repo_id={repo_id}", f"--dataset.root={root}",
+              "--policy.push_to_hub=false", "--policy.device=cpu", "--batch_size=4", "--num_workers=0",
+              "--save_freq=2", "--log_freq=1", "--wandb.enable=false", *policy_args]  # fmt: skip
+    r = _train([*common, "--steps=4", f"--output_dir={out}"])
+    assert r.returncode == 0, r.stderr[-3000:]
+    ckpts = out / "checkpoints"
+    assert (ckpts / "000002" / "pretrained_model" / "model.safetensors").exists()
+    assert (ckpts / "000004" / "training_state").exists()
+    config_path = ckpts / "last" / "pretrained_model" / "train_config.json"
+    r = _train([f"--config_path={config_path}", "--resume=true", "--steps=6"])
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert (ckpts / "000006" / "pretrained_model" / "model.safetensors").exists()
+    assert "Resuming" in r.stderr + r.stdout or "resum" in (r.stderr + r.stdout).lower()
+
+    # `--policy.path` loads bit-exactly: the factory path LeRobot's scripts take.
+    from lerobot.configs.policies import PreTrainedConfig
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+    from lerobot.policies.factory import make_policy
+
+    path = ckpts / "000006" / "pretrained_model"
+    cfg = PreTrainedConfig.from_pretrained(path)
+    cfg.pretrained_path = path
+    policy = make_policy(cfg, ds_meta=LeRobotDatasetMetadata(repo_id, root=root))
+    saved = load_file(path / "model.safetensors")
+    state = policy.state_dict()
+    assert set(saved) <= set(state)
+    for key, value in saved.items():
+        assert torch.equal(state[key], value), key
+    again = AvoidEverythingPolicy.from_pretrained(path)
+    policy.config.deterministic = again.config.deterministic = True
+    batch = _batch(cubby_dataset, 2)
+    torch.testing.assert_close(policy.select_action(batch), again.select_action(batch), rtol=0, atol=0)
