@@ -25,11 +25,7 @@ from lerobot_avoid_everything.geometry.transforms import quaternion_to_matrix  #
 from lerobot_avoid_everything.robot import constants as C  # noqa: E402
 from lerobot_avoid_everything.robot.kinematics import link_poses  # noqa: E402
 from lerobot_avoid_everything.robot.spheres import sphere_model  # noqa: E402
-
-
-def _yaw_quat(rng: np.random.Generator) -> tuple[float, ...]:
-    a = rng.uniform(-np.pi, np.pi)
-    return (float(np.cos(a / 2)), 0.0, 0.0, float(np.sin(a / 2)))
+from lerobot_avoid_everything.scenes.base import yaw_quaternion  # noqa: E402
 
 
 def objects_scene(rng: np.random.Generator, n_cuboids: int, n_cylinders: int) -> tuple[np.ndarray, np.ndarray]:
@@ -39,7 +35,10 @@ def objects_scene(rng: np.random.Generator, n_cuboids: int, n_cylinders: int) ->
         r, a = rng.uniform(0.35, 1.0), rng.uniform(-np.pi, np.pi)
         return np.array([r * np.cos(a), r * np.sin(a), rng.uniform(0.0, 1.0)])
 
-    cubs = [Cuboid(centre(), rng.uniform(0.03, 0.12, 3), _yaw_quat(rng)) for _ in range(n_cuboids)]
+    cubs = [
+        Cuboid(centre(), rng.uniform(0.03, 0.12, 3), yaw_quaternion(float(rng.uniform(-np.pi, np.pi))))
+        for _ in range(n_cuboids)
+    ]
     cyls = [
         Cylinder(centre(), float(rng.uniform(0.02, 0.06)), float(rng.uniform(0.03, 0.12))) for _ in range(n_cylinders)
     ]

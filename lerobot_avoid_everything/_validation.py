@@ -71,14 +71,3 @@ def check_array(name: str, x: object, shape: ShapeSpec, *, finite: bool = True) 
     if finite and arr.size and not np.isfinite(arr).all():
         raise ValueError(f"`{name}` contains {int((~np.isfinite(arr)).sum())} non-finite value(s) (NaN or inf)")
     return arr
-
-
-def check_same_device_dtype(**tensors: torch.Tensor) -> None:
-    """All named tensors share one device and dtype; the error names the first that differs."""
-    items = list(tensors.items())
-    first_name, first = items[0]
-    for name, t in items[1:]:
-        if t.device != first.device:
-            raise ValueError(f"`{name}` is on {t.device} but `{first_name}` is on {first.device}")
-        if t.dtype != first.dtype:
-            raise ValueError(f"`{name}` has dtype {t.dtype} but `{first_name}` has dtype {first.dtype}")

@@ -22,11 +22,6 @@ from lerobot_avoid_everything.robot import constants as C
 from lerobot_avoid_everything.robot.constants import JOINT_LIMITS_LOWER, JOINT_LIMITS_UPPER
 
 
-def _random_quaternion_about_z(rng: np.random.Generator) -> tuple[float, ...]:
-    yaw = rng.uniform(-np.pi, np.pi)
-    return (float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2)))
-
-
 def _random_quaternion(rng: np.random.Generator) -> tuple[float, ...]:
     q = rng.normal(size=4)
     q /= np.linalg.norm(q)

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from lerobot_avoid_everything._validation import check_tensor
-from lerobot_avoid_everything.robot.constants import DOF, GEOMETRY_LINKS
+from lerobot_avoid_everything.robot.constants import DOF
 from lerobot_avoid_everything.robot.description import ASSETS_DIR
 from lerobot_avoid_everything.robot.kinematics import link_poses, transform_points
 
@@ -56,14 +56,12 @@ def robot_points(q: torch.Tensor, which: PointSet = "robot") -> torch.Tensor:
     return torch.cat([transform_points(T[:, lid], pts) for lid, pts in groups], dim=1)
 
 
+@functools.lru_cache(maxsize=32)
+def _gripper_tensor(device: str, dtype: torch.dtype) -> torch.Tensor:
+    return torch.as_tensor(point_samples("gripper")[0], dtype=dtype, device=device)
+
+
 def gripper_points(T_base_rightgripper: torch.Tensor) -> torch.Tensor:
     """The 128 open-gripper points placed at poses `(B, 4, 4)` of `right_gripper`: `(B, 128, 3)`."""
     T = check_tensor("T_base_rightgripper", T_base_rightgripper, (None, 4, 4))
-    points, _ = point_samples("gripper")
-    pts = torch.as_tensor(points, dtype=T.dtype, device=T.device)
-    return transform_points(T, pts)
-
-
-def link_names(which: str) -> list[str]:
-    """The link name of every point of a set, in order."""
-    return [GEOMETRY_LINKS[i] for i in point_samples(which)[1]]
+    return transform_points(T, _gripper_tensor(str(T.device), T.dtype))
