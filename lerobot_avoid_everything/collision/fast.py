@@ -18,7 +18,7 @@ from lerobot_avoid_everything.geometry.scene import CUBOID_DIM, CYLINDER_DIM, va
 from lerobot_avoid_everything.robot.constants import DOF, GEOMETRY_LINKS, JOINT_NAMES, SCENE_COLLISION_LINKS
 from lerobot_avoid_everything.robot.description import JOINTS, LINKS
 from lerobot_avoid_everything.robot.spheres import sphere_model
-from lerobot_avoid_everything.robot.urdf_meshes import origin_matrix
+from lerobot_avoid_everything.robot.urdf_meshes import pose_matrix
 
 try:
     import numba
@@ -36,8 +36,6 @@ _CHECK_ORDER = tuple(reversed([GEOMETRY_LINKS.index(n) for n in SCENE_COLLISION_
 
 def _kinematic_arrays() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Frames up to the last geometry link: parent index, fixed origin (3x4), joint index (-1 fixed)."""
-    import xml.etree.ElementTree as ET
-
     names = [link.name for link in LINKS]
     last = max(names.index(n) for n in GEOMETRY_LINKS)
     names = names[: last + 1]
@@ -49,8 +47,7 @@ def _kinematic_arrays() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     for f, name in enumerate(names[1:], start=1):
         j = by_child[name]
         parent[f] = names.index(j.parent)
-        el = ET.Element("origin", xyz=" ".join(map(repr, j.xyz)), rpy=" ".join(map(repr, j.rpy)))
-        origin[f] = origin_matrix(el)[:3]
+        origin[f] = pose_matrix(j.xyz, j.rpy)[:3]
         if j.revolute:
             joint[f] = JOINT_NAMES.index(j.name)
     frame_of_link = np.array([names.index(n) for n in GEOMETRY_LINKS], dtype=np.int64)

@@ -65,21 +65,16 @@ class ExpertResult:
     smoothing_time: float
 
 
-def _shrunk_bounds(fraction: float) -> tuple[np.ndarray, np.ndarray]:
-    mid = (C.JOINT_LIMITS_LOWER + C.JOINT_LIMITS_UPPER) / 2
-    half = (C.JOINT_LIMITS_UPPER - C.JOINT_LIMITS_LOWER) / 2 * fraction
-    return mid - half, mid + half
-
-
 def plan_path(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig) -> tuple[np.ndarray | None, str]:
     """An OMPL path `(N, 7)` from `start` to any of `goals`, or (None, reason)."""
     import ompl.base as ob
     import ompl.geometric as og
     import ompl.util as ou
 
-    ou.setLogLevel(ou.LogLevel.LOG_NONE) if hasattr(ou, "LogLevel") else None
+    if hasattr(ou, "LogLevel"):
+        ou.setLogLevel(ou.LogLevel.LOG_NONE)
     ou.RNG.setSeed(int(cfg.seed) % (2**31 - 1) + 1)
-    lo, hi = _shrunk_bounds(cfg.joint_range_fraction)
+    lo, hi = C.joint_range(cfg.joint_range_fraction)
     if not ((start >= lo) & (start <= hi)).all():
         return None, "start_outside_joint_range"
     goals = goals[((goals >= lo) & (goals <= hi)).all(axis=1)]

@@ -53,6 +53,13 @@ RIGHT_GRIPPER_FROM_HAND_Z = 0.10  # m, right_gripper = hand · Tz(0.10) · Rz(π
 HAND_FROM_LINK8_YAW = -math.pi / 4
 
 
+def joint_range(fraction: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Joint limits shrunk about their centres to `fraction` of the range (the expert plans in 95 %)."""
+    mid = (JOINT_LIMITS_LOWER + JOINT_LIMITS_UPPER) / 2
+    half = (JOINT_LIMITS_UPPER - JOINT_LIMITS_LOWER) / 2 * fraction
+    return mid - half, mid + half
+
+
 def _limits(like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     lo = torch.as_tensor(JOINT_LIMITS_LOWER, dtype=like.dtype, device=like.device)
     hi = torch.as_tensor(JOINT_LIMITS_UPPER, dtype=like.dtype, device=like.device)

@@ -14,7 +14,7 @@ import numpy as np
 
 from lerobot_avoid_everything.robot.constants import EEF_FRAME, GRASPTARGET_FRAME
 from lerobot_avoid_everything.robot.description import JOINTS, LINKS, MESH_DIR
-from lerobot_avoid_everything.robot.urdf_meshes import _rpy_matrix
+from lerobot_avoid_everything.robot.urdf_meshes import rpy_matrix
 
 ROBOT_COLLISION_GROUP = 3
 VISUAL_GROUP = 2
@@ -34,7 +34,7 @@ def _mujoco():
 def rpy_to_quat(rpy: Sequence[float]) -> np.ndarray:
     mujoco = _mujoco()
     quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, _rpy_matrix(tuple(rpy)).reshape(-1))
+    mujoco.mju_mat2Quat(quat, rpy_matrix(tuple(rpy)).reshape(-1))
     return quat
 
 

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 
-def _rpy_matrix(rpy: tuple[float, float, float]) -> np.ndarray:
+def rpy_matrix(rpy: tuple[float, float, float]) -> np.ndarray:
+    """URDF roll-pitch-yaw (fixed axes x, y, z) as a 3x3 rotation matrix."""
     r, p, y = rpy
     cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
     rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
@@ -23,16 +24,21 @@ def _rpy_matrix(rpy: tuple[float, float, float]) -> np.ndarray:
     return rz @ ry @ rx
 
 
-def origin_matrix(element: ET.Element | None) -> np.ndarray:
-    """The 4x4 transform of a URDF `<origin xyz rpy>` element (identity when absent)."""
+def pose_matrix(xyz, rpy) -> np.ndarray:
+    """4x4 transform of a URDF origin: translate by `xyz`, then rotate by roll-pitch-yaw `rpy`."""
     T = np.eye(4)
-    if element is None:
-        return T
-    xyz = [float(v) for v in element.get("xyz", "0 0 0").split()]
-    rpy = [float(v) for v in element.get("rpy", "0 0 0").split()]
-    T[:3, :3] = _rpy_matrix(tuple(rpy))
+    T[:3, :3] = rpy_matrix(tuple(rpy))
     T[:3, 3] = xyz
     return T
+
+
+def origin_matrix(element: ET.Element | None) -> np.ndarray:
+    """The 4x4 transform of a URDF `<origin xyz rpy>` element (identity when absent)."""
+    if element is None:
+        return np.eye(4)
+    xyz = [float(v) for v in element.get("xyz", "0 0 0").split()]
+    rpy = [float(v) for v in element.get("rpy", "0 0 0").split()]
+    return pose_matrix(xyz, rpy)
 
 
 def load_mesh(path: Path):

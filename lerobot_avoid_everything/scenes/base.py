@@ -83,9 +83,7 @@ def floor_slab() -> Cuboid:
 
 
 # Problems live inside the expert's joint range (95 % of the limits, appendix B) so that it can plan them.
-_MID = (C.JOINT_LIMITS_LOWER + C.JOINT_LIMITS_UPPER) / 2
-_HALF = (C.JOINT_LIMITS_UPPER - C.JOINT_LIMITS_LOWER) / 2 * 0.95
-RANGE_LOWER, RANGE_UPPER = _MID - _HALF, _MID + _HALF
+RANGE_LOWER, RANGE_UPPER = C.joint_range(0.95)
 
 
 def neutral_sample(rng: np.random.Generator) -> np.ndarray:
