@@ -37,7 +37,7 @@ def sample_scene_and_problems(
         if not checker.is_valid(NEUTRAL_CONFIG):  # the robot must fit in its own scene
             continue
         groups = sample_targets(scene, rng, TARGETS_PER_REGION)
-        problems = sample_problems(scene, groups, rng, num_problems, checker, problem_types, distinct)
+        problems = sample_problems(groups, rng, num_problems, checker, problem_types, distinct)
         if problems:
             return scene, problems
     raise RuntimeError(f"no {family} scene with a solvable problem in {max_tries} tries")

@@ -105,7 +105,6 @@ def valid_ik(T: np.ndarray, checker, max_solutions: int = 8) -> np.ndarray:
 
 
 def sample_problems(
-    scene: Scene,
     target_groups: list[list[np.ndarray]],
     rng: np.random.Generator,
     num_problems: int,
