@@ -73,6 +73,14 @@ def loader_rows(tmp: Path) -> list[str]:
     return rows
 
 
+# Measured separately (reasons are in every generated dataset's meta/avoid_everything.json).
+NOTE = """
+Failure reasons (6 scenes × 4 problems, default expert): cubby 9 `too_long`, 1 `no_plan`; dresser 8 `no_plan`
+(0.1 s is short for the narrow drawers), 4 `too_long`. `too_long` comes from the spline's uniform time scaling
+(the whole trajectory slows to the worst corner); a non-uniform (TOPP-style) parameterisation is the fix.
+"""
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--problems", type=int, default=24)
@@ -100,6 +108,7 @@ core (scene and target sampling excluded). Path length ratio: the default expert
 |---|---|
 {chr(10).join(load)}
 """
+    md += NOTE
     write_section("data", md)
     print(md)
 
