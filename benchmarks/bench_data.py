@@ -30,6 +30,7 @@ def family_row(family: str, n_problems: int, n_reference: int, time_limit: float
     reference = ExpertConfig(planner="bitstar", time_limit=20.0)
     solved = attempted = 0
     busy = 0.0
+    failures: dict[str, int] = {}
     ratios = []
     scene_index = 0
     while attempted < n_problems:
@@ -42,6 +43,7 @@ def family_row(family: str, n_problems: int, n_reference: int, time_limit: float
             r = solve(checker, p.start, p.goals, cfg, rng)
             busy += r.planning_time + r.smoothing_time
             if not r.success:
+                failures[r.reason] = failures.get(r.reason, 0) + 1
                 continue
             solved += 1
             if len(ratios) < n_reference:
@@ -49,7 +51,8 @@ def family_row(family: str, n_problems: int, n_reference: int, time_limit: float
                 if ref.success:
                     ratios.append(path_length(r.trajectory) / path_length(ref.trajectory))
     ratio = f"{np.mean(ratios):.3f} (n = {len(ratios)})" if ratios else "–"
-    return f"| {family} | {solved}/{attempted} ({100 * solved / attempted:.0f} %) | {solved / busy:.2f} | {ratio} |"
+    reasons = ", ".join(f"{k} {v}" for k, v in sorted(failures.items())) or "–"
+    return f"| {family} | {solved}/{attempted} ({100 * solved / attempted:.0f} %) | {solved / busy:.2f} | {ratio} | {reasons} |"
 
 
 def loader_rows(tmp: Path) -> list[str]:
@@ -73,14 +76,6 @@ def loader_rows(tmp: Path) -> list[str]:
     return rows
 
 
-# Measured separately (reasons are in every generated dataset's meta/avoid_everything.json).
-NOTE = """
-Failure reasons (6 scenes × 4 problems, default expert): cubby 9 `too_long`, 1 `no_plan`; dresser 8 `no_plan`
-(0.1 s is short for the narrow drawers), 4 `too_long`. `too_long` comes from the spline's uniform time scaling
-(the whole trajectory slows to the worst corner); a non-uniform (TOPP-style) parameterisation is the fix.
-"""
-
-
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--problems", type=int, default=24)
@@ -100,15 +95,14 @@ Default expert: {d.planner}, {d.time_limit} s, margin {d.margin} m, {d.shortcut_
 core (scene and target sampling excluded). Path length ratio: the default expert's joint-space length over a
 20 s BIT* run (same shortcutting and smoothing) on the same solved problems.
 
-| family | solved | solved / core-second | path length vs 20 s BIT* |
-|---|---|---|---|
+| family | solved | solved / core-second | path length vs 20 s BIT* | failures |
+|---|---|---|---|---|
 {chr(10).join(rows)}
 
 | training-side loading (contract features, no point clouds in the loader) | samples/s |
 |---|---|
 {chr(10).join(load)}
 """
-    md += NOTE
     write_section("data", md)
     print(md)
 

@@ -3,8 +3,9 @@
 Appendix B of the paper: an asymptotically optimal planner with a path-length objective (the paper used AIT*,
 which the PyPI build of OMPL lacks; AORRTC and BIT* are here, RRTConnect for speed), every state within the
 margin (5 mm) of an obstacle or in self-collision invalid, joint ranges shrunk to 95 %, then shortcutting and
-a smooth spline within the velocity and acceleration limits, resampled at the dataset's timestep, at most 60
-steps, every waypoint and every segment between waypoints re-checked. Failures come back with a reason.
+a smooth spline timed near-optimally within the velocity and acceleration limits (phase-plane passes),
+resampled at the dataset's timestep, at most 60 steps, every waypoint and every segment between waypoints
+re-checked. Failures come back with a reason.
 
 Default: 0.1 s of BIT* rather than the paper's 20 s of AIT*. BIT* is asymptotically optimal with the
 path-length objective, but after shortcutting, longer planning barely shortens the paths (benchmarks/RESULTS.md:

@@ -39,6 +39,39 @@ def shortcut(path: np.ndarray, checker, iterations: int, resolution: float, rng:
     return np.array(out)
 
 
+def time_profile(
+    spline, length: float, velocity_limits: np.ndarray, acceleration_limits: np.ndarray, grid: int = 600
+) -> tuple[np.ndarray, np.ndarray]:
+    """Near time-optimal timing `t(s)` of a path `q(s)` within joint velocity and acceleration limits.
+
+    Classic phase-plane passes on a grid of s with x = ṡ²: the velocity limit curve
+    x ≤ min_j (v_j / |q'_j|)², a_j / |q''_j|; then a backward pass (able to stop at the end) and a forward pass
+    (starting at rest) with the conservative bound |s̈| ≤ min_j (a_j − |q''_j| x) / |q'_j|, since
+    q̈_j = q'_j s̈ + q''_j ṡ². Returns the grid `s (G,)` and the times `t (G,)` to reach it.
+    """
+    s = np.linspace(0.0, length, grid)
+    d1 = np.abs(spline(s, 1))
+    d2 = np.abs(spline(s, 2))
+    with np.errstate(divide="ignore"):
+        mvc = np.minimum((velocity_limits / d1) ** 2, acceleration_limits / d2).min(axis=1)
+
+    def max_accel(i: int, x: float) -> float:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return float(np.nan_to_num((acceleration_limits - d2[i] * x) / d1[i], nan=np.inf, posinf=np.inf).min())
+
+    ds = s[1] - s[0]
+    x = np.minimum(mvc, np.inf)
+    x[-1] = 0.0
+    for i in range(grid - 2, -1, -1):  # backward: decelerate into the end at rest
+        x[i] = min(x[i], x[i + 1] + 2 * ds * max(max_accel(i + 1, x[i + 1]), 0.0))
+    x[0] = 0.0
+    for i in range(grid - 1):  # forward: accelerate from rest
+        x[i + 1] = min(x[i + 1], x[i] + 2 * ds * max(max_accel(i, x[i]), 0.0))
+    v = np.sqrt(np.maximum(x, 0.0))
+    dt = 2 * ds / np.maximum(v[:-1] + v[1:], 1e-12)
+    return s, np.concatenate([[0.0], np.cumsum(dt)])
+
+
 def time_parameterize(
     path: np.ndarray,
     dt: float,
@@ -48,10 +81,12 @@ def time_parameterize(
     max_steps: int,
     resolution: float,
     attempts: int = 5,
+    safety: float = 0.95,
 ) -> tuple[np.ndarray | None, str]:
-    """A cubic spline through the path, slowed uniformly until within the limits, sampled every `dt`.
+    """A cubic spline through the path, timed near-optimally within the limits, sampled every `dt`.
 
-    The spline starts and ends at rest. Every sample and every segment between samples is checked; where the
+    The spline starts and ends at rest; `time_profile` times it against `safety` × the limits (the margin
+    absorbs the grid's discretisation). Every sample and every segment between samples is checked; where the
     spline leaves the free space, the path is densified so the spline hugs it more tightly, and fitting is
     retried. Returns `(trajectory (T, 7), "ok")` or `(None, reason)`.
     """
@@ -66,16 +101,13 @@ def time_parameterize(
         if s[-1] < 1e-9:
             return waypoints[[0, -1]], "ok"
         spline = CubicSpline(s, waypoints, bc_type="clamped", axis=0)
-        dense = np.linspace(0.0, s[-1], 4000)
-        d1 = np.abs(spline(dense, 1)).max(axis=0)
-        d2 = np.abs(spline(dense, 2)).max(axis=0)
-        tau = max((d1 / velocity_limits).max(), math.sqrt((d2 / acceleration_limits).max()))  # s per unit length
-        steps = math.ceil(s[-1] * tau / dt) + 1
+        grid_s, grid_t = time_profile(spline, s[-1], safety * velocity_limits, safety * acceleration_limits)
+        steps = math.ceil(grid_t[-1] / dt) + 1
         if steps > max_steps:
             return None, "too_long"
         # Stretch to a whole number of steps (slower, so still within the limits) and sample.
-        tau = (steps - 1) * dt / s[-1]
-        traj = spline(np.arange(steps) * dt / tau)
+        t = np.arange(steps) * dt * grid_t[-1] / ((steps - 1) * dt)
+        traj = spline(np.interp(t, grid_t, grid_s))
         traj[0], traj[-1] = waypoints[0], waypoints[-1]
         if not ((traj >= C.JOINT_LIMITS_LOWER) & (traj <= C.JOINT_LIMITS_UPPER)).all():
             waypoints = _densify(waypoints)

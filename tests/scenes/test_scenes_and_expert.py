@@ -50,7 +50,7 @@ def test_expert_trajectory_respects_limits_and_scene():
         assert np.abs(p.goals - traj[-1]).max(axis=1).min() < 1e-6
         assert (np.abs(np.diff(traj, axis=0)) <= C.VELOCITY_LIMITS * dt * (1 + 1e-6)).all()
         acc = np.diff(traj, 2, axis=0) / dt**2
-        assert (np.abs(acc) <= C.ACCELERATION_LIMITS * 1.5).all()  # sampled spline: within the limits ± sampling
+        assert (np.abs(acc) <= C.ACCELERATION_LIMITS).all()
         assert checker.valid_batch(traj).all()
         assert all(checker.motion_valid(traj[k], traj[k + 1], 0.01) for k in range(len(traj) - 1))
     assert solved >= 2
