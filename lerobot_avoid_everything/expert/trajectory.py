@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from lerobot_avoid_everything.robot import constants as C
@@ -39,6 +40,36 @@ def shortcut(path: np.ndarray, checker, iterations: int, resolution: float, rng:
     return np.array(out)
 
 
+@numba.njit(cache=True)
+def _phase_plane(d1: np.ndarray, d2: np.ndarray, vmax: np.ndarray, amax: np.ndarray, ds: float) -> np.ndarray:
+    """x = ṡ² on the grid: velocity limit curve, then backward and forward acceleration passes."""
+    grid, dof = d1.shape
+    x = np.empty(grid)
+    for i in range(grid):
+        best = np.inf
+        for j in range(dof):
+            if d1[i, j] > 0.0:
+                best = min(best, (vmax[j] / d1[i, j]) ** 2)
+            if d2[i, j] > 0.0:
+                best = min(best, amax[j] / d2[i, j])
+        x[i] = best
+
+    def max_accel(i: int, xi: float) -> float:
+        best = np.inf
+        for j in range(dof):
+            if d1[i, j] > 0.0:
+                best = min(best, (amax[j] - d2[i, j] * xi) / d1[i, j])
+        return max(best, 0.0)
+
+    x[grid - 1] = 0.0
+    for i in range(grid - 2, -1, -1):  # backward: decelerate into the end at rest
+        x[i] = min(x[i], x[i + 1] + 2.0 * ds * max_accel(i + 1, x[i + 1]))
+    x[0] = 0.0
+    for i in range(grid - 1):  # forward: accelerate from rest
+        x[i + 1] = min(x[i + 1], x[i] + 2.0 * ds * max_accel(i, x[i]))
+    return x
+
+
 def time_profile(
     spline, length: float, velocity_limits: np.ndarray, acceleration_limits: np.ndarray, grid: int = 600
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -50,23 +81,9 @@ def time_profile(
     q̈_j = q'_j s̈ + q''_j ṡ². Returns the grid `s (G,)` and the times `t (G,)` to reach it.
     """
     s = np.linspace(0.0, length, grid)
-    d1 = np.abs(spline(s, 1))
-    d2 = np.abs(spline(s, 2))
-    with np.errstate(divide="ignore"):
-        mvc = np.minimum((velocity_limits / d1) ** 2, acceleration_limits / d2).min(axis=1)
-
-    def max_accel(i: int, x: float) -> float:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return float(np.nan_to_num((acceleration_limits - d2[i] * x) / d1[i], nan=np.inf, posinf=np.inf).min())
-
     ds = s[1] - s[0]
-    x = np.minimum(mvc, np.inf)
-    x[-1] = 0.0
-    for i in range(grid - 2, -1, -1):  # backward: decelerate into the end at rest
-        x[i] = min(x[i], x[i + 1] + 2 * ds * max(max_accel(i + 1, x[i + 1]), 0.0))
-    x[0] = 0.0
-    for i in range(grid - 1):  # forward: accelerate from rest
-        x[i + 1] = min(x[i + 1], x[i] + 2 * ds * max(max_accel(i, x[i]), 0.0))
+    x = _phase_plane(np.abs(spline(s, 1)), np.abs(spline(s, 2)), velocity_limits.astype(np.float64),
+                     acceleration_limits.astype(np.float64), ds)  # fmt: skip
     v = np.sqrt(np.maximum(x, 0.0))
     dt = 2 * ds / np.maximum(v[:-1] + v[1:], 1e-12)
     return s, np.concatenate([[0.0], np.cumsum(dt)])
