@@ -65,8 +65,11 @@ def run(output_dir: Path, seed: int = 0) -> dict:
     )
 
     _stage("planner collision checker")
-    cub, cyl = random_clutter(rng, 8, 4)
-    checker = PlannerCollisionChecker(cub, cyl, margin=0.005)
+    while True:  # a scene the robot fits in (random clutter can swallow the base column)
+        cub, cyl = random_clutter(rng, 8, 4)
+        checker = PlannerCollisionChecker(cub, cyl, margin=0.005)
+        if checker.is_valid(C.NEUTRAL_CONFIG):
+            break
     checker.valid_batch(qs[:2])  # compile (cached on disk after the first run)
     batch = rng.uniform(C.JOINT_LIMITS_LOWER, C.JOINT_LIMITS_UPPER, (200_000, 7))
     t0 = time.perf_counter()
