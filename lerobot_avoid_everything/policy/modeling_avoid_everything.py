@@ -19,6 +19,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor, nn
 
+from lerobot_avoid_everything._validation import check_tensor
 from lerobot_avoid_everything.geometry.sampling import sample_scene_surface
 from lerobot_avoid_everything.geometry.sdf import scene_sdf
 from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
@@ -42,18 +43,10 @@ ROBOT, OBSTACLE, TARGET = 0, 1, 2
 
 
 def _check_key(batch: dict, key: str, shape_tail: tuple) -> Tensor:
+    """`batch[key]` with shape `(B, *shape_tail)`; the error names the key that is missing or wrong."""
     if key not in batch:
         raise KeyError(f"batch is missing `{key}` (has {sorted(k for k in batch if isinstance(k, str))})")
-    x = batch[key]
-    if (
-        not isinstance(x, Tensor)
-        or x.ndim != len(shape_tail) + 1
-        or any(s is not None and d != s for d, s in zip(x.shape[1:], shape_tail, strict=True))
-    ):
-        want = "(B, " + ", ".join("*" if s is None else str(s) for s in shape_tail) + ")"
-        got = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
-        raise ValueError(f"`{key}` must have shape {want}, got {got}")
-    return x
+    return check_tensor(key, batch[key], (None, *shape_tail))
 
 
 class AvoidEverythingPolicy(PreTrainedPolicy):
