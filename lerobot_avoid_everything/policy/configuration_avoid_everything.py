@@ -36,6 +36,8 @@ class AvoidEverythingConfig(PreTrainedConfig):
     sa_radii: tuple[float, ...] = (0.05, 0.30, 0.50)
     sa_max_neighbors: int = 64
     sa_widths: tuple[tuple[int, ...], ...] = ((64, 64, 64), (128, 128, 256), (256, 512, 512))
+    # Recompute the per-neighbour activations in the backward pass: ~4x less training memory, ~1.3x the time.
+    checkpoint_point_encoder: bool = False
 
     # -- transformer
     dim_model: int = 512
@@ -50,11 +52,14 @@ class AvoidEverythingConfig(PreTrainedConfig):
     input_noise_std: float = 0.015  # rad, on the input configuration, training only
     deterministic: bool = False  # fixed FPS start and fixed obstacle samples at inference (evaluation)
     obstacle_sampling_seed: int = 0  # used when `deterministic`
+    # "bfloat16" runs the network under autocast at inference (AMX/tensor cores); training stays float32.
+    inference_precision: str = "float32"
 
     # -- optimiser and schedule presets (appendix E)
     optimizer_lr: float = 5e-5
     optimizer_warmup_start_lr: float = 1e-5
     optimizer_warmup_steps: int = 5000
+    optimizer_final_lr: float | None = None  # None: constant after warm-up (the paper); else cosine decay to it
     optimizer_weight_decay: float = 1e-4
     optimizer_betas: tuple[float, float] = (0.9, 0.95)
     optimizer_grad_clip_norm: float = 1.0
@@ -84,10 +89,16 @@ class AvoidEverythingConfig(PreTrainedConfig):
             raise ValueError(
                 f"`sa_radii` ({len(self.sa_radii)}) and `sa_widths` ({len(self.sa_widths)}) need one entry per SA layer"
             )
+        if self.optimizer_final_lr is not None and not 0.0 < self.optimizer_final_lr <= self.optimizer_lr:
+            raise ValueError(
+                f"`optimizer_final_lr` must be in (0, optimizer_lr={self.optimizer_lr}], got {self.optimizer_final_lr}"
+            )
         if self.dim_model % self.n_heads:
             raise ValueError(f"`dim_model` ({self.dim_model}) must be divisible by `n_heads` ({self.n_heads})")
         if self.dim_model < 6:
             raise ValueError(f"`dim_model` must be >= 6 for the 3-D position encoding, got {self.dim_model}")
+        if self.inference_precision not in ("float32", "bfloat16"):
+            raise ValueError(f"`inference_precision` must be 'float32' or 'bfloat16', got {self.inference_precision!r}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"`dropout` must be in [0, 1), got {self.dropout}")
 
@@ -104,6 +115,7 @@ class AvoidEverythingConfig(PreTrainedConfig):
         return LinearWarmupConstantSchedulerConfig(
             num_warmup_steps=self.optimizer_warmup_steps,
             start_factor=self.optimizer_warmup_start_lr / self.optimizer_lr,
+            final_factor=None if self.optimizer_final_lr is None else self.optimizer_final_lr / self.optimizer_lr,
         )
 
     def validate_features(self) -> None:

@@ -115,7 +115,10 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
         target = _check_key(batch, OBS_TARGET, (7,)).to(q.dtype)
         xyz, feats = self._point_cloud(q, target, batch)
         q_n = normalize_joints(q)
-        delta = self.model(xyz, feats, q_n, random_start=not self.config.deterministic and self.training)
+        low_precision = not self.training and self.config.inference_precision == "bfloat16"
+        with torch.autocast(q.device.type, dtype=torch.bfloat16, enabled=low_precision):
+            delta = self.model(xyz, feats, q_n, random_start=not self.config.deterministic and self.training)
+        delta = delta.to(q.dtype)
         return unnormalize_joints((q_n + delta).clamp(-1.0, 1.0))
 
     # -- LeRobot interface -----------------------------------------------------------------------------------

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.utils.checkpoint
 from torch import nn
 
 from lerobot_avoid_everything.policy.point_ops import ball_query, farthest_point_sample, gather_points
@@ -21,19 +22,40 @@ WORKSPACE_HIGH = (1.5, 1.5, 1.5)
 
 class SetAbstraction(nn.Module):
     """FPS keeps `ratio` of the points; each centre's ball of ≤ K neighbours goes through a shared MLP
-    (neighbour feature ⊕ offset from the centre), then max-pool. BatchNorm + ReLU between layers, plain last."""
+    (neighbour feature ⊕ offset from the centre), then max-pool. BatchNorm + ReLU between layers, plain last.
 
-    def __init__(self, ratio: float, radius: float, max_neighbors: int, in_features: int, widths: tuple[int, ...]):
+    The MLP runs channels-last as `Linear` on the flattened `(B·M·K, C)` neighbours: one GEMM per layer, which
+    the CPU's BLAS (and bf16 AMX under autocast) runs several times faster than 1x1 convolutions on `(B, C, M, K)`.
+    With `checkpoint`, the per-neighbour activations (most of the training memory) are recomputed in the
+    backward pass instead of being kept; BatchNorm's running statistics then see each batch twice, which only
+    doubles their effective momentum.
+    """
+
+    def __init__(
+        self,
+        ratio: float,
+        radius: float,
+        max_neighbors: int,
+        in_features: int,
+        widths: tuple[int, ...],
+        checkpoint: bool = False,
+    ):
         super().__init__()
-        self.ratio, self.radius, self.max_neighbors = ratio, radius, max_neighbors
+        self.ratio, self.radius, self.max_neighbors, self.checkpoint = ratio, radius, max_neighbors, checkpoint
         layers: list[nn.Module] = []
         width = in_features + 3
         for i, w in enumerate(widths):
-            layers.append(nn.Conv2d(width, w, 1, bias=i == len(widths) - 1))
+            layers.append(nn.Linear(width, w, bias=i == len(widths) - 1))
             if i < len(widths) - 1:
-                layers += [nn.BatchNorm2d(w), nn.ReLU(inplace=True)]
+                layers += [nn.BatchNorm1d(w), nn.ReLU(inplace=True)]
             width = w
         self.mlp = nn.Sequential(*layers)
+
+    def _pool(self, grouped: torch.Tensor) -> torch.Tensor:
+        B, M, K, C = grouped.shape
+        x = grouped.reshape(B * M * K, C)
+        x = self.mlp(x) if self.training else _folded_mlp(self.mlp, x)
+        return x.reshape(B, M, K, -1).amax(dim=2)
 
     def forward(
         self, xyz: torch.Tensor, features: torch.Tensor, random_start: bool
@@ -43,8 +65,30 @@ class SetAbstraction(nn.Module):
         centres = gather_points(xyz, centre_idx)  # (B, M, 3)
         nbr = ball_query(xyz, centres, self.radius, self.max_neighbors)  # (B, M, K)
         grouped = torch.cat([gather_points(features, nbr), gather_points(xyz, nbr) - centres[:, :, None]], dim=-1)
-        out = self.mlp(grouped.permute(0, 3, 1, 2))  # (B, C, M, K)
-        return centres, out.amax(dim=-1).transpose(1, 2)  # (B, M, C)
+        if self.checkpoint and torch.is_grad_enabled():
+            return centres, torch.utils.checkpoint.checkpoint(self._pool, grouped, use_reentrant=False)
+        return centres, self._pool(grouped)  # (B, M, C)
+
+
+def _folded_mlp(mlp: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """`mlp(x)` in eval mode with each BatchNorm folded into the Linear before it (one GEMM + ReLU per layer).
+
+    Folding costs a few small matrix products per call and keeps the checkpoint's parameters as trained.
+    """
+    layers = list(mlp)
+    i = 0
+    while i < len(layers):
+        lin = layers[i]
+        if i + 1 < len(layers) and isinstance(layers[i + 1], nn.BatchNorm1d):
+            bn = layers[i + 1]
+            scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)
+            bias = bn.bias - bn.running_mean * scale
+            x = torch.addmm(bias, x, (lin.weight * scale[:, None]).t()).relu_()
+            i += 3  # Linear, BatchNorm, ReLU
+        else:
+            x = lin(x)
+            i += 1
+    return x
 
 
 def sinusoidal_position_encoding(xyz: torch.Tensor, dim: int, max_octaves: float = 8.0) -> torch.Tensor:
@@ -70,7 +114,11 @@ class MPiFormer(nn.Module):
         self.sa = nn.ModuleList()
         in_features = cfg.point_feature_dim
         for radius, widths in zip(cfg.sa_radii, cfg.sa_widths, strict=True):
-            self.sa.append(SetAbstraction(cfg.sa_ratio, radius, cfg.sa_max_neighbors, in_features, tuple(widths)))
+            self.sa.append(
+                SetAbstraction(
+                    cfg.sa_ratio, radius, cfg.sa_max_neighbors, in_features, tuple(widths), cfg.checkpoint_point_encoder
+                )
+            )
             in_features = widths[-1]
         self.point_proj = nn.Linear(in_features, d) if in_features != d else nn.Identity()
         self.joint_token = nn.Linear(7, d)

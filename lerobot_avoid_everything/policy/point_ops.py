@@ -1,12 +1,14 @@
 """Point-cloud operators of PointNet++ in plain PyTorch: farthest point sampling, ball query, grouping.
 
-No compiled extension (the references' pointnet2_ops / torch-cluster are their users' most reported install
-pain). On CUDA everything stays on the device; on the CPU farthest point sampling runs through `fpsample`
-(C++, 5–30x faster than a torch loop) when it is installed. Batched: `(B, N, 3)` in, indices `(B, M)` out.
+No compiled extension to build (the references' pointnet2_ops / torch-cluster are their users' most reported
+install pain). On CUDA everything stays on the device; on the CPU farthest point sampling runs through
+`fpsample` (C++, 5–30x faster than a torch loop) and the ball query through a numba kernel that stops
+scanning once a ball is full (no `(M, N)` distance matrix). Batched: `(B, N, 3)` in, indices `(B, M)` out.
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import torch
 
@@ -25,10 +27,17 @@ def _fps_torch(points: torch.Tensor, num_samples: int, start: torch.Tensor) -> t
     return idx
 
 
+# Below this many points the exact O(N·M) loop is already fast and QuickFPS's buckets would be nearly empty.
+_QUICK_FPS_MIN_POINTS = 1024
+
+
 def farthest_point_sample(points: torch.Tensor, num_samples: int, random_start: bool = False) -> torch.Tensor:
     """Indices `(B, num_samples)` of farthest point sampling of `points (B, N, 3)`.
 
     Deterministic (starting from point 0) unless `random_start`, which draws the first point from torch's RNG.
+    On the CPU, deterministic calls on large clouds use fpsample's QuickFPS (bucketed kd-tree): about 10x
+    faster than the exact loop, with the same coverage radius, though it picks its own start point and so a
+    different (equally farthest-first) set.
     """
     B, N, _ = points.shape
     if num_samples > N:
@@ -38,15 +47,14 @@ def farthest_point_sample(points: torch.Tensor, num_samples: int, random_start: 
     else:
         start = torch.zeros(B, dtype=torch.long, device=points.device)
     if points.device.type == "cpu":
-        try:
-            import fpsample
-        except ImportError:
-            fpsample = None
-        if fpsample is not None:
-            pts = points.detach().float().numpy()
-            # Exact FPS: the bucket / kd-line variants are faster but pick other points and ignore the start.
+        import fpsample
+
+        pts = points.detach().float().numpy()
+        if not random_start and N >= _QUICK_FPS_MIN_POINTS:
+            out = [fpsample.bucket_fps_kdline_sampling(pts[b], num_samples, h=5, start_idx=0) for b in range(B)]
+        else:
             out = [fpsample.fps_sampling(pts[b], num_samples, start_idx=int(start[b])) for b in range(B)]
-            return torch.from_numpy(np.stack(out).astype(np.int64))
+        return torch.from_numpy(np.stack(out).astype(np.int64))
     return _fps_torch(points.detach(), num_samples, start)
 
 
@@ -56,9 +64,20 @@ def ball_query(
     """Up to `max_neighbors` indices of points within `radius` of each centre: `(B, M, K)`.
 
     Like the reference CUDA op: the first neighbours in index order, short lists padded with the first
-    neighbour (a centre drawn from the points is inside its own ball). Memory is O(B · chunk · N): the j-th
-    neighbour is found by binary search in the running count of points inside the ball, never by sorting.
+    neighbour (a centre drawn from the points is inside its own ball; an empty ball gives index 0).
     """
+    if points.device.type == "cpu":
+        pts = points.detach().float().contiguous().numpy()
+        ctr = centres.detach().float().contiguous().numpy()
+        return torch.from_numpy(_ball_query_cpu(pts, ctr, np.float32(radius * radius), max_neighbors))
+    return _ball_query_torch(points.detach(), centres.detach(), radius, max_neighbors, chunk)
+
+
+def _ball_query_torch(
+    points: torch.Tensor, centres: torch.Tensor, radius: float, max_neighbors: int, chunk: int
+) -> torch.Tensor:
+    # Memory is O(B · chunk · N): the j-th neighbour is found by binary search in the running count of points
+    # inside the ball, never by sorting.
     B, N, _ = points.shape
     want = torch.arange(1, max_neighbors + 1, device=points.device, dtype=torch.int32)
     out = []
@@ -69,8 +88,29 @@ def ball_query(
         idx = torch.searchsorted(count, want.expand(B, ctr.shape[1], -1).contiguous())  # (B, m, K), N if absent
         first = idx[..., :1]
         idx = torch.where(idx < N, idx, first)
-        out.append(idx.clamp_max(N - 1))  # an empty ball (centre not from the points) falls back to the last point
+        out.append(torch.where(idx < N, idx, 0))
     return torch.cat(out, dim=1)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _ball_query_cpu(points: np.ndarray, centres: np.ndarray, radius_sq: np.float32, k: int) -> np.ndarray:
+    B, N = points.shape[0], points.shape[1]
+    M = centres.shape[1]
+    out = np.zeros((B, M, k), dtype=np.int64)
+    for job in numba.prange(B * M):
+        b, m = job // M, job % M
+        cx, cy, cz = centres[b, m, 0], centres[b, m, 1], centres[b, m, 2]
+        found = 0
+        for n in range(N):
+            dx, dy, dz = points[b, n, 0] - cx, points[b, n, 1] - cy, points[b, n, 2] - cz
+            if dx * dx + dy * dy + dz * dz <= radius_sq:
+                out[b, m, found] = n
+                found += 1
+                if found == k:
+                    break
+        for j in range(found, k):
+            out[b, m, j] = out[b, m, 0]
+    return out
 
 
 def gather_points(values: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:

@@ -112,6 +112,47 @@ def test_bad_batches_are_named(cubby_dataset, tiny_overrides):
         AvoidEverythingConfig(dim_model=30, n_heads=4)
 
 
+def test_encoder_checkpointing_gives_the_same_loss_and_gradients(cubby_dataset, tiny_overrides):
+    batch = _batch(cubby_dataset, 4)
+    results = []
+    for checkpoint in (False, True):
+        torch.manual_seed(0)
+        policy = _policy(**tiny_overrides, checkpoint_point_encoder=checkpoint, input_noise_std=0.0)
+        policy.train()
+        torch.manual_seed(1)  # the same FPS starts and obstacle samples in both runs
+        loss, _ = policy(batch)
+        loss.backward()
+        results.append((loss.detach(), [p.grad.clone() for p in policy.parameters()]))
+    torch.testing.assert_close(results[0][0], results[1][0])
+    for a, b in zip(results[0][1], results[1][1], strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-7)
+
+
+def test_eval_folds_batchnorm_without_changing_the_output(tiny_overrides):
+    from lerobot_avoid_everything.policy.network import _folded_mlp
+
+    sa = _policy(**tiny_overrides).model.sa[1]
+    for m in sa.mlp:  # non-trivial running statistics and affine parameters
+        if isinstance(m, torch.nn.BatchNorm1d):
+            m.running_mean.uniform_(-1, 1), m.running_var.uniform_(0.5, 2), m.weight.data.uniform_(0.5, 2)
+    sa.eval()
+    x = torch.randn(50, sa.mlp[0].in_features)
+    torch.testing.assert_close(_folded_mlp(sa.mlp, x), sa.mlp(x), rtol=1e-4, atol=1e-5)
+
+
+def test_bf16_inference_stays_close_to_fp32(cubby_dataset, tiny_overrides):
+    fp32 = _policy(**tiny_overrides, deterministic=True)
+    bf16 = _policy(**tiny_overrides, deterministic=True, inference_precision="bfloat16")
+    bf16.load_state_dict(fp32.state_dict())
+    batch = _batch(cubby_dataset)
+    a, b = fp32.select_action(batch), bf16.select_action(batch)
+    assert b.dtype == torch.float32
+    step = (a - batch["observation.state"]).abs().max()
+    assert 0 < (a - b).abs().max() < 0.05 * step  # bf16 really ran, and moved the action by little
+    with pytest.raises(ValueError, match="inference_precision"):
+        AvoidEverythingConfig(inference_precision="fp16")
+
+
 def test_parameter_count_of_the_paper_network():
     n = sum(p.numel() for p in _policy().parameters())
     assert 25.0e6 < n < 26.5e6  # the paper reports about 25.9 M
