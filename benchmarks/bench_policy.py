@@ -206,7 +206,9 @@ def bench_training_rate(batches: list[dict], B: int = 32, steps: int = 10) -> li
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--latency-samples", type=int, default=8)
-    ap.add_argument("--memory-probe", nargs=3, type=int, metavar=("B", "CHECKPOINT", "BASELINE"), help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--memory-probe", nargs=3, type=int, metavar=("B", "CHECKPOINT", "BASELINE"), help=argparse.SUPPRESS
+    )
     args = ap.parse_args()
     if args.memory_probe:
         _memory_probe(args.memory_probe[0], bool(args.memory_probe[1]), bool(args.memory_probe[2]))

@@ -53,5 +53,4 @@ def test_cpu_preset_overfits_a_small_fixed_dataset(cubby_dataset):
         scheduler.step()
         bc.append(info["bc"])
     first, last = np.mean(bc[:10]), np.mean(bc[-10:])
-    print(f"BC loss {first:.4f} -> {last:.4f} ({first / last:.1f}x) in {STEPS} steps")
     assert first / last >= 10.0, f"BC loss fell only {first / last:.1f}x ({first:.4f} -> {last:.4f}) in {STEPS} steps"

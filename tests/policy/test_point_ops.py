@@ -1,6 +1,5 @@
-import torch
-
 import pytest
+import torch
 
 from lerobot_avoid_everything.policy.point_ops import _ball_query_torch, _fps_torch, ball_query, farthest_point_sample
 
