@@ -104,9 +104,17 @@ def median_ms(fn, batches: list[dict], repeats: int = 3) -> float:
 def bench_latency(batches: list[dict]) -> list[str]:
     inputs, outputs = features(cloud=4096)
     torch.manual_seed(0)
-    fp32 = AvoidEverythingPolicy(AvoidEverythingConfig(inputs, outputs, device="cpu", deterministic=True)).eval()
+    fp32 = AvoidEverythingPolicy(
+        AvoidEverythingConfig(input_features=inputs, output_features=outputs, device="cpu", deterministic=True)
+    ).eval()
     bf16 = AvoidEverythingPolicy(
-        AvoidEverythingConfig(inputs, outputs, device="cpu", deterministic=True, inference_precision="bfloat16")
+        AvoidEverythingConfig(
+            input_features=inputs,
+            output_features=outputs,
+            device="cpu",
+            deterministic=True,
+            inference_precision="bfloat16",
+        )
     ).eval()
     bf16.load_state_dict(fp32.state_dict())
     obs = [{k: v for k, v in b.items() if k != "action"} for b in batches]
@@ -141,7 +149,9 @@ def _memory_probe(B: int, checkpoint: bool, baseline: bool) -> None:
     batch = {k: torch.cat([b[k] for b in batches]) for k in batches[0] if k != "observation.environment_state"}
     torch.manual_seed(0)
     policy = AvoidEverythingPolicy(
-        AvoidEverythingConfig(inputs, outputs, device="cpu", checkpoint_point_encoder=checkpoint)
+        AvoidEverythingConfig(
+            input_features=inputs, output_features=outputs, device="cpu", checkpoint_point_encoder=checkpoint
+        )
     ).train()
     with straightforward() if baseline else contextlib.nullcontext():
         t0 = time.perf_counter()
@@ -187,7 +197,9 @@ def bench_training_rate(batches: list[dict], B: int = 32, steps: int = 10) -> li
     rows = []
     for label, ctx in (("straightforward fp32, baseline", straightforward), ("optimised", contextlib.nullcontext)):
         torch.manual_seed(0)
-        cfg = AvoidEverythingConfig(inputs, outputs, device="cpu", **cpu_preset_overrides())
+        cfg = AvoidEverythingConfig(
+            input_features=inputs, output_features=outputs, device="cpu", **cpu_preset_overrides()
+        )
         policy = AvoidEverythingPolicy(cfg).train()
         opt = cfg.get_optimizer_preset().build(policy.parameters())
         with ctx():

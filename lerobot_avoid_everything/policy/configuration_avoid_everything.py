@@ -36,7 +36,8 @@ class AvoidEverythingConfig(PreTrainedConfig):
     sa_radii: tuple[float, ...] = (0.05, 0.30, 0.50)
     sa_max_neighbors: int = 64
     sa_widths: tuple[tuple[int, ...], ...] = ((64, 64, 64), (128, 128, 256), (256, 512, 512))
-    # Recompute the per-neighbour activations in the backward pass: ~4x less training memory, ~1.3x the time.
+    # Recompute the per-neighbour activations in the backward pass (benchmarks/RESULTS.md: ~1.5x less training
+    # memory per sample at full size, ~1.2x the time).
     checkpoint_point_encoder: bool = False
 
     # -- transformer
