@@ -1,0 +1,223 @@
+"""`AvoidEverythingEnv`: a gymnasium reaching task for the Panda in MuJoCo, in the data contract's keys.
+
+Each episode is one problem: a scene of the task's family, a start configuration and a target pose, either
+sampled from the episode seed or given as `options["problem"]` (the evaluation runner passes its problem
+set). Actions are the next absolute joint configuration (rad, what `select_action` returns); the position
+actuators track it for 1/fps s of physics. Observations (LeRobot's `preprocess_observation` maps them):
+- `agent_pos (7,)` → `observation.state`; `target (7,)` → `observation.target`;
+- `obs_type="scene"`: `scene.cuboids (40, 10)`, `scene.cylinders (16, 9)` → `observation.scene.*`;
+- `obs_type="depth"`: `environment_state (4096, 3)` from the randomised depth camera (sim/depth.py).
+An episode terminates when the gripper reaches the target (1 cm, 15°; FACTS §7) and is truncated after
+`episode_length` steps (70, the paper's protocol). `info["is_success"]`: reached with no collision so far
+(sphere model). `info` also carries the per-step collision flags (sphere model and MuJoCo mesh contacts).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from lerobot_avoid_everything.robot import constants as C
+
+MAX_CUBOIDS, MAX_CYLINDERS = 40, 16
+REACH_POSITION_M = 0.01
+REACH_ORIENTATION_DEG = 15.0
+
+
+@dataclass
+class EpisodeProblem:
+    """What an episode needs: the scene as contract arrays, the start and the target pose (xyz + wxyz)."""
+
+    cuboids: np.ndarray
+    cylinders: np.ndarray
+    start: np.ndarray
+    target: np.ndarray
+    family: str = ""
+    problem_type: str = ""
+
+
+def sample_problem(family: str, rng: np.random.Generator) -> EpisodeProblem:
+    from lerobot_avoid_everything.scenes import sample_scene_and_problems
+
+    scene, problems = sample_scene_and_problems(family, rng, 1)
+    cub, cyl = scene.arrays(MAX_CUBOIDS, MAX_CYLINDERS)
+    p = problems[0]
+    return EpisodeProblem(cub, cyl, p.start, p.target_pose, family, p.problem_type)
+
+
+def pose_errors(T_eef: np.ndarray, target: np.ndarray) -> tuple[float, float]:
+    """Position error (m) and geodesic orientation error (deg) of a 4x4 pose against xyz + wxyz."""
+    import torch
+
+    from lerobot_avoid_everything.geometry.transforms import quaternion_to_matrix
+
+    R_t = quaternion_to_matrix(torch.as_tensor(target[3:], dtype=torch.float64)).numpy()
+    pos = float(np.linalg.norm(T_eef[:3, 3] - target[:3]))
+    cos = (np.trace(R_t.T @ T_eef[:3, :3]) - 1) / 2
+    return pos, float(np.rad2deg(np.arccos(np.clip(cos, -1.0, 1.0))))
+
+
+class MeshCollisions:
+    """Deepest MuJoCo mesh penetration between the scene-checked links and the obstacles, per configuration."""
+
+    def __init__(self, model):
+        import mujoco
+
+        self.model, self.data = model, mujoco.MjData(model)
+        self._base = model.body(C.BASE_FRAME).id
+
+    def penetration(self, q: np.ndarray) -> float:
+        import mujoco
+
+        self.data.qpos[:] = q
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_collision(self.model, self.data)
+        if self.data.ncon == 0:
+            return 0.0
+        con = self.data.contact[: self.data.ncon]
+        on_base = (self.model.geom_bodyid[con.geom1] == self._base) | (self.model.geom_bodyid[con.geom2] == self._base)
+        dist = con.dist[~on_base]
+        return float(max(0.0, -dist.min())) if len(dist) else 0.0
+
+
+class AvoidEverythingEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 18}
+
+    def __init__(
+        self,
+        task: str = "cubby",
+        obs_type: str = "scene",
+        episode_length: int = 70,
+        fps: int = 18,
+        num_cloud_points: int = 4096,
+        render_mode: str | None = "rgb_array",
+        camera_size: tuple[int, int] = (480, 640),
+        render_size: tuple[int, int] = (240, 320),
+    ):
+        from lerobot_avoid_everything.scenes import FAMILIES
+
+        if task not in FAMILIES:
+            raise ValueError(f"`task` must be one of {sorted(FAMILIES)}, got {task!r}")
+        if obs_type not in ("scene", "depth"):
+            raise ValueError(f"`obs_type` must be 'scene' or 'depth', got {obs_type!r}")
+        self.task, self.obs_type, self.fps = task, obs_type, fps
+        self._max_episode_steps = episode_length
+        self.num_cloud_points, self.camera_size, self.render_size = num_cloud_points, camera_size, render_size
+        self.render_mode = render_mode
+        self.task_description = f"reach the target pose in a {task} scene without collision"
+        lo, hi = np.asarray(C.JOINT_LIMITS_LOWER, np.float32), np.asarray(C.JOINT_LIMITS_UPPER, np.float32)
+        self.action_space = gym.spaces.Box(lo, hi, dtype=np.float32)
+        spaces = {
+            "agent_pos": gym.spaces.Box(lo, hi, dtype=np.float32),
+            "target": gym.spaces.Box(-np.inf, np.inf, (7,), np.float32),
+        }
+        if obs_type == "scene":
+            spaces["scene.cuboids"] = gym.spaces.Box(-np.inf, np.inf, (MAX_CUBOIDS, 10), np.float32)
+            spaces["scene.cylinders"] = gym.spaces.Box(-np.inf, np.inf, (MAX_CYLINDERS, 9), np.float32)
+        else:
+            spaces["environment_state"] = gym.spaces.Box(-np.inf, np.inf, (num_cloud_points, 3), np.float32)
+        self.observation_space = gym.spaces.Dict(spaces)
+        self.model = self.data = self.problem = None
+        self._camera = self._view = None
+
+    # -- episode ---------------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        import mujoco
+
+        from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
+        from lerobot_avoid_everything.sim.depth import DepthCamera, randomize_camera
+        from lerobot_avoid_everything.sim.model import eef_site, scene_model
+
+        super().reset(seed=seed)
+        options = options or {}
+        self.problem = options.get("problem") or sample_problem(self.task, self.np_random)
+        self.close()
+        self.model, obstacle_ids = scene_model(self.problem.cuboids, self.problem.cylinders)
+        if self.obs_type == "depth":
+            randomize_camera(self.model, self.np_random)
+        self.data = mujoco.MjData(self.model)
+        self.data.qpos[:7] = self.problem.start
+        self.data.ctrl[:7] = self.problem.start
+        mujoco.mj_forward(self.model, self.data)
+        self._eef = eef_site(self.model)
+        self._spheres = PlannerCollisionChecker(self.problem.cuboids, self.problem.cylinders, self_collision=False)
+        self._mesh = MeshCollisions(self.model)
+        if self.obs_type == "depth":
+            self._camera = DepthCamera(self.model, obstacle_ids, *self.camera_size)
+            self._cloud = None
+        self._steps, self._collided, self._reached = 0, False, False
+        info = self._step_info()
+        return self._observation(), info
+
+    def step(self, action):
+        import mujoco
+
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (7,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be 7 finite joint positions (rad), got shape {a.shape}: {a}")
+        self.data.ctrl[:7] = np.clip(a, C.JOINT_LIMITS_LOWER, C.JOINT_LIMITS_UPPER)
+        for _ in range(max(1, round(1.0 / (self.fps * self.model.opt.timestep)))):
+            mujoco.mj_step(self.model, self.data)
+        self._steps += 1
+        info = self._step_info()
+        terminated = bool(info["reached"])
+        truncated = not terminated and self._steps >= self._max_episode_steps
+        return self._observation(), float(terminated and not self._collided), terminated, truncated, info
+
+    def _step_info(self) -> dict:
+        q = self.data.qpos[:7].copy()
+        T = np.eye(4)
+        T[:3, :3] = self.data.site_xmat[self._eef].reshape(3, 3)
+        T[:3, 3] = self.data.site_xpos[self._eef]
+        pos_err, ori_err = pose_errors(T, self.problem.target)
+        sphere_hit = not self._spheres.is_valid(q)
+        mesh_depth = self._mesh.penetration(q)
+        self._collided |= sphere_hit
+        reached = pos_err < REACH_POSITION_M and ori_err < REACH_ORIENTATION_DEG
+        return {
+            "q": q,
+            "reached": reached,
+            "is_success": bool(reached and not self._collided),
+            "sphere_collision": sphere_hit,
+            "mesh_penetration": mesh_depth,
+            "position_error": pos_err,
+            "orientation_error_deg": ori_err,
+        }
+
+    def _observation(self) -> dict:
+        obs = {
+            "agent_pos": self.data.qpos[:7].astype(np.float32),
+            "target": np.asarray(self.problem.target, dtype=np.float32),
+        }
+        if self.obs_type == "scene":
+            obs["scene.cuboids"] = np.asarray(self.problem.cuboids, dtype=np.float32)
+            obs["scene.cylinders"] = np.asarray(self.problem.cylinders, dtype=np.float32)
+        else:
+            obs["environment_state"] = self.cloud()
+        return obs
+
+    def cloud(self) -> np.ndarray:
+        """The obstacle cloud of this episode's camera (static obstacles: rendered once per episode)."""
+        from lerobot_avoid_everything.sim.depth import downsample
+
+        if self._cloud is None:
+            self._cloud = downsample(self._camera.points(self.data), self.num_cloud_points, self.np_random)
+        return self._cloud
+
+    def render(self):
+        import mujoco
+
+        from lerobot_avoid_everything.sim.model import VIEW_CAMERA
+
+        if self._view is None:
+            self._view = mujoco.Renderer(self.model, *self.render_size)
+        self._view.update_scene(self.data, camera=VIEW_CAMERA)
+        return self._view.render()
+
+    def close(self):
+        for r in (self._camera, self._view):
+            if r is not None:
+                r.close()
+        self._camera = self._view = None

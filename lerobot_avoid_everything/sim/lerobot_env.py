@@ -1,0 +1,72 @@
+"""The LeRobot `EnvConfig` of the simulated reaching task, registered as `avoid_everything`.
+
+`lerobot-eval --policy.path=... --env.type=avoid_everything --env.task=cubby [--env.obs_type=depth]` builds
+`AvoidEverything/<task>-v0` (sim/env.py) through LeRobot's own `make_env`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.envs.configs import EnvConfig
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
+
+
+@EnvConfig.register_subclass("avoid_everything")
+@dataclass
+class AvoidEverythingEnvConfig(EnvConfig):
+    task: str | None = "cubby"
+    fps: int = 18
+    episode_length: int = 70
+    obs_type: str = "scene"  # "scene": the true primitives; "depth": a randomised depth camera's cloud
+    num_cloud_points: int = 4096
+    render_mode: str = "rgb_array"
+    features: dict[str, PolicyFeature] = field(
+        default_factory=lambda: {
+            ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(7,)),
+            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(7,)),
+            "target": PolicyFeature(type=FeatureType.STATE, shape=(7,)),
+        }
+    )
+    features_map: dict[str, str] = field(
+        default_factory=lambda: {
+            ACTION: ACTION,
+            "agent_pos": OBS_STATE,
+            "target": "observation.target",
+            "scene.cuboids": "observation.scene.cuboids",
+            "scene.cylinders": "observation.scene.cylinders",
+            "environment_state": OBS_ENV_STATE,
+        }
+    )
+
+    def __post_init__(self):
+        from lerobot_avoid_everything.scenes.families import FAMILIES
+
+        if self.task not in FAMILIES:
+            raise ValueError(f"`env.task` must be one of {sorted(FAMILIES)}, got {self.task!r}")
+        if self.obs_type == "scene":
+            self.features["scene.cuboids"] = PolicyFeature(type=FeatureType.STATE, shape=(40, 10))
+            self.features["scene.cylinders"] = PolicyFeature(type=FeatureType.STATE, shape=(16, 9))
+        elif self.obs_type == "depth":
+            self.features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=(self.num_cloud_points, 3))
+        else:
+            raise ValueError(f"`env.obs_type` must be 'scene' or 'depth', got {self.obs_type!r}")
+
+    @property
+    def package_name(self) -> str:
+        return "lerobot_avoid_everything.sim"
+
+    @property
+    def gym_id(self) -> str:
+        return f"AvoidEverything/{self.task}-v0"
+
+    @property
+    def gym_kwargs(self) -> dict:
+        return {
+            "obs_type": self.obs_type,
+            "episode_length": self.episode_length,
+            "fps": self.fps,
+            "num_cloud_points": self.num_cloud_points,
+            "render_mode": self.render_mode,
+        }

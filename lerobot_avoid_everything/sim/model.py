@@ -1,0 +1,74 @@
+"""The simulated Panda scene: the project's MuJoCo Panda with position actuators, obstacles and a depth camera.
+
+Built per episode with MjSpec (obstacles change with the problem). Joint position actuators with the gains of
+Franka's own joint impedance examples, gravity compensated on every link (as the arm's controller does), and
+the gripper fixed open as in the robot description.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lerobot_avoid_everything.robot.constants import BASE_FRAME, EEF_FRAME
+from lerobot_avoid_everything.robot.description import JOINTS
+from lerobot_avoid_everything.robot.mujoco_model import OBSTACLE_GROUP, add_obstacles, panda_spec
+
+# Stiffness (N·m/rad) and damping (N·m·s/rad) per joint, from libfranka's joint impedance example.
+JOINT_STIFFNESS = (600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0)
+JOINT_DAMPING = (50.0, 50.0, 50.0, 20.0, 20.0, 20.0, 10.0)
+TIMESTEP = 0.002
+DEPTH_CAMERA = "depth_camera"
+VIEW_CAMERA = "view"
+
+
+def scene_model(cuboids: np.ndarray, cylinders: np.ndarray, visual: bool = True):
+    """Compiled `(model, obstacle_geom_ids)` of the Panda in the scene given as contract arrays `(K, 10)`, `(M, 9)`."""
+    import mujoco
+
+    spec = panda_spec(visual=visual)
+    spec.option.timestep = TIMESTEP
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    names = add_obstacles(spec, cuboids, cylinders)
+    revolute = [j for j in JOINTS if j.revolute]
+    for body in spec.bodies:
+        if body.name != "world":
+            body.gravcomp = 1.0
+    for j, kp, kv in zip(revolute, JOINT_STIFFNESS, JOINT_DAMPING, strict=True):
+        act = spec.add_actuator(name=f"{j.name}_position", target=j.name)
+        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        act.set_to_position(kp=kp, kv=kv)
+        act.ctrlrange = [j.lower, j.upper]
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    spec.worldbody.add_camera(name=DEPTH_CAMERA, pos=[2.0, 0.0, 0.8], fovy=58.0)
+    spec.worldbody.add_camera(name=VIEW_CAMERA, pos=[1.9, -1.3, 1.3], fovy=50.0)
+    spec.worldbody.add_light(pos=[0.5, 0.0, 3.0], dir=[0, 0, -1], diffuse=[0.8, 0.8, 0.8])
+    model = spec.compile()
+    for cam in (DEPTH_CAMERA, VIEW_CAMERA):  # aim both at the workspace in front of the robot
+        look_at(model, cam, np.array([0.5, 0.0, 0.35]))
+    obstacle_ids = np.array([model.geom(n).id for n in names], dtype=np.int64)
+    assert all(model.geom_group[i] == OBSTACLE_GROUP for i in obstacle_ids)
+    return model, obstacle_ids
+
+
+def look_at(model, camera: str, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> None:
+    """Point `camera` (MuJoCo cameras look along their −z, y up) at `target`, in place."""
+    import mujoco
+
+    cam = model.camera(camera)
+    forward = target - cam.pos
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    true_up = np.cross(right, forward)
+    R = np.stack([right, true_up, -forward], axis=1)  # columns: camera x, y, z in the world
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, R.reshape(-1))
+    cam.quat[:] = quat
+
+
+def eef_site(model) -> int:
+    return model.site(EEF_FRAME).id
+
+
+def base_body(model) -> int:
+    return model.body(BASE_FRAME).id
