@@ -30,10 +30,11 @@ def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
 
 
-def randomize_camera(model, rng: np.random.Generator, spec: CameraRandomization = CameraRandomization()) -> None:
+def randomize_camera(model, rng: np.random.Generator, spec: CameraRandomization | None = None) -> None:
     """Perturb the depth camera of `model` in place (see the module docstring)."""
     import mujoco
 
+    spec = spec or CameraRandomization()
     cam = model.camera(DEPTH_CAMERA)
     R0 = np.zeros(9)
     mujoco.mju_quat2Mat(R0, cam.quat)

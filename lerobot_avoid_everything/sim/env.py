@@ -19,11 +19,15 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from lerobot_avoid_everything.evaluation.metrics import (
+    REACH_ORIENTATION_DEG,
+    REACH_POSITION_M,
+    MeshCollisions,
+    pose_errors,
+)
 from lerobot_avoid_everything.robot import constants as C
 
 MAX_CUBOIDS, MAX_CYLINDERS = 40, 16
-REACH_POSITION_M = 0.01
-REACH_ORIENTATION_DEG = 15.0
 
 
 @dataclass
@@ -45,41 +49,6 @@ def sample_problem(family: str, rng: np.random.Generator) -> EpisodeProblem:
     cub, cyl = scene.arrays(MAX_CUBOIDS, MAX_CYLINDERS)
     p = problems[0]
     return EpisodeProblem(cub, cyl, p.start, p.target_pose, family, p.problem_type)
-
-
-def pose_errors(T_eef: np.ndarray, target: np.ndarray) -> tuple[float, float]:
-    """Position error (m) and geodesic orientation error (deg) of a 4x4 pose against xyz + wxyz."""
-    import torch
-
-    from lerobot_avoid_everything.geometry.transforms import quaternion_to_matrix
-
-    R_t = quaternion_to_matrix(torch.as_tensor(target[3:], dtype=torch.float64)).numpy()
-    pos = float(np.linalg.norm(T_eef[:3, 3] - target[:3]))
-    cos = (np.trace(R_t.T @ T_eef[:3, :3]) - 1) / 2
-    return pos, float(np.rad2deg(np.arccos(np.clip(cos, -1.0, 1.0))))
-
-
-class MeshCollisions:
-    """Deepest MuJoCo mesh penetration between the scene-checked links and the obstacles, per configuration."""
-
-    def __init__(self, model):
-        import mujoco
-
-        self.model, self.data = model, mujoco.MjData(model)
-        self._base = model.body(C.BASE_FRAME).id
-
-    def penetration(self, q: np.ndarray) -> float:
-        import mujoco
-
-        self.data.qpos[:] = q
-        mujoco.mj_kinematics(self.model, self.data)
-        mujoco.mj_collision(self.model, self.data)
-        if self.data.ncon == 0:
-            return 0.0
-        con = self.data.contact[: self.data.ncon]
-        on_base = (self.model.geom_bodyid[con.geom1] == self._base) | (self.model.geom_bodyid[con.geom2] == self._base)
-        dist = con.dist[~on_base]
-        return float(max(0.0, -dist.min())) if len(dist) else 0.0
 
 
 class AvoidEverythingEnv(gym.Env):
@@ -128,7 +97,7 @@ class AvoidEverythingEnv(gym.Env):
 
         from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
         from lerobot_avoid_everything.sim.depth import DepthCamera, randomize_camera
-        from lerobot_avoid_everything.sim.model import eef_site, scene_model
+        from lerobot_avoid_everything.sim.model import scene_model
 
         super().reset(seed=seed)
         options = options or {}
@@ -141,9 +110,8 @@ class AvoidEverythingEnv(gym.Env):
         self.data.qpos[:7] = self.problem.start
         self.data.ctrl[:7] = self.problem.start
         mujoco.mj_forward(self.model, self.data)
-        self._eef = eef_site(self.model)
         self._spheres = PlannerCollisionChecker(self.problem.cuboids, self.problem.cylinders, self_collision=False)
-        self._mesh = MeshCollisions(self.model)
+        self._mesh = MeshCollisions(self.problem.cuboids, self.problem.cylinders)
         if self.obs_type == "depth":
             self._camera = DepthCamera(self.model, obstacle_ids, *self.camera_size)
             self._cloud = None
@@ -168,10 +136,8 @@ class AvoidEverythingEnv(gym.Env):
 
     def _step_info(self) -> dict:
         q = self.data.qpos[:7].copy()
-        T = np.eye(4)
-        T[:3, :3] = self.data.site_xmat[self._eef].reshape(3, 3)
-        T[:3, 3] = self.data.site_xpos[self._eef]
-        pos_err, ori_err = pose_errors(T, self.problem.target)
+        pos, ori = pose_errors(q[None], np.asarray(self.problem.target, dtype=np.float64))
+        pos_err, ori_err = float(pos[0]), float(ori[0])
         sphere_hit = not self._spheres.is_valid(q)
         mesh_depth = self._mesh.penetration(q)
         self._collided |= sphere_hit
@@ -205,6 +171,15 @@ class AvoidEverythingEnv(gym.Env):
         if self._cloud is None:
             self._cloud = downsample(self._camera.points(self.data), self.num_cloud_points, self.np_random)
         return self._cloud
+
+    def camera_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every obstacle point the depth camera sees `(N, 3)` and the camera's position `(3,)` (base frame),
+        for map-building baselines."""
+        from lerobot_avoid_everything.sim.model import DEPTH_CAMERA
+
+        if self._camera is None:
+            raise RuntimeError("camera_points needs obs_type='depth'")
+        return self._camera.points(self.data), self.data.cam_xpos[self.model.camera(DEPTH_CAMERA).id].copy()
 
     def render(self):
         import mujoco

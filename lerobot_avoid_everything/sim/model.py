@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from lerobot_avoid_everything.robot.constants import BASE_FRAME, EEF_FRAME
 from lerobot_avoid_everything.robot.description import JOINTS
 from lerobot_avoid_everything.robot.mujoco_model import OBSTACLE_GROUP, add_obstacles, panda_spec
 
@@ -50,25 +49,17 @@ def scene_model(cuboids: np.ndarray, cylinders: np.ndarray, visual: bool = True)
     return model, obstacle_ids
 
 
-def look_at(model, camera: str, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> None:
+def look_at(model, camera: str, target: np.ndarray) -> None:
     """Point `camera` (MuJoCo cameras look along their −z, y up) at `target`, in place."""
     import mujoco
 
     cam = model.camera(camera)
     forward = target - cam.pos
     forward /= np.linalg.norm(forward)
-    right = np.cross(forward, up)
+    right = np.cross(forward, np.array([0.0, 0.0, 1.0]))
     right /= np.linalg.norm(right)
     true_up = np.cross(right, forward)
     R = np.stack([right, true_up, -forward], axis=1)  # columns: camera x, y, z in the world
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, R.reshape(-1))
     cam.quat[:] = quat
-
-
-def eef_site(model) -> int:
-    return model.site(EEF_FRAME).id
-
-
-def base_body(model) -> int:
-    return model.body(BASE_FRAME).id

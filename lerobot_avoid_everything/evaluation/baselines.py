@@ -1,0 +1,113 @@
+"""The classical baselines of the paper, on the same problems as the policy (FACTS §7):
+
+- `expert_plan`: the data expert (sim-expert planner, smoothing, timing) on the true scene: an oracle;
+- `octomap_rrtconnect_plan`: the paper's classical pipeline on a partial observation: an OctoMap (pyoctomap,
+  5 mm) built from the depth camera's points with rays from the camera, RRTConnect (5 s) against it with the
+  robot's collision spheres, goals by IK checked against the map; the plan is then executed and judged on the
+  true scene by the runner, so it collides wherever the map missed an obstacle.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lerobot_avoid_everything.expert.planner import ExpertConfig, ExpertResult, solve
+from lerobot_avoid_everything.sim.env import EpisodeProblem
+
+
+class OccupancyChecker:
+    """The planner checker interface (`is_valid`, `valid_batch`, `motion_valid`) against occupied voxels:
+    a configuration is valid when no collision sphere of the scene-checked links comes within half a voxel
+    diagonal of an occupied voxel's centre, and no self-collision sphere pair overlaps."""
+
+    def __init__(self, voxel_centres: np.ndarray, resolution: float, margin: float = 0.0):
+        from scipy.spatial import cKDTree
+
+        from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker, _RobotArrays
+        from lerobot_avoid_everything.robot.constants import GEOMETRY_LINKS, SCENE_COLLISION_LINKS
+        from lerobot_avoid_everything.robot.spheres import sphere_model
+
+        self._tree = cKDTree(np.asarray(voxel_centres, dtype=np.float64).reshape(-1, 3))
+        spheres = sphere_model()
+        scene = np.isin(spheres.link_ids, [GEOMETRY_LINKS.index(n) for n in SCENE_COLLISION_LINKS])
+        self._robot = _RobotArrays.get()
+        self._frames = self._robot.frame_of_link[spheres.link_ids[scene]]
+        self._centres = spheres.centers[scene]
+        self._reach = spheres.radii[scene] + 0.5 * np.sqrt(3) * resolution + margin
+        self._T = np.empty((len(self._robot.kin_parent), 3, 4))
+        # Self-collision only: the far-away box is never near the robot.
+        far = np.array([[100.0, 100.0, 100.0, 1, 0, 0, 0, 0.1, 0.1, 0.1]])
+        self._self = PlannerCollisionChecker(far, np.zeros((0, 9)), self_collision=True)
+
+    def is_valid(self, q: np.ndarray) -> bool:
+        from lerobot_avoid_everything.collision.fast import _fk
+
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        if not self._self.is_valid(q):
+            return False
+        if self._tree.n == 0:
+            return True
+        r = self._robot
+        _fk(q, r.kin_parent, r.kin_origin, r.kin_joint, self._T)
+        T = self._T[self._frames]
+        world = np.einsum("sij,sj->si", T[:, :, :3], self._centres) + T[:, :, 3]
+        d, _ = self._tree.query(world, k=1, distance_upper_bound=float(self._reach.max()))
+        return bool((d > self._reach).all())
+
+    def valid_batch(self, qs: np.ndarray) -> np.ndarray:
+        return np.array([self.is_valid(q) for q in qs], dtype=bool)
+
+    def motion_valid(self, q0: np.ndarray, q1: np.ndarray, resolution: float = 0.01) -> bool:
+        q0, q1 = np.asarray(q0, dtype=np.float64), np.asarray(q1, dtype=np.float64)
+        n = max(1, int(np.ceil(np.abs(q1 - q0).max() / resolution)))
+        return all(self.is_valid(q0 + (q1 - q0) * (k / n)) for k in range(1, n + 1))
+
+
+def octomap_voxels(points: np.ndarray, sensor_origin: np.ndarray, resolution: float = 0.005) -> np.ndarray:
+    """Centres `(V, 3)` of the occupied leaves of an OctoMap built from one scan (rays from `sensor_origin`)."""
+    import pyoctomap
+
+    tree = pyoctomap.OcTree(resolution)
+    tree.insertPointCloud(np.asarray(points, dtype=np.float64), np.asarray(sensor_origin, dtype=np.float64),
+                          discretize=True)  # fmt: skip
+    occupied = [leaf.getCoordinate() for leaf in tree.begin_leafs() if tree.isNodeOccupied(leaf)]
+    return np.asarray(occupied, dtype=np.float64).reshape(-1, 3)
+
+
+def _goals(problem: EpisodeProblem, checker) -> np.ndarray:
+    import torch
+
+    from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
+    from lerobot_avoid_everything.scenes.base import valid_ik
+
+    T = pose_to_matrix(torch.as_tensor(problem.target, dtype=torch.float64)).numpy()
+    return valid_ik(T, checker)
+
+
+def _plan(problem: EpisodeProblem, checker, cfg: ExpertConfig, seed: int) -> ExpertResult:
+    goals = _goals(problem, checker)
+    if len(goals) == 0:
+        return ExpertResult(False, "no_collision_free_ik", None, 0.0, 0.0)
+    return solve(checker, problem.start, goals, cfg, np.random.default_rng(seed))
+
+
+def expert_plan(problem: EpisodeProblem, cfg: ExpertConfig | None = None, seed: int = 0) -> ExpertResult:
+    """The data expert on the true scene."""
+    from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
+
+    cfg = cfg or ExpertConfig()
+    return _plan(problem, PlannerCollisionChecker(problem.cuboids, problem.cylinders, margin=cfg.margin), cfg, seed)
+
+
+def octomap_rrtconnect_plan(
+    problem: EpisodeProblem,
+    points: np.ndarray,
+    sensor_origin: np.ndarray,
+    resolution: float = 0.005,
+    time_limit: float = 5.0,
+    seed: int = 0,
+) -> ExpertResult:
+    """RRTConnect against an OctoMap of the camera's points (the paper's classical pipeline)."""
+    checker = OccupancyChecker(octomap_voxels(points, sensor_origin, resolution), resolution)
+    cfg = ExpertConfig(planner="rrtconnect", time_limit=time_limit, margin=0.0, seed=seed)
+    return _plan(problem, checker, cfg, seed)

@@ -1,0 +1,247 @@
+"""The evaluation runner: a policy checkpoint and the classical baselines on one problem set, in MuJoCo.
+
+Problems come from the split of a generated dataset (first frame of each episode: start, target, scene) or
+are sampled fresh from a family and a seed. Every method's executed configurations are judged by
+`metrics.judge_trajectory` on the true scene. Policy rollouts are batched: one `select_action` per step for
+all unfinished episodes of a batch, through the checkpoint's own LeRobot pre/post-processors.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_avoid_everything.evaluation.metrics import EpisodeMetrics, judge_trajectory, summarize
+from lerobot_avoid_everything.sim.env import AvoidEverythingEnv, EpisodeProblem, sample_problem
+
+METHODS = ("policy", "expert", "octomap_rrtconnect")
+
+
+@dataclass
+class EvalSettings:
+    methods: tuple[str, ...] = ("policy",)
+    policy_path: str | None = None
+    dataset_root: str | None = None  # problems from this dataset's split ...
+    split: str = "test"
+    family: str = "cubby"  # ... or sampled fresh from this family
+    num_problems: int = 8
+    seed: int = 0
+    obs_type: str = "scene"  # "scene" (fully observed) or "depth"
+    batch_size: int = 8
+    episode_length: int = 70
+    fps: int = 18
+    camera_size: tuple[int, int] = (480, 640)
+    octomap_resolution: float = 0.005
+    rrtconnect_time_limit: float = 5.0
+    render_episodes: int = 2
+    device: str = "cpu"
+    output_dir: str = "outputs/evaluation"
+
+    def __post_init__(self):
+        unknown = set(self.methods) - set(METHODS)
+        if unknown:
+            raise ValueError(f"unknown method(s) {sorted(unknown)}; choose from {METHODS}")
+        if "policy" in self.methods and not self.policy_path:
+            raise ValueError("method `policy` needs `policy_path` (a checkpoint's pretrained_model folder)")
+        if "octomap_rrtconnect" in self.methods and self.obs_type != "depth":
+            raise ValueError("method `octomap_rrtconnect` builds its map from the depth camera: use obs_type='depth'")
+        if self.obs_type not in ("scene", "depth"):
+            raise ValueError(f"`obs_type` must be 'scene' or 'depth', got {self.obs_type!r}")
+        if self.batch_size < 1 or self.num_problems < 1:
+            raise ValueError("`batch_size` and `num_problems` must be >= 1")
+
+
+# -- problems ------------------------------------------------------------------------------------------------
+def dataset_problems(root: str | Path, split: str = "test", limit: int | None = None) -> list[EpisodeProblem]:
+    """The first frame of every episode of `split` (episode ranges in meta/info.json) as problems."""
+    import pandas as pd
+
+    root = Path(root)
+    info = json.loads((root / "meta" / "info.json").read_text())
+    splits = info.get("splits", {})
+    if split not in splits:
+        raise KeyError(f"dataset {root} has no split {split!r} (has {sorted(splits)})")
+    lo, hi = (int(x) for x in splits[split].split(":"))
+    tasks = pd.read_parquet(root / "meta" / "tasks.parquet")
+    task_names = {int(i): name for name, i in zip(tasks.index, tasks["task_index"], strict=True)}
+    frames = pd.concat([pd.read_parquet(p) for p in sorted((root / "data").rglob("*.parquet"))])
+    first = frames[frames["frame_index"] == 0].set_index("episode_index").sort_index()
+    problems = []
+    for ep in range(lo, hi):
+        row = first.loc[ep]
+        family, _, problem_type = task_names[int(row["task_index"])].partition("/")
+        problems.append(
+            EpisodeProblem(
+                cuboids=np.stack(row["observation.scene.cuboids"]).astype(np.float64),
+                cylinders=np.stack(row["observation.scene.cylinders"]).astype(np.float64).reshape(-1, 9),
+                start=np.asarray(row["observation.state"], dtype=np.float64),
+                target=np.asarray(row["observation.target"], dtype=np.float64),
+                family=family,
+                problem_type=problem_type,
+            )
+        )
+    return problems[:limit] if limit else problems
+
+
+def fresh_problems(family: str, n: int, seed: int) -> list[EpisodeProblem]:
+    """`n` problems of `family`, one per scene, reproducible from `seed`."""
+    return [sample_problem(family, np.random.default_rng([seed, i])) for i in range(n)]
+
+
+# -- rollouts ------------------------------------------------------------------------------------------------
+def _env(s: EvalSettings, problem: EpisodeProblem, seed: int) -> tuple[AvoidEverythingEnv, dict]:
+    env = AvoidEverythingEnv(
+        task=problem.family or s.family, obs_type=s.obs_type, episode_length=s.episode_length, fps=s.fps,
+        camera_size=s.camera_size,
+    )  # fmt: skip
+    obs, _ = env.reset(seed=seed, options={"problem": problem})
+    return env, obs
+
+
+def load_policy(path: str, device: str = "cpu"):
+    """A checkpoint with its own LeRobot pre/post-processors: `(policy, preprocess, postprocess)`."""
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
+    from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
+
+    cfg = AvoidEverythingConfig.from_pretrained(path)
+    cfg.device = device
+    policy = AvoidEverythingPolicy.from_pretrained(path, config=cfg).eval()
+    policy.config.deterministic = True
+    pre, post = make_pre_post_processors(
+        policy.config, pretrained_path=path, preprocessor_overrides={"device_processor": {"device": device}}
+    )
+    return policy, pre, post
+
+
+def rollout_policy(s: EvalSettings, problems: list[EpisodeProblem], progress=print) -> list[dict]:
+    """Batched closed-loop rollouts; per episode the executed configurations, the policy time per step and,
+    for the first `render_episodes`, the rendered frames."""
+    import torch
+    from lerobot.envs.utils import preprocess_observation
+
+    policy, pre, post = load_policy(s.policy_path, s.device)
+    out = []
+    for b0 in range(0, len(problems), s.batch_size):
+        batch = list(enumerate(problems[b0 : b0 + s.batch_size], start=b0))
+        envs, obs = zip(*(_env(s, p, s.seed + i) for i, p in batch), strict=True)
+        obs = list(obs)
+        qs = [[o["agent_pos"].astype(np.float64)] for o in obs]
+        frames = [[e.render()] if i < s.render_episodes else [] for (i, _), e in zip(batch, envs, strict=True)]
+        active = list(range(len(envs)))
+        policy_time = 0.0
+        for _ in range(s.episode_length):
+            if not active:
+                break
+            stacked = {k: np.stack([obs[j][k] for j in active]) for k in obs[active[0]]}
+            t0 = time.perf_counter()
+            with torch.inference_mode():
+                action = post(policy.select_action(pre(preprocess_observation(stacked))))
+            policy_time += time.perf_counter() - t0
+            action = action.cpu().numpy()
+            still = []
+            for a, j in zip(action, active, strict=True):
+                obs[j], _, terminated, truncated, _ = envs[j].step(a)
+                qs[j].append(obs[j]["agent_pos"].astype(np.float64))
+                if frames[j]:
+                    frames[j].append(envs[j].render())
+                if not (terminated or truncated):
+                    still.append(j)
+            active = still
+        for env in envs:
+            env.close()
+        per_step = policy_time / max(1, sum(len(q) - 1 for q in qs))
+        for j in range(len(envs)):
+            out.append({"qs": np.stack(qs[j]), "seconds_per_step": per_step, "frames": frames[j]})
+        progress(f"  policy: {min(b0 + s.batch_size, len(problems))}/{len(problems)} episodes")
+    return out
+
+
+def execute_plan(s: EvalSettings, problem: EpisodeProblem, trajectory: np.ndarray | None, seed: int) -> np.ndarray:
+    """The configurations the simulated arm goes through when it is sent `trajectory` one row per step, then
+    its last row until the gripper reaches the target or the episode ends (the start only, with no plan)."""
+    env, obs = _env(s, problem, seed)
+    qs = [obs["agent_pos"].astype(np.float64)]
+    if trajectory is not None:
+        for k in range(1, s.episode_length + 1):
+            obs, _, terminated, truncated, _ = env.step(trajectory[min(k, len(trajectory) - 1)])
+            qs.append(obs["agent_pos"].astype(np.float64))
+            if terminated or truncated:
+                break
+    env.close()
+    return np.stack(qs)
+
+
+def rollout_baseline(s: EvalSettings, method: str, problems: list[EpisodeProblem], progress=print) -> list[dict]:
+    from lerobot_avoid_everything.evaluation.baselines import expert_plan, octomap_rrtconnect_plan
+
+    out = []
+    for i, p in enumerate(problems):
+        t0 = time.perf_counter()
+        if method == "expert":
+            result = expert_plan(p, seed=s.seed + i)
+        else:
+            env, _ = _env(s, p, s.seed + i)  # the same randomised camera the policy saw
+            points, origin = env.camera_points()
+            env.close()
+            result = octomap_rrtconnect_plan(
+                p, points, origin, s.octomap_resolution, s.rrtconnect_time_limit, seed=s.seed + i
+            )
+        elapsed = time.perf_counter() - t0
+        qs = execute_plan(s, p, result.trajectory, s.seed + i)
+        out.append({"qs": qs, "seconds_per_step": None, "frames": [], "found": result.success,
+                    "reason": result.reason, "planning_s": elapsed})  # fmt: skip
+        progress(f"  {method}: {i + 1}/{len(problems)} problems")
+    return out
+
+
+# -- the whole evaluation ------------------------------------------------------------------------------------
+def evaluate(s: EvalSettings, progress=print) -> dict:
+    """Run every method of `s` on the problem set; writes results.json, results.md, plots and GIFs under
+    `s.output_dir` and returns the results dictionary."""
+    from lerobot_avoid_everything.evaluation.report import write_report
+
+    if s.dataset_root:
+        problems = dataset_problems(s.dataset_root, s.split, s.num_problems)
+    else:
+        problems = fresh_problems(s.family, s.num_problems, s.seed)
+    progress(f"evaluating {list(s.methods)} on {len(problems)} problems ({s.obs_type} observation)")
+    results: dict = {"settings": asdict(s), "methods": {}}
+    rollouts = {}
+    for method in s.methods:
+        t0 = time.perf_counter()
+        if method == "policy":
+            runs = rollout_policy(s, problems, progress)
+        else:
+            runs = rollout_baseline(s, method, problems, progress)
+        wall = time.perf_counter() - t0
+        episodes: list[EpisodeMetrics] = [
+            judge_trajectory(p.cuboids, p.cylinders, p.target, r["qs"], p.family, p.problem_type, r["seconds_per_step"])
+            for p, r in zip(problems, runs, strict=True)
+        ]
+        entry = {
+            "summary": summarize(episodes),
+            "by_group": {
+                f"{f}/{t}": summarize([e for e in episodes if (e.family, e.problem_type) == (f, t)])
+                for f, t in sorted({(e.family, e.problem_type) for e in episodes})
+            },
+            "episodes": [e.to_dict() for e in episodes],
+            "problems_per_minute": 60.0 * len(problems) / wall,
+        }
+        if method != "policy":
+            entry["summary"]["plan_found_pct"] = 100.0 * float(np.mean([r["found"] for r in runs]))
+            entry["summary"]["found_and_collided_pct"] = (
+                100.0 * float(np.mean([e.sphere_collision for e, r in zip(episodes, runs, strict=True) if r["found"]]))
+                if any(r["found"] for r in runs)
+                else float("nan")
+            )
+            entry["failures"] = {r["reason"]: sum(x["reason"] == r["reason"] for x in runs) for r in runs}
+        results["methods"][method] = entry
+        rollouts[method] = runs
+    write_report(results, rollouts, Path(s.output_dir), s.fps)
+    return results
