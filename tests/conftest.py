@@ -9,6 +9,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import torch  # noqa: E402
 
+from dataset_builders.generate import GenerationConfig, build  # noqa: E402
 from lerobot_avoid_everything.robot.constants import JOINT_LIMITS_LOWER, JOINT_LIMITS_UPPER  # noqa: E402
 
 
@@ -26,3 +27,55 @@ def random_configs(rng: np.random.Generator):
 @pytest.fixture(autouse=True)
 def _seed_torch():
     torch.manual_seed(0)
+
+
+@pytest.fixture(scope="session")
+def tiny_overrides() -> dict:
+    """The smallest network that exercises every piece (3 SA layers, a transformer layer)."""
+    return {
+        "num_robot_points": 64, "num_obstacle_points": 128, "num_target_points": 16, "sa_max_neighbors": 8,
+        "sa_widths": [[8, 8], [16, 16], [32, 32]], "dim_model": 32, "n_heads": 2, "n_layers": 1,
+        "dim_feedforward": 64,
+    }  # fmt: skip
+
+
+@pytest.fixture(scope="session")
+def cubby_dataset(tmp_path_factory):
+    """A small cubby dataset made by the builder: (root, repo_id)."""
+    root = tmp_path_factory.mktemp("policy_data") / "cubby"
+    cfg = GenerationConfig(family="cubby", num_scenes=2, problems_per_scene=3, seed=1, expert={"time_limit": 0.1})
+    build(cfg, root, "local/policy_cubby", progress=False)
+    return root, "local/policy_cubby"
+
+
+def _lerobot_cli(name: str, args: list[str], cwd=None, timeout: int = 900):
+    """Run one of LeRobot's console scripts of this environment, offline."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "MUJOCO_GL": "egl"}
+    exe = Path(sys.executable).with_name(name)
+    return subprocess.run([str(exe), *args], env=env, capture_output=True, text=True, timeout=timeout, cwd=cwd)
+
+
+@pytest.fixture(scope="session")
+def lerobot_cli():
+    """`lerobot_cli(name, args)`: run a LeRobot console script (lerobot-train, lerobot-eval) offline."""
+    return _lerobot_cli
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(cubby_dataset, tiny_overrides, tmp_path_factory):
+    """`pretrained_model` folder of a tiny policy trained by lerobot-train for two steps."""
+    import json
+
+    root, repo_id = cubby_dataset
+    out = tmp_path_factory.mktemp("tiny_run") / "run"
+    policy_args = [f"--policy.{k}={json.dumps(v).replace(' ', '')}" for k, v in tiny_overrides.items()]
+    r = _lerobot_cli("lerobot-train", ["--policy.type=avoid_everything", f"--dataset.repo_id={repo_id}",
+                    f"--dataset.root={root}", "--policy.push_to_hub=false", "--policy.device=cpu", "--batch_size=4",
+                    "--num_workers=0", "--steps=2", "--save_freq=2", "--wandb.enable=false", f"--output_dir={out}",
+                    *policy_args])  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    return out / "checkpoints" / "last" / "pretrained_model"

@@ -35,6 +35,7 @@ class EvalSettings:
     episode_length: int = 70
     fps: int = 18
     camera_size: tuple[int, int] = (480, 640)
+    expert_time_limit: float = 1.0  # s: the oracle gets ten times the data expert's budget
     octomap_resolution: float = 0.005
     rrtconnect_time_limit: float = 5.0
     render_episodes: int = 2
@@ -179,12 +180,13 @@ def execute_plan(s: EvalSettings, problem: EpisodeProblem, trajectory: np.ndarra
 
 def rollout_baseline(s: EvalSettings, method: str, problems: list[EpisodeProblem], progress=print) -> list[dict]:
     from lerobot_avoid_everything.evaluation.baselines import expert_plan, octomap_rrtconnect_plan
+    from lerobot_avoid_everything.expert.planner import ExpertConfig
 
     out = []
     for i, p in enumerate(problems):
         t0 = time.perf_counter()
         if method == "expert":
-            result = expert_plan(p, seed=s.seed + i)
+            result = expert_plan(p, ExpertConfig(time_limit=s.expert_time_limit), seed=s.seed + i)
         else:
             env, _ = _env(s, p, s.seed + i)  # the same randomised camera the policy saw
             points, origin = env.camera_points()

@@ -1,8 +1,8 @@
 """The simulated Panda scene: the project's MuJoCo Panda with position actuators, obstacles and a depth camera.
 
-Built per episode with MjSpec (obstacles change with the problem). Joint position actuators with the gains of
-Franka's own joint impedance examples, gravity compensated on every link (as the arm's controller does), and
-the gripper fixed open as in the robot description.
+Built per episode with MjSpec (obstacles change with the problem). Joint position servos with the gains of
+MuJoCo Menagerie's Panda (stiff, like the arm's own 1 kHz joint position controller), gravity compensated on
+every link (as the arm's controller does), and the gripper fixed open as in the robot description.
 """
 
 from __future__ import annotations
@@ -12,9 +12,9 @@ import numpy as np
 from lerobot_avoid_everything.robot.description import JOINTS
 from lerobot_avoid_everything.robot.mujoco_model import OBSTACLE_GROUP, add_obstacles, panda_spec
 
-# Stiffness (N·m/rad) and damping (N·m·s/rad) per joint, from libfranka's joint impedance example.
-JOINT_STIFFNESS = (600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0)
-JOINT_DAMPING = (50.0, 50.0, 50.0, 20.0, 20.0, 20.0, 10.0)
+# Stiffness (N·m/rad) and damping (N·m·s/rad) per joint, as in MuJoCo Menagerie's franka_emika_panda.
+JOINT_STIFFNESS = (4500.0, 4500.0, 3500.0, 3500.0, 2000.0, 2000.0, 2000.0)
+JOINT_DAMPING = (450.0, 450.0, 350.0, 350.0, 200.0, 200.0, 200.0)
 TIMESTEP = 0.002
 DEPTH_CAMERA = "depth_camera"
 VIEW_CAMERA = "view"

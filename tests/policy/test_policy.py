@@ -1,7 +1,4 @@
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -158,26 +155,20 @@ def test_parameter_count_of_the_paper_network():
     assert 25.0e6 < n < 26.5e6  # the paper reports about 25.9 M
 
 
-def _train(args: list[str]) -> subprocess.CompletedProcess:
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled"}
-    exe = Path(sys.executable).with_name("lerobot-train")
-    return subprocess.run([str(exe), *args], env=env, capture_output=True, text=True, timeout=900, cwd=ROOT)
-
-
-def test_lerobot_train_checkpoints_resume_and_reload(cubby_dataset, tiny_overrides, tmp_path):
+def test_lerobot_train_checkpoints_resume_and_reload(cubby_dataset, tiny_overrides, lerobot_cli, tmp_path):
     root, repo_id = cubby_dataset
     out = tmp_path / "run"
     policy_args = [f"--policy.{k}={json.dumps(v).replace(' ', '')}" for k, v in tiny_overrides.items()]
     common = ["--policy.type=avoid_everything", f"--dataset.repo_id={repo_id}", f"--dataset.root={root}",
               "--policy.push_to_hub=false", "--policy.device=cpu", "--batch_size=4", "--num_workers=0",
               "--save_freq=2", "--log_freq=1", "--wandb.enable=false", *policy_args]  # fmt: skip
-    r = _train([*common, "--steps=4", f"--output_dir={out}"])
+    r = lerobot_cli("lerobot-train", [*common, "--steps=4", f"--output_dir={out}"])
     assert r.returncode == 0, r.stderr[-3000:]
     ckpts = out / "checkpoints"
     assert (ckpts / "000002" / "pretrained_model" / "model.safetensors").exists()
     assert (ckpts / "000004" / "training_state").exists()
     config_path = ckpts / "last" / "pretrained_model" / "train_config.json"
-    r = _train([f"--config_path={config_path}", "--resume=true", "--steps=6"])
+    r = lerobot_cli("lerobot-train", [f"--config_path={config_path}", "--resume=true", "--steps=6"])
     assert r.returncode == 0, r.stderr[-3000:]
     assert (ckpts / "000006" / "pretrained_model" / "model.safetensors").exists()
     assert "Resuming" in r.stderr + r.stdout or "resum" in (r.stderr + r.stdout).lower()
