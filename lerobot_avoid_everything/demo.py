@@ -1,10 +1,10 @@
 """The README's main job on its embedded default: `python -m lerobot_avoid_everything.demo`.
 
-The full chain is: generate a cubby dataset with the expert, train the CPU preset with `lerobot-train`,
-evaluate in MuJoCo against the classical baseline. Evaluation lands with its issue; until then this runs what
-exists, end to end, and says where it stops: the robot model, IK, the collision model against MuJoCo, the
-planner collision checker, a small expert dataset written as a LeRobotDataset, and a short `lerobot-train`
-run of the CPU preset on it. The report is printed and written as JSON under `--output-dir`.
+The chain: check the robot model (spheres, IK, the collision model against MuJoCo, the planner checker),
+generate a small cubby dataset with the expert (LeRobotDataset v3), train the CPU preset on it with
+`lerobot-train`, and evaluate the checkpoint in MuJoCo on fresh cubby problems: fully observed next to the
+expert on the true scene, and from the randomised depth camera next to OctoMap + RRTConnect. Tables are
+printed; the report (JSON), plots and rendered rollouts land under `--output-dir`.
 """
 
 from __future__ import annotations
@@ -17,14 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-STAGES_NOT_YET_BUILT = ("MuJoCo evaluation and classical baselines (issue: evaluation)",)
-
-
 def _stage(name: str) -> None:
     print(f"\n== {name}", flush=True)
 
 
-def run(output_dir: Path, seed: int = 0) -> dict:
+def run(output_dir: Path, seed: int = 0, train_steps: int = 300, eval_problems: int = 6) -> dict:
     import torch
 
     from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
@@ -89,19 +86,32 @@ def run(output_dir: Path, seed: int = 0) -> dict:
           f" mean length {s['mean_length']:.0f} steps; dataset at {output_dir / 'dataset'}")  # fmt: skip
 
     _stage("lerobot-train --policy.type=avoid_everything (CPU preset, short run)")
-    report["training"] = train(output_dir, steps=60)
+    report["training"] = train(output_dir, steps=train_steps)
     t = report["training"]
     print(f"BC loss {t['first_bc']:.3f} -> {t['last_bc']:.3f} in {t['steps']} steps; checkpoint {t['checkpoint']}")
 
-    _stage("not built yet")
-    for stage in STAGES_NOT_YET_BUILT:
-        print(f"- {stage}")
-    report["stages_not_built"] = list(STAGES_NOT_YET_BUILT)
+    from lerobot_avoid_everything.evaluation.report import markdown_table
+    from lerobot_avoid_everything.evaluation.runner import EvalSettings, evaluate
+
+    report["evaluation"] = {}
+    for obs_type, methods, title in (
+        ("scene", ("policy", "expert"), "fully observed: policy and the expert on the true scene (oracle)"),
+        ("depth", ("policy", "octomap_rrtconnect"), "from the depth camera: policy and OctoMap + RRTConnect"),
+    ):
+        _stage(f"MuJoCo evaluation, {title}")
+        settings = EvalSettings(
+            methods=methods, policy_path=t["checkpoint"], family="cubby", num_problems=eval_problems,
+            seed=seed + 1000, obs_type=obs_type, render_episodes=1, output_dir=str(output_dir / f"eval_{obs_type}"),
+        )  # fmt: skip
+        results = evaluate(settings, progress=lambda m: print(m, flush=True))
+        report["evaluation"][obs_type] = {m: e["summary"] for m, e in results["methods"].items()}
+        print(markdown_table(results))
+        print(f"plots and rollouts: {(output_dir / f'eval_{obs_type}').resolve()}")
 
     output_dir.mkdir(parents=True, exist_ok=True)
     path = output_dir / "report.json"
     path.write_text(json.dumps(report, indent=2))
-    print(f"\nreport written to {path}")
+    print(f"\nreport written to {path}; outputs under {output_dir.resolve()}")
     return report
 
 
@@ -136,8 +146,10 @@ def main(argv: list[str] | None = None) -> None:
         "--output-dir", type=Path, default=Path("outputs") / "demo" / datetime.now().strftime("%Y%m%d-%H%M%S")
     )
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--train-steps", type=int, default=300)
+    parser.add_argument("--eval-problems", type=int, default=6)
     args = parser.parse_args(argv)
-    run(args.output_dir, args.seed)
+    run(args.output_dir, args.seed, args.train_steps, args.eval_problems)
 
 
 if __name__ == "__main__":
