@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+
 def _stage(name: str) -> None:
     print(f"\n== {name}", flush=True)
 
