@@ -1,0 +1,3 @@
+from lerobot_avoid_everything.finetune.train import main
+
+main()

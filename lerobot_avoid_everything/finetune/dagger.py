@@ -1,0 +1,108 @@
+"""DAgger for the Mπformer (appendix H; shared/reference/FACTS.md §6).
+
+The latest policy is rolled out from dataset states; for every rollout that collides, the expert plans from
+each state leading up to the collision to the same target in the same scene (the 5 mm expert or the
+conservative 2 cm one). Its demonstrations are written as a LeRobotDataset with the dataset builder's
+features, so they can be pushed and reused, and are mixed into training. Expert calls run in worker processes.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lerobot_avoid_everything.finetune.rope import OBS_CUBOIDS, OBS_CYLINDERS, OBS_STATE, OBS_TARGET, rollout
+
+EXPERTS = {"default": 0.005, "conservative": 0.02}  # collision margin, m
+
+
+@dataclass
+class DaggerConfig:
+    expert: str = "conservative"  # "default" (5 mm margin) or "conservative" (2 cm)
+    rounds: int = 1
+    rollouts_per_round: int = 32
+    horizon: int = 50
+    states_per_collision: int = 4  # the last states before a collision relabelled (0: all of them)
+    steps_per_round: int = 200  # policy updates on the mixed data after each round
+    expert_time_limit: float = 0.1
+    workers: int = 2
+    expert_overrides: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.expert not in EXPERTS:
+            raise ValueError(f"`dagger.expert` must be one of {sorted(EXPERTS)}, got {self.expert!r}")
+        for name in ("rounds", "rollouts_per_round", "horizon", "workers"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"`dagger.{name}` must be >= 1, got {getattr(self, name)}")
+
+
+def _solve_one(job: tuple) -> tuple[np.ndarray | None, str, float]:
+    from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
+    from lerobot_avoid_everything.evaluation.baselines import _goals
+    from lerobot_avoid_everything.expert.planner import ExpertConfig, solve
+    from lerobot_avoid_everything.sim.env import EpisodeProblem
+
+    start, target, cub, cyl, expert_kw, seed = job
+    t0 = time.perf_counter()
+    cfg = ExpertConfig(**expert_kw)
+    checker = PlannerCollisionChecker(cub, cyl, margin=cfg.margin)
+    goals = _goals(EpisodeProblem(cub, cyl, start, target), checker)
+    if len(goals) == 0:
+        return None, "no_collision_free_ik", time.perf_counter() - t0
+    r = solve(checker, start, goals, cfg, np.random.default_rng(seed))
+    return r.trajectory, r.reason, time.perf_counter() - t0
+
+
+def relabel_jobs(policy, batch: dict[str, torch.Tensor], cfg: DaggerConfig, seed: int) -> tuple[list[tuple], dict]:
+    """Roll out and list the expert queries: one per state leading up to each collision."""
+    out = rollout(policy, batch, cfg.horizon)
+    jobs = []
+    expert_kw = {"margin": EXPERTS[cfg.expert], "time_limit": cfg.expert_time_limit, **cfg.expert_overrides}
+    hit = out["collided"].nonzero()[:, 0].tolist()
+    for b in hit:
+        k = int(out["steps"][b])  # states 0..k-1 lead up to the colliding configuration k
+        first = 0 if cfg.states_per_collision == 0 else max(0, k - cfg.states_per_collision)
+        for j in range(first, k):
+            jobs.append((
+                out["states"][b, j].double().cpu().numpy(), batch[OBS_TARGET][b].double().cpu().numpy(),
+                batch[OBS_CUBOIDS][b].double().cpu().numpy(), batch[OBS_CYLINDERS][b].double().cpu().numpy(),
+                expert_kw, seed + len(jobs),
+            ))  # fmt: skip
+    stats = {"rollouts": len(out["steps"]), "collided": len(hit), "reached": int(out["reached"].sum())}
+    return jobs, stats
+
+
+def run_expert(jobs: list[tuple], workers: int) -> tuple[list, float]:
+    """Solve the queries in `workers` processes; returns the results and the summed expert seconds."""
+    if workers == 1 or len(jobs) <= 1:
+        results = [_solve_one(j) for j in jobs]
+    else:
+        import multiprocessing as mp
+
+        with mp.get_context("spawn").Pool(workers) as pool:
+            results = pool.map(_solve_one, jobs, chunksize=1)
+    return results, float(sum(r[2] for r in results))
+
+
+def write_relabelled(root: Path, repo_id: str, jobs: list[tuple], results: list, family: str, fps: int) -> int:
+    """The expert's demonstrations as a LeRobotDataset at `root` (the builder's features); returns episodes."""
+    from dataset_builders.lerobot_writer import Episode, write_dataset
+
+    episodes = []
+    for job, (traj, _, _) in zip(jobs, results, strict=True):
+        if traj is None:
+            continue
+        _, target, cub, cyl, _, _ = job
+        episodes.append(Episode(trajectory=traj, target=target, cuboids=cub[np.abs(cub).sum(1) > 0],
+                                cylinders=cyl[np.abs(cyl).sum(1) > 0], task=f"{family}/dagger"))  # fmt: skip
+    if episodes:
+        write_dataset(root, repo_id, episodes, fps, jobs[0][2].shape[0], jobs[0][3].shape[0], progress=False)
+    return len(episodes)
+
+
+def states_of(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    return {k: batch[k] for k in (OBS_STATE, OBS_TARGET, OBS_CUBOIDS, OBS_CYLINDERS)}

@@ -1,0 +1,187 @@
+"""ROPE, Refining on Optimized Policy Experts (appendix D, Algorithm 1; shared/reference/FACTS.md §6).
+
+From dataset states, the latest policy is rolled out for up to `horizon` steps. A rollout stops when its next
+configuration would collide (sphere model): that configuration is corrected by Adam on the collision hinge
+over the spheres (`correct_configurations`) and `(state, corrected next, target, scene)` goes to the
+correction buffer; or when it reaches the target or the horizon: the original expert sample goes to the
+collision-free buffer. Training batches hold a fraction `ratio` of corrections (`RopeBuffers.pop_batch`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from lerobot_avoid_everything.collision.batched import sphere_clearances
+from lerobot_avoid_everything.evaluation.metrics import REACH_ORIENTATION_DEG, REACH_POSITION_M
+from lerobot_avoid_everything.robot import constants as C
+
+OBS_STATE, OBS_TARGET, ACTION = "observation.state", "observation.target", "action"
+OBS_CUBOIDS, OBS_CYLINDERS = "observation.scene.cuboids", "observation.scene.cylinders"
+SAMPLE_KEYS = (OBS_STATE, ACTION, OBS_TARGET, OBS_CUBOIDS, OBS_CYLINDERS)
+
+
+@dataclass
+class RopeConfig:
+    ratio: float = 0.2  # r: fraction of corrected states per gradient batch
+    horizon: int = 50  # N: rollout steps from each dataset state
+    rollout_batch_size: int = 32  # dataset states rolled out together
+    correction_lr: float = 1e-3  # Adam on the joint configuration
+    correction_iterations: int = 200
+    clearance: float = 0.001  # m every sphere must clear for a correction to count
+    max_penetration: float = 0.03  # m: deeper collisions are not corrected (give up)
+
+    def __post_init__(self):
+        if not 0.0 <= self.ratio <= 1.0:
+            raise ValueError(f"`rope.ratio` must be in [0, 1], got {self.ratio}")
+        for name in ("horizon", "rollout_batch_size", "correction_iterations"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"`rope.{name}` must be >= 1, got {getattr(self, name)}")
+        if not (self.correction_lr > 0 and self.clearance >= 0 and self.max_penetration > 0):
+            raise ValueError("`rope.correction_lr` and `rope.max_penetration` must be > 0, `rope.clearance` >= 0")
+
+
+def correct_configurations(q: Tensor, cuboids: Tensor, cylinders: Tensor, cfg: RopeConfig) -> tuple[Tensor, Tensor]:
+    """Push colliding configurations `(B, 7)` out of collision: `(corrected, ok)`.
+
+    Adam (lr `correction_lr`) on `sum relu(clearance − sphere clearance)` for up to `correction_iterations`
+    steps, inside the joint limits; a configuration stops moving once every sphere clears by `clearance`.
+    `ok` is False where the start was deeper than `max_penetration` or the budget ran out.
+    """
+    with torch.no_grad():
+        depth = -sphere_clearances(q, cuboids, cylinders).amin(dim=-1)
+    x = q.detach().clone().requires_grad_(True)
+    opt = torch.optim.Adam([x], lr=cfg.correction_lr)
+    lo = torch.as_tensor(C.JOINT_LIMITS_LOWER, dtype=q.dtype, device=q.device)
+    hi = torch.as_tensor(C.JOINT_LIMITS_UPPER, dtype=q.dtype, device=q.device)
+    for _ in range(cfg.correction_iterations):
+        clear = sphere_clearances(x, cuboids, cylinders)
+        done = clear.amin(dim=-1) >= cfg.clearance
+        if bool(done.all()):
+            break
+        hinge = torch.relu(cfg.clearance - clear).sum(dim=-1)
+        opt.zero_grad()
+        (hinge * (~done)).sum().backward()
+        opt.step()
+        with torch.no_grad():
+            x.copy_(torch.maximum(torch.minimum(x, hi), lo))
+    with torch.no_grad():
+        cleared = sphere_clearances(x, cuboids, cylinders).amin(dim=-1) >= cfg.clearance
+    return x.detach(), cleared & (depth <= cfg.max_penetration)
+
+
+def reached(q: Tensor, target: Tensor) -> Tensor:
+    """`(B,)` bool: the gripper at `q` is within 1 cm and 15° of `target` (xyz + wxyz)."""
+    from lerobot_avoid_everything.geometry.transforms import quaternion_to_matrix
+    from lerobot_avoid_everything.robot.kinematics import frame_pose
+
+    T = frame_pose(q, C.EEF_FRAME)
+    pos = (T[:, :3, 3] - target[:, :3]).norm(dim=-1)
+    R = quaternion_to_matrix(target[:, 3:])
+    cos = ((R.transpose(1, 2) @ T[:, :3, :3]).diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2
+    ori = torch.rad2deg(torch.arccos(cos.clamp(-1.0, 1.0)))
+    return (pos < REACH_POSITION_M) & (ori < REACH_ORIENTATION_DEG)
+
+
+@torch.no_grad()
+def rollout(policy, batch: dict[str, Tensor], horizon: int) -> dict[str, Tensor]:
+    """Roll the policy out from the batch's states: per rollout the states visited `(B, horizon + 1, 7)`,
+    `steps (B,)` taken, and how it ended: `collided (B,)` (the last step's configuration collides, sphere
+    model), `reached (B,)`. A rollout stops at its first collision or on reaching."""
+    from lerobot_avoid_everything.collision.batched import scene_collision
+
+    q = batch[OBS_STATE].float()
+    B = q.shape[0]
+    states = q.new_zeros(B, horizon + 1, 7)
+    states[:, 0] = q
+    active = torch.ones(B, dtype=torch.bool, device=q.device)
+    steps = torch.zeros(B, dtype=torch.long, device=q.device)
+    collided = torch.zeros_like(active)
+    done_reached = torch.zeros_like(active)
+    was_training = policy.training
+    policy.eval()
+    cub, cyl, tgt = batch[OBS_CUBOIDS].float(), batch[OBS_CYLINDERS].float(), batch[OBS_TARGET].float()
+    for j in range(1, horizon + 1):
+        idx = active.nonzero()[:, 0]
+        if len(idx) == 0:
+            break
+        sub = {OBS_STATE: q[idx], OBS_TARGET: tgt[idx], OBS_CUBOIDS: cub[idx], OBS_CYLINDERS: cyl[idx]}
+        nxt = policy.predict_action_chunk(sub)[:, 0].float()
+        states[idx, j] = nxt
+        steps[idx] = j
+        hit = scene_collision(nxt, cub[idx], cyl[idx])
+        got = reached(nxt, tgt[idx]) & ~hit
+        collided[idx[hit]] = True
+        done_reached[idx[got]] = True
+        q = q.clone()
+        q[idx] = nxt
+        active[idx[hit | got]] = False
+    policy.train(was_training)
+    return {"states": states, "steps": steps, "collided": collided, "reached": done_reached}
+
+
+class RopeBuffers:
+    """The two buffers of Algorithm 1: corrected samples and collision-free expert samples (CPU tensors)."""
+
+    def __init__(self, cfg: RopeConfig):
+        self.cfg = cfg
+        self.corrected: dict[str, list[Tensor]] = {k: [] for k in SAMPLE_KEYS}
+        self.free: dict[str, list[Tensor]] = {k: [] for k in SAMPLE_KEYS}
+        self.stats = {"rollouts": 0, "collided": 0, "corrected": 0, "gave_up": 0, "reached": 0}
+
+    @staticmethod
+    def _size(buf) -> int:
+        return sum(len(t) for t in buf[OBS_STATE])
+
+    def __len__(self) -> int:
+        return self._size(self.corrected) + self._size(self.free)
+
+    def collect(self, policy, batch: dict[str, Tensor]) -> None:
+        """One round of lines 7–23 of Algorithm 1 for a batch of dataset samples."""
+        out = rollout(policy, batch, self.cfg.horizon)
+        B = len(out["steps"])
+        self.stats["rollouts"] += B
+        self.stats["collided"] += int(out["collided"].sum())
+        self.stats["reached"] += int(out["reached"].sum())
+        cpu = {k: batch[k].detach().float().cpu() for k in SAMPLE_KEYS}
+        hit = out["collided"].nonzero()[:, 0].cpu()
+        if len(hit):
+            steps = out["steps"][hit.to(out["steps"].device)]
+            rows = hit.to(out["states"].device)
+            prev = out["states"][rows, steps - 1].cpu()
+            bad = out["states"][rows, steps].cpu()
+            fixed, ok = correct_configurations(bad.double(), cpu[OBS_CUBOIDS][hit].double(),
+                                               cpu[OBS_CYLINDERS][hit].double(), self.cfg)  # fmt: skip
+            self.stats["corrected"] += int(ok.sum())
+            self.stats["gave_up"] += int((~ok).sum())
+            keep = hit[ok]
+            if len(keep):
+                self.corrected[OBS_STATE].append(prev[ok])
+                self.corrected[ACTION].append(fixed[ok].float())
+                for k in (OBS_TARGET, OBS_CUBOIDS, OBS_CYLINDERS):
+                    self.corrected[k].append(cpu[k][keep])
+        free = (~out["collided"]).nonzero()[:, 0].cpu()
+        if len(free):
+            for k in SAMPLE_KEYS:
+                self.free[k].append(cpu[k][free])
+
+    def ready(self, batch_size: int) -> bool:
+        n_corr = round(self.cfg.ratio * batch_size)
+        return self._size(self.corrected) >= n_corr and self._size(self.free) >= batch_size - n_corr
+
+    def pop_batch(self, batch_size: int) -> dict[str, Tensor]:
+        """`round(ratio · b)` corrections and the rest collision-free samples (first in, first out)."""
+        n_corr = round(self.cfg.ratio * batch_size)
+        parts = []
+        for buf, n in ((self.corrected, n_corr), (self.free, batch_size - n_corr)):
+            if n == 0:
+                continue
+            cat = {k: torch.cat(v) for k, v in buf.items()}
+            parts.append({k: t[:n] for k, t in cat.items()})
+            for k in buf:
+                buf[k] = [cat[k][n:]] if len(cat[k]) > n else []
+        batch = {k: torch.cat([p[k] for p in parts]) for k in SAMPLE_KEYS}
+        batch["is_correction"] = torch.arange(batch_size) < n_corr
+        return batch

@@ -1,0 +1,233 @@
+"""Fine-tuning with ROPE and DAgger on LeRobot's training pieces: `python -m lerobot_avoid_everything.finetune`.
+
+The config extends LeRobot's `TrainPipelineConfig` (all of `lerobot-train`'s flags work: `--policy.path`,
+`--dataset.*`, `--steps`, `--batch_size`, `--save_freq`, `--output_dir`, `--resume`), adding `--method`
+(`rope`, `dagger`, or `dagger_rope`: conservative DAgger then ROPE, the paper's best recipe), `--rope.*`,
+`--dagger.*` and the termination rules. The loop is built from LeRobot's `make_dataset`, `make_policy`,
+`make_pre_post_processors`, `make_optimizer_and_scheduler`, `update_policy`, `save_checkpoint` and
+`load_training_state`, so checkpoints load with `--policy.path` in `lerobot-eval` and `lerobot-train`, and a
+killed run resumes with `--config_path=<checkpoint>/pretrained_model/train_config.json --resume=true`
+(finished DAgger rounds are kept on disk and not redone).
+"""
+
+# No `from __future__ import annotations`: LeRobot's parser reads the config class from `finetune`'s annotation.
+
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from lerobot.configs import parser
+from lerobot.configs.train import TrainPipelineConfig
+
+from lerobot_avoid_everything.finetune.dagger import DaggerConfig, relabel_jobs, run_expert, states_of, write_relabelled
+from lerobot_avoid_everything.finetune.rope import RopeBuffers, RopeConfig, rollout
+
+METHODS = ("rope", "dagger", "dagger_rope")
+STATE_FILE = "finetune_state.json"
+
+
+@dataclass
+class FinetuneConfig(TrainPipelineConfig):
+    method: str = "rope"
+    rope: RopeConfig = field(default_factory=RopeConfig)
+    dagger: DaggerConfig = field(default_factory=DaggerConfig)
+    # Termination: the step budget (`--steps`), a wall-clock budget, or a validation collision rate.
+    time_budget_s: float | None = None
+    validate_every: int = 0  # policy updates between validations (0: at the end only)
+    validation_rollouts: int = 32
+    target_collision_pct: float | None = None  # stop once validation rollouts collide this rarely
+
+    def validate(self) -> None:
+        super().validate()
+        if self.method not in METHODS:
+            raise ValueError(f"`method` must be one of {METHODS}, got {self.method!r}")
+        if self.policy is None or (self.policy.pretrained_path is None and not self.resume):
+            raise ValueError("fine-tuning starts from a checkpoint: pass `--policy.path=<.../pretrained_model>`")
+        if self.policy.type != "avoid_everything":
+            raise ValueError(f"ROPE/DAgger fine-tune the avoid_everything policy, got `{self.policy.type}`")
+
+
+def _infinite(loader):
+    while True:
+        yield from loader
+
+
+class Finetuner:
+    """The state of one fine-tuning run and its two phases."""
+
+    def __init__(self, cfg: FinetuneConfig):
+        from accelerate import Accelerator
+        from lerobot.datasets.factory import make_dataset
+        from lerobot.optim.factory import make_optimizer_and_scheduler
+        from lerobot.policies import make_policy, make_pre_post_processors
+        from lerobot.utils.random_utils import set_seed
+
+        self.cfg = cfg
+        set_seed(cfg.seed)
+        self.accelerator = Accelerator(step_scheduler_with_optimizer=False, cpu=cfg.policy.device == "cpu")
+        self.device = self.accelerator.device
+        self.dataset = make_dataset(cfg)
+        self.policy = make_policy(cfg=cfg.policy, ds_meta=self.dataset.meta)
+        self.pre, self.post = make_pre_post_processors(
+            cfg.policy, pretrained_path=cfg.policy.pretrained_path,
+            preprocessor_overrides={"device_processor": {"device": self.device.type}},
+        )  # fmt: skip
+        self.optimizer, self.scheduler = make_optimizer_and_scheduler(cfg, self.policy)
+        self.step = 0
+        self.out = Path(cfg.output_dir)
+        self.state = {"dagger_rounds_done": 0, "dagger_datasets": [], "expert_s": 0.0, "dagger_wall_s": 0.0}
+        if cfg.resume:
+            from lerobot.common.train_utils import load_training_state
+
+            self.step, self.optimizer, self.scheduler = load_training_state(
+                Path(cfg.checkpoint_path), self.optimizer, self.scheduler
+            )
+            if (self.out / STATE_FILE).exists():
+                self.state = json.loads((self.out / STATE_FILE).read_text())
+        self.t0 = time.perf_counter()
+        self.log: list[dict] = []
+
+    # -- shared pieces -----------------------------------------------------------------------------------
+    def loader(self, datasets: list, batch_size: int):
+        data = datasets[0] if len(datasets) == 1 else torch.utils.data.ConcatDataset(datasets)
+        return _infinite(torch.utils.data.DataLoader(data, batch_size=batch_size, shuffle=True, drop_last=True,
+                                                     num_workers=self.cfg.num_workers))  # fmt: skip
+
+    def to_device(self, batch: dict) -> dict:
+        return {k: v.to(self.device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+
+    def update(self, batch: dict) -> dict:
+        from lerobot.scripts.lerobot_train import update_policy
+        from lerobot.utils.logging_utils import AverageMeter, MetricsTracker
+
+        meters = {"loss": AverageMeter("loss", ":.3f"), "grad_norm": AverageMeter("grdn", ":.3f"),
+                  "lr": AverageMeter("lr", ":0.1e"), "update_s": AverageMeter("updt_s", ":.3f")}  # fmt: skip
+        tracker = MetricsTracker(self.cfg.batch_size, len(self.dataset), self.dataset.num_episodes, meters)
+        _, info = update_policy(tracker, self.policy, self.pre(batch), self.optimizer,
+                                self.cfg.optimizer.grad_clip_norm, self.accelerator, self.scheduler)  # fmt: skip
+        self.step += 1
+        if self.cfg.save_freq and self.step % self.cfg.save_freq == 0:
+            self.save()
+        return {"loss": tracker.loss.val, **(info or {})}
+
+    def save(self) -> Path:
+        from lerobot.common.train_utils import get_step_checkpoint_dir, save_checkpoint, update_last_checkpoint
+
+        ckpt = get_step_checkpoint_dir(self.out, self.cfg.steps, self.step)
+        save_checkpoint(ckpt, self.step, self.cfg, self.policy, self.optimizer, self.scheduler, self.pre, self.post)
+        update_last_checkpoint(ckpt)
+        (self.out / STATE_FILE).write_text(json.dumps(self.state, indent=2))
+        return ckpt
+
+    def out_of_budget(self) -> bool:
+        over_time = self.cfg.time_budget_s is not None and time.perf_counter() - self.t0 >= self.cfg.time_budget_s
+        return self.step >= self.cfg.steps or over_time
+
+    def validate_rollouts(self) -> dict:
+        """Collision and reaching rates (%) of policy rollouts from dataset states (sphere model)."""
+        batch = next(self.loader([self.dataset], min(self.cfg.validation_rollouts, len(self.dataset))))
+        out = rollout(self.policy, self.to_device(states_of(batch)), self.cfg.rope.horizon)
+        return {"collision_pct": 100.0 * out["collided"].float().mean().item(),
+                "reached_pct": 100.0 * out["reached"].float().mean().item()}  # fmt: skip
+
+    def record(self, entry: dict) -> None:
+        entry = {"step": self.step, "elapsed_s": time.perf_counter() - self.t0, **entry}
+        self.log.append(entry)
+        logging.info(json.dumps(entry))
+
+    # -- DAgger ------------------------------------------------------------------------------------------
+    def dagger(self) -> None:
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        d = self.cfg.dagger
+        family = self.dataset.meta.tasks.index[0].split("/")[0] if len(self.dataset.meta.tasks) else ""
+        for r in range(self.state["dagger_rounds_done"], d.rounds):
+            if self.out_of_budget():
+                return
+            t0 = time.perf_counter()
+            batch = next(self.loader([self.dataset], min(d.rollouts_per_round, len(self.dataset))))
+            jobs, stats = relabel_jobs(self.policy, self.to_device(states_of(batch)), d, self.cfg.seed + 1000 * r)
+            results, expert_s = run_expert(jobs, d.workers)
+            root = self.out / "dagger" / f"round_{r:03d}"
+            repo_id = f"local/dagger_round_{r:03d}"
+            n = write_relabelled(root, repo_id, jobs, results, family, int(self.dataset.meta.fps))
+            if n:
+                self.state["dagger_datasets"].append([str(root), repo_id])
+            self.state["dagger_rounds_done"] = r + 1
+            self.state["expert_s"] += expert_s
+            self.state["dagger_wall_s"] += time.perf_counter() - t0
+            self.record({"phase": "dagger", "round": r, **stats, "expert_queries": len(jobs), "relabelled_episodes": n,
+                         "expert_s": expert_s, "round_wall_s": time.perf_counter() - t0})  # fmt: skip
+            extra = [LeRobotDataset(rid, root=rt) for rt, rid in self.state["dagger_datasets"]]
+            data = self.loader([self.dataset, *extra], self.cfg.batch_size)
+            for _ in range(d.steps_per_round):
+                if self.out_of_budget():
+                    break
+                info = self.update(next(data))
+            self.record({"phase": "dagger_train", "round": r, "loss": info["loss"]})
+            self.save()
+
+    # -- ROPE --------------------------------------------------------------------------------------------
+    def rope(self) -> None:
+        rc = self.cfg.rope
+        buffers = RopeBuffers(rc)
+        starts = self.loader([self.dataset], min(rc.rollout_batch_size, len(self.dataset)))
+        while not self.out_of_budget():
+            buffers.collect(self.policy, self.to_device(next(starts)))
+            while buffers.ready(self.cfg.batch_size) and not self.out_of_budget():
+                batch = buffers.pop_batch(self.cfg.batch_size)
+                info = self.update(batch)
+                self.record({"phase": "rope", "loss": info["loss"], "corrections_in_batch":
+                             int(batch["is_correction"].sum()), "batch_size": len(batch["is_correction"]),
+                             **buffers.stats})  # fmt: skip
+                if self.cfg.validate_every and self.step % self.cfg.validate_every == 0 and self.stop_on_validation():
+                    return
+
+    def stop_on_validation(self) -> bool:
+        v = self.validate_rollouts()
+        self.record({"phase": "validation", **v})
+        return self.cfg.target_collision_pct is not None and v["collision_pct"] <= self.cfg.target_collision_pct
+
+    def run(self) -> Path:
+        if self.cfg.method in ("dagger", "dagger_rope"):
+            self.dagger()
+        if self.cfg.method in ("rope", "dagger_rope"):
+            self.rope()
+        elif not self.out_of_budget():  # plain DAgger: spend the rest of the budget on the mixed data
+            from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+            extra = [LeRobotDataset(rid, root=rt) for rt, rid in self.state["dagger_datasets"]]
+            data = self.loader([self.dataset, *extra], self.cfg.batch_size)
+            while not self.out_of_budget():
+                self.update(next(data))
+        self.stop_on_validation()
+        if self.state["dagger_wall_s"]:
+            self.state["expert_time_share"] = self.state["expert_s"] / max(self.state["dagger_wall_s"], 1e-9)
+        ckpt = self.save()
+        (self.out / "finetune_log.json").write_text(json.dumps(self.log, indent=2))
+        logging.info(f"checkpoint: {ckpt / 'pretrained_model'}")
+        return ckpt
+
+
+@parser.wrap()
+def finetune(cfg: FinetuneConfig) -> Path:
+    import lerobot_avoid_everything.policy  # noqa: F401  (registers the policy type)
+
+    cfg.validate()
+    return Finetuner(cfg).run()
+
+
+def main() -> None:
+    from lerobot.utils.import_utils import register_third_party_plugins
+    from lerobot.utils.utils import init_logging
+
+    init_logging()
+    register_third_party_plugins()
+    finetune()
+
+
+if __name__ == "__main__":
+    main()

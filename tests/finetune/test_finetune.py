@@ -1,0 +1,141 @@
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from lerobot_avoid_everything.collision.batched import sphere_clearances
+from lerobot_avoid_everything.finetune.rope import (
+    ACTION,
+    OBS_CUBOIDS,
+    OBS_CYLINDERS,
+    OBS_STATE,
+    OBS_TARGET,
+    RopeBuffers,
+    RopeConfig,
+    correct_configurations,
+)
+from lerobot_avoid_everything.robot import constants as C
+from lerobot_avoid_everything.robot.kinematics import frame_pose
+
+
+def _box_scene(centre, size) -> tuple[torch.Tensor, torch.Tensor]:
+    cub = torch.zeros(1, 40, 10, dtype=torch.float64)
+    cub[0, 0] = torch.tensor([*centre, 1, 0, 0, 0, *size], dtype=torch.float64)
+    return cub, torch.zeros(1, 16, 9, dtype=torch.float64)
+
+
+def test_correction_clears_a_shallow_collision_and_gives_up_on_a_deep_one():
+    q = torch.as_tensor(C.NEUTRAL_CONFIG, dtype=torch.float64)[None]
+    hand = frame_pose(q, C.EEF_FRAME)[0, :3, 3]
+    # A thin plate grazing the hand from below: a shallow collision.
+    cub, cyl = _box_scene([hand[0].item(), hand[1].item(), hand[2].item() - 0.005], [0.3, 0.3, 0.02])
+    assert sphere_clearances(q, cub, cyl).min() < 0
+    cfg = RopeConfig()
+    fixed, ok = correct_configurations(q, cub, cyl, cfg)
+    assert bool(ok[0]) and sphere_clearances(fixed, cub, cyl).min() >= cfg.clearance
+    assert (fixed - q).abs().max() < 0.3  # a nearby configuration, not a jump across the space
+    assert bool(C.within_limits(fixed).all())
+    # A box swallowing the arm: deeper than `max_penetration`, no correction.
+    cub, cyl = _box_scene([0.3, 0.0, 0.5], [0.8, 0.8, 0.8])
+    _, ok = correct_configurations(q, cub, cyl, cfg)
+    assert not bool(ok[0])
+
+
+def _sample(n: int, value: float) -> dict:
+    return {OBS_STATE: torch.full((n, 7), value), ACTION: torch.full((n, 7), value), OBS_TARGET: torch.zeros(n, 7),
+            OBS_CUBOIDS: torch.zeros(n, 40, 10), OBS_CYLINDERS: torch.zeros(n, 16, 9)}  # fmt: skip
+
+
+@pytest.mark.parametrize("ratio", [0.0, 0.2, 0.5])
+def test_batches_hold_the_correction_ratio(ratio):
+    buffers = RopeBuffers(RopeConfig(ratio=ratio))
+    for k, v in _sample(7, 1.0).items():  # corrections are marked with 1.0, free samples with 0.0
+        buffers.corrected[k].append(v)
+    for k, v in _sample(20, 0.0).items():
+        buffers.free[k].append(v)
+    assert buffers.ready(10)
+    batch = buffers.pop_batch(10)
+    n_corr = round(ratio * 10)
+    assert int(batch["is_correction"].sum()) == n_corr
+    assert int((batch[ACTION][:, 0] == 1.0).sum()) == n_corr
+    assert len(buffers) == 27 - 10  # popped, not copied
+
+
+def _finetune(args: list[str], cwd) -> subprocess.CompletedProcess:
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "MUJOCO_GL": "egl"}
+    cmd = [sys.executable, "-m", "lerobot_avoid_everything.finetune", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=900, cwd=cwd, env=env)
+
+
+def _log(out) -> list[dict]:
+    return json.loads((out / "finetune_log.json").read_text())
+
+
+def test_rope_finetunes_resumes_and_loads_in_lerobot_eval(tiny_checkpoint, cubby_dataset, lerobot_cli, tmp_path):
+    root, repo_id = cubby_dataset
+    out = tmp_path / "rope"
+    common = [f"--dataset.repo_id={repo_id}", f"--dataset.root={root}", f"--output_dir={out}", "--batch_size=8",
+              "--save_freq=2", "--method=rope", "--rope.ratio=0.25", "--rope.horizon=20",
+              "--rope.rollout_batch_size=32", "--policy.device=cpu", "--wandb.enable=false",
+              "--policy.push_to_hub=false"]  # fmt: skip
+    r = _finetune([f"--policy.path={tiny_checkpoint}", "--steps=3", *common], tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    steps = [e for e in _log(out) if e["phase"] == "rope"]
+    assert len(steps) == 3
+    assert all(e["corrections_in_batch"] == 2 and e["batch_size"] == 8 for e in steps)  # r · b = 0.25 · 8
+    assert steps[-1]["corrected"] > 0 and steps[-1]["collided"] >= steps[-1]["corrected"]
+    assert (out / "checkpoints" / "000003" / "pretrained_model" / "model.safetensors").exists()
+
+    # Resume from the last checkpoint and go on to step 5.
+    config_path = out / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
+    r = _finetune([f"--config_path={config_path}", "--resume=true", "--steps=5"], tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert [e["step"] for e in _log(out) if e["phase"] == "rope"] == [4, 5]
+
+    ev = tmp_path / "eval"
+    r = lerobot_cli("lerobot-eval", [f"--policy.path={out / 'checkpoints' / 'last' / 'pretrained_model'}",
+                    "--env.type=avoid_everything", "--env.task=cubby", "--eval.n_episodes=1", "--eval.batch_size=1",
+                    "--policy.device=cpu", f"--output_dir={ev}"])  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert json.loads((ev / "eval_info.json").read_text())["overall"]["n_episodes"] == 1
+
+
+def test_dagger_relabels_collisions_into_a_reusable_dataset(tiny_checkpoint, cubby_dataset, tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
+
+    root, repo_id = cubby_dataset
+    out = tmp_path / "dagger"
+    r = _finetune([f"--policy.path={tiny_checkpoint}", f"--dataset.repo_id={repo_id}", f"--dataset.root={root}",
+                   f"--output_dir={out}", "--batch_size=8", "--steps=2", "--method=dagger", "--dagger.expert=default",
+                   "--dagger.rollouts_per_round=32", "--dagger.horizon=20", "--dagger.steps_per_round=2",
+                   "--dagger.expert_time_limit=0.2", "--dagger.workers=2", "--policy.device=cpu",
+                   "--wandb.enable=false", "--policy.push_to_hub=false"], tmp_path)  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    (round_log,) = [e for e in _log(out) if e["phase"] == "dagger"]
+    assert round_log["collided"] > 0 and round_log["expert_queries"] >= round_log["collided"]
+    assert round_log["relabelled_episodes"] > 0
+    state = json.loads((out / "finetune_state.json").read_text())
+    assert 0 < state["expert_time_share"] <= 1
+    ((rel_root, rel_repo),) = state["dagger_datasets"]
+    relabelled = LeRobotDataset(rel_repo, root=rel_root)
+    original = LeRobotDataset(repo_id, root=root)
+    assert relabelled.num_episodes == round_log["relabelled_episodes"]
+    for key in ("observation.state", "observation.target", "observation.scene.cuboids", "action"):
+        assert relabelled.meta.features[key] == original.meta.features[key]
+    frame = relabelled[0]
+    assert np.isfinite(frame["action"].numpy()).all()
+    policy = AvoidEverythingPolicy.from_pretrained(out / "checkpoints" / "last" / "pretrained_model")
+    assert policy.config.type == "avoid_everything"
+
+
+def test_finetune_needs_a_checkpoint(cubby_dataset, tmp_path):
+    root, repo_id = cubby_dataset
+    r = _finetune(["--policy.type=avoid_everything", f"--dataset.repo_id={repo_id}", f"--dataset.root={root}",
+                   f"--output_dir={tmp_path / 'x'}", "--policy.push_to_hub=false"], tmp_path)  # fmt: skip
+    assert r.returncode != 0 and "policy.path" in r.stderr
