@@ -25,7 +25,7 @@ class SetAbstraction(nn.Module):
     (neighbour feature ⊕ offset from the centre), then max-pool. BatchNorm + ReLU between layers, plain last.
 
     The MLP runs channels-last as `Linear` on the flattened `(B·M·K, C)` neighbours: one GEMM per layer, which
-    the CPU's BLAS (and bf16 AMX under autocast) runs several times faster than 1x1 convolutions on `(B, C, M, K)`.
+    the CPU's BLAS (and bf16 AMX under autocast) runs faster than 1x1 convolutions on `(B, C, M, K)`.
     With `checkpoint`, the per-neighbour activations (most of the training memory) are recomputed in the
     backward pass instead of being kept; BatchNorm's running statistics then see each batch twice, which only
     doubles their effective momentum.
