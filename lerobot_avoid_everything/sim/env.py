@@ -103,7 +103,9 @@ class AvoidEverythingEnv(gym.Env):
         options = options or {}
         self.problem = options.get("problem") or sample_problem(self.task, self.np_random)
         self.close()
-        self.model, obstacle_ids = scene_model(self.problem.cuboids, self.problem.cylinders)
+        self.model, obstacle_ids = scene_model(
+            self.problem.cuboids, self.problem.cylinders, target=np.asarray(self.problem.target)
+        )
         if self.obs_type == "depth":
             randomize_camera(self.model, self.np_random)
         self.data = mujoco.MjData(self.model)

@@ -18,13 +18,23 @@ JOINT_DAMPING = (450.0, 450.0, 350.0, 350.0, 200.0, 200.0, 200.0)
 TIMESTEP = 0.002
 DEPTH_CAMERA = "depth_camera"
 VIEW_CAMERA = "view"
+VISUAL_MARKER_GROUP = 1  # rendered by default (MuJoCo shows groups 0-2)
 
 
-def scene_model(cuboids: np.ndarray, cylinders: np.ndarray, visual: bool = True):
-    """Compiled `(model, obstacle_geom_ids)` of the Panda in the scene given as contract arrays `(K, 10)`, `(M, 9)`."""
+def scene_model(cuboids: np.ndarray, cylinders: np.ndarray, visual: bool = True, target: np.ndarray | None = None):
+    """Compiled `(model, obstacle_geom_ids)` of the Panda in the scene given as contract arrays `(K, 10)`, `(M, 9)`.
+
+    `target` (xyz + wxyz) adds a small visual-only marker so rendered rollouts show where the gripper should go
+    (it never collides, and the depth camera's segmentation drops it).
+    """
     import mujoco
 
     spec = panda_spec(visual=visual)
+    if target is not None:
+        spec.worldbody.add_geom(
+            name="target_marker", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.015, 0, 0], pos=list(target[:3]),
+            contype=0, conaffinity=0, group=VISUAL_MARKER_GROUP, rgba=[0.1, 0.8, 0.2, 0.9],
+        )  # fmt: skip
     spec.option.timestep = TIMESTEP
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     names = add_obstacles(spec, cuboids, cylinders)
@@ -39,7 +49,7 @@ def scene_model(cuboids: np.ndarray, cylinders: np.ndarray, visual: bool = True)
         act.ctrlrange = [j.lower, j.upper]
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
     spec.worldbody.add_camera(name=DEPTH_CAMERA, pos=[2.0, 0.0, 0.8], fovy=58.0)
-    spec.worldbody.add_camera(name=VIEW_CAMERA, pos=[1.9, -1.3, 1.3], fovy=50.0)
+    spec.worldbody.add_camera(name=VIEW_CAMERA, pos=[-0.4, -1.7, 1.4], fovy=50.0)  # behind and beside the robot
     spec.worldbody.add_light(pos=[0.5, 0.0, 3.0], dir=[0, 0, -1], diffuse=[0.8, 0.8, 0.8])
     model = spec.compile()
     for cam in (DEPTH_CAMERA, VIEW_CAMERA):  # aim both at the workspace in front of the robot
