@@ -45,12 +45,17 @@ def main() -> None:
     ap.add_argument("--pretrain-steps", type=int, default=1000)
     ap.add_argument("--finetune-steps", type=int, default=150)
     ap.add_argument("--eval-problems", type=int, default=24)
+    ap.add_argument("--reuse", type=Path, help="a folder of a previous run (cubby/ and pretrain/) to start from")
     args = ap.parse_args()
     rows, points = [], []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        data = dataset(tmp / "cubby", args.scenes, args.problems_per_scene, seed=11)
-        pretrained = train(data, tmp / "pretrain", args.pretrain_steps)
+        if args.reuse:  # the same dataset and pretrained checkpoint as an earlier run of this command
+            data = (args.reuse / "cubby", "local/bench_eval_cubby")
+            pretrained = args.reuse / "pretrain" / "checkpoints" / "last" / "pretrained_model"
+        else:
+            data = dataset(tmp / "cubby", args.scenes, args.problems_per_scene, seed=11)
+            pretrained = train(data, tmp / "pretrain", args.pretrain_steps)
         common = [f"--steps={args.finetune_steps}", "--batch_size=32", f"--save_freq={args.finetune_steps}"]
         variants = {"pretrained (no fine-tuning)": (pretrained, 0.0)}
         for r in (0.0, 0.2, 0.5):
@@ -88,7 +93,7 @@ def main() -> None:
 
 Machine: {machine()}. Command: `python benchmarks/bench_finetune.py --scenes {args.scenes} --problems-per-scene {args.problems_per_scene} --pretrain-steps {args.pretrain_steps} --finetune-steps {args.finetune_steps} --eval-problems {args.eval_problems}`.
 Pretraining: `lerobot-train --config_path=configs/train_cpu.json` for {args.pretrain_steps} steps on the expert's
-cubby data. Each fine-tune: `python -m lerobot_avoid_everything.finetune --policy.path=<pretrained>
+cubby data{" (dataset and pretrained checkpoint reused from an earlier run: `--reuse`)" if args.reuse else ""}. Each fine-tune: `python -m lerobot_avoid_everything.finetune --policy.path=<pretrained>
 --method=rope --rope.ratio=R --steps={args.finetune_steps} --batch_size=32` (DAgger: `--method=dagger
 --dagger.expert=conservative --dagger.rollouts_per_round=64`). Evaluation: the runner on {args.eval_problems}
 fresh cubby problems (seed 5000), fully observed, 70 steps. Figure: `benchmarks/finetune_figure.png`.

@@ -15,6 +15,7 @@ killed run resumes with `--config_path=<checkpoint>/pretrained_model/train_confi
 import json
 import logging
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -159,8 +160,10 @@ class Finetuner:
             self.state["dagger_rounds_done"] = r + 1
             self.state["expert_s"] += expert_s
             self.state["dagger_wall_s"] += time.perf_counter() - t0
+            reasons = Counter(reason for _, reason, _ in results)
             self.record({"phase": "dagger", "round": r, **stats, "expert_queries": len(jobs), "relabelled_episodes": n,
-                         "expert_s": expert_s, "round_wall_s": time.perf_counter() - t0})  # fmt: skip
+                         "expert_outcomes": dict(reasons), "expert_s": expert_s,
+                         "round_wall_s": time.perf_counter() - t0})  # fmt: skip
             extra = [LeRobotDataset(rid, root=rt) for rt, rid in self.state["dagger_datasets"]]
             data = self.loader([self.dataset, *extra], self.cfg.batch_size)
             for _ in range(d.steps_per_round):
