@@ -32,11 +32,12 @@ class RopeConfig:
     correction_iterations: int = 200
     clearance: float = 0.001  # m every sphere must clear for a correction to count
     max_penetration: float = 0.03  # m: deeper collisions are not corrected (give up)
+    max_idle_rounds: int = 200  # stop when this many rollout rounds in a row leave the buffers short of a batch
 
     def __post_init__(self):
         if not 0.0 <= self.ratio <= 1.0:
             raise ValueError(f"`rope.ratio` must be in [0, 1], got {self.ratio}")
-        for name in ("horizon", "rollout_batch_size", "correction_iterations"):
+        for name in ("horizon", "rollout_batch_size", "correction_iterations", "max_idle_rounds"):
             if getattr(self, name) < 1:
                 raise ValueError(f"`rope.{name}` must be >= 1, got {getattr(self, name)}")
         if not (self.correction_lr > 0 and self.clearance >= 0 and self.max_penetration > 0):

@@ -166,6 +166,7 @@ class Finetuner:
                          "round_wall_s": time.perf_counter() - t0})  # fmt: skip
             extra = [LeRobotDataset(rid, root=rt) for rt, rid in self.state["dagger_datasets"]]
             data = self.loader([self.dataset, *extra], self.cfg.batch_size)
+            info = {"loss": float("nan")}
             for _ in range(d.steps_per_round):
                 if self.out_of_budget():
                     break
@@ -178,8 +179,13 @@ class Finetuner:
         rc = self.cfg.rope
         buffers = RopeBuffers(rc)
         starts = self.loader([self.dataset], min(rc.rollout_batch_size, len(self.dataset)))
+        idle = 0
         while not self.out_of_budget():
             buffers.collect(self.policy, self.to_device(next(starts)))
+            idle = 0 if buffers.ready(self.cfg.batch_size) else idle + 1
+            if idle >= rc.max_idle_rounds:  # e.g. a policy that no longer collides cannot fill r · b corrections
+                self.record({"phase": "rope", "stopped": f"no full batch after {idle} rollout rounds", **buffers.stats})
+                return
             while buffers.ready(self.cfg.batch_size) and not self.out_of_budget():
                 batch = buffers.pop_batch(self.cfg.batch_size)
                 info = self.update(batch)
