@@ -60,7 +60,7 @@ def main() -> None:
         variants = {"pretrained (no fine-tuning)": (pretrained, 0.0)}
         for r in (0.0, 0.2, 0.5):
             variants[f"ROPE r = {r}"] = finetune(pretrained, data, tmp / f"rope_{r}",
-                                                 [*common, "--method=rope", f"--rope.ratio={r}"])  # fmt: skip
+                                                 [*common, "--method=rope", f"--rope.ratio={r}", "--rope.rollout_batch_size=128"])  # fmt: skip
         variants["conservative DAgger"] = finetune(
             pretrained, data, tmp / "dagger",
             [*common, "--method=dagger", "--dagger.expert=conservative", "--dagger.rollouts_per_round=64",
@@ -94,7 +94,7 @@ def main() -> None:
 Machine: {machine()}. Command: `python benchmarks/bench_finetune.py --scenes {args.scenes} --problems-per-scene {args.problems_per_scene} --pretrain-steps {args.pretrain_steps} --finetune-steps {args.finetune_steps} --eval-problems {args.eval_problems}`.
 Pretraining: `lerobot-train --config_path=configs/train_cpu.json` for {args.pretrain_steps} steps on the expert's
 cubby data{" (dataset and pretrained checkpoint reused from an earlier run: `--reuse`)" if args.reuse else ""}. Each fine-tune: `python -m lerobot_avoid_everything.finetune --policy.path=<pretrained>
---method=rope --rope.ratio=R --steps={args.finetune_steps} --batch_size=32` (DAgger: `--method=dagger
+--method=rope --rope.ratio=R --rope.rollout_batch_size=128 --steps={args.finetune_steps} --batch_size=32` (DAgger: `--method=dagger
 --dagger.expert=conservative --dagger.rollouts_per_round=64`). Evaluation: the runner on {args.eval_problems}
 fresh cubby problems (seed 5000), fully observed, 70 steps. Figure: `benchmarks/finetune_figure.png`.
 
