@@ -48,15 +48,35 @@ def cubby_dataset(tmp_path_factory):
     return root, "local/policy_cubby"
 
 
+def _offline_env() -> dict:
+    return {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "MUJOCO_GL": "egl"}
+
+
 def _lerobot_cli(name: str, args: list[str], cwd=None, timeout: int = 900):
     """Run one of LeRobot's console scripts of this environment, offline."""
     import subprocess
     import sys
     from pathlib import Path
 
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "MUJOCO_GL": "egl"}
     exe = Path(sys.executable).with_name(name)
-    return subprocess.run([str(exe), *args], env=env, capture_output=True, text=True, timeout=timeout, cwd=cwd)
+    return subprocess.run(
+        [str(exe), *args], env=_offline_env(), capture_output=True, text=True, timeout=timeout, cwd=cwd
+    )
+
+
+def _run_module(module: str, args: list[str], cwd=None, timeout: int = 900):
+    """`python -m module args...` in this environment, offline."""
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", module, *args]
+    return subprocess.run(cmd, env=_offline_env(), capture_output=True, text=True, timeout=timeout, cwd=cwd)
+
+
+@pytest.fixture(scope="session")
+def run_module():
+    """`run_module(module, args, cwd=None)`: run `python -m module` offline; returns the CompletedProcess."""
+    return _run_module
 
 
 @pytest.fixture(scope="session")

@@ -1,9 +1,6 @@
 """Every command module the README shows answers `--help` (the long runs are exercised by the other tests)."""
 
-import os
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -18,8 +15,7 @@ def test_the_readme_shows_the_main_commands():
 
 
 @pytest.mark.parametrize("module", MODULES)
-def test_readme_command_answers_help(module):
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl"}
-    r = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, timeout=300, env=env)
+def test_readme_command_answers_help(module, run_module):
+    r = run_module(module, ["--help"], timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "usage" in (r.stdout + r.stderr).lower()

@@ -59,7 +59,7 @@ def pose_errors(qs: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 class MeshCollisions:
-    """MuJoCo contacts between the scene-checked links' collision meshes and the obstacles."""
+    """MuJoCo contacts between the scene-checked links' collision meshes and the obstacles of one scene."""
 
     def __init__(self, cuboids: np.ndarray, cylinders: np.ndarray):
         import mujoco
@@ -70,22 +70,12 @@ class MeshCollisions:
         add_obstacles(spec, cuboids, cylinders)
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
-        self._base = self.model.body(C.BASE_FRAME).id
 
     def penetration(self, q: np.ndarray) -> float:
         """Deepest penetration (m, >= 0) at `q`; 0 when no link mesh touches an obstacle."""
-        import mujoco
+        from lerobot_avoid_everything.collision.mujoco_validation import mujoco_penetration
 
-        self.data.qpos[:] = q
-        mujoco.mj_kinematics(self.model, self.data)
-        mujoco.mj_collision(self.model, self.data)
-        if self.data.ncon == 0:
-            return 0.0
-        con = self.data.contact[: self.data.ncon]
-        body = self.model.geom_bodyid
-        on_base = (body[con.geom1] == self._base) | (body[con.geom2] == self._base)
-        dist = con.dist[~on_base]
-        return float(max(0.0, -dist.min())) if len(dist) else 0.0
+        return mujoco_penetration(self.model, self.data, q)
 
 
 def judge_trajectory(

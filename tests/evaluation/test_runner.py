@@ -1,14 +1,8 @@
 import json
-import subprocess
-import sys
 
 import numpy as np
 
-
-def _run(args, cwd):
-    env = {"HF_HUB_OFFLINE": "1", "MUJOCO_GL": "egl", "PATH": "/usr/bin:/bin"}
-    cmd = [sys.executable, "-m", "lerobot_avoid_everything.evaluation", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=900, cwd=cwd, env=env)
+EVAL = "lerobot_avoid_everything.evaluation"
 
 
 def test_lerobot_eval_runs_a_tiny_checkpoint(tiny_checkpoint, lerobot_cli, tmp_path):
@@ -23,10 +17,12 @@ def test_lerobot_eval_runs_a_tiny_checkpoint(tiny_checkpoint, lerobot_cli, tmp_p
     assert any((out / "videos").rglob("*.mp4"))
 
 
-def test_runner_evaluates_policy_and_baselines_from_a_dataset_split(tiny_checkpoint, cubby_dataset, tmp_path):
+def test_runner_evaluates_policy_and_baselines_from_a_dataset_split(
+    tiny_checkpoint, cubby_dataset, run_module, tmp_path
+):
     root, _ = cubby_dataset
     out = tmp_path / "runner"
-    r = _run(["--policy-path", str(tiny_checkpoint), "--dataset-root", str(root), "--split", "train",
+    r = run_module(EVAL, ["--policy-path", str(tiny_checkpoint), "--dataset-root", str(root), "--split", "train",
               "--num-problems", "2", "--methods", "policy", "expert", "octomap_rrtconnect", "--obs-type", "depth",
               "--camera-size", "120", "160", "--rrtconnect-time-limit", "1", "--render-episodes", "1",
               "--output-dir", str(out)], cwd=tmp_path)  # fmt: skip
@@ -48,8 +44,8 @@ def test_runner_evaluates_policy_and_baselines_from_a_dataset_split(tiny_checkpo
     assert np.isfinite(results["methods"]["octomap_rrtconnect"]["summary"]["plan_found_pct"])
 
 
-def test_runner_rejects_inconsistent_settings(tmp_path):
-    r = _run(["--methods", "octomap_rrtconnect", "--obs-type", "scene"], cwd=tmp_path)
+def test_runner_rejects_inconsistent_settings(run_module, tmp_path):
+    r = run_module(EVAL, ["--methods", "octomap_rrtconnect", "--obs-type", "scene"], cwd=tmp_path)
     assert r.returncode != 0 and "depth" in r.stderr
-    r = _run(["--methods", "policy"], cwd=tmp_path)
+    r = run_module(EVAL, ["--methods", "policy"], cwd=tmp_path)
     assert r.returncode != 0 and "policy_path" in r.stderr

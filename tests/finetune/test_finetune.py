@@ -1,7 +1,4 @@
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -20,6 +17,8 @@ from lerobot_avoid_everything.finetune.rope import (
 )
 from lerobot_avoid_everything.robot import constants as C
 from lerobot_avoid_everything.robot.kinematics import frame_pose
+
+FINETUNE = "lerobot_avoid_everything.finetune"
 
 
 def _box_scene(centre, size) -> tuple[torch.Tensor, torch.Tensor]:
@@ -65,24 +64,20 @@ def test_batches_hold_the_correction_ratio(ratio):
     assert len(buffers) == 27 - 10  # popped, not copied
 
 
-def _finetune(args: list[str], cwd) -> subprocess.CompletedProcess:
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "MUJOCO_GL": "egl"}
-    cmd = [sys.executable, "-m", "lerobot_avoid_everything.finetune", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=900, cwd=cwd, env=env)
-
-
 def _log(out) -> list[dict]:
     return json.loads((out / "finetune_log.json").read_text())
 
 
-def test_rope_finetunes_resumes_and_loads_in_lerobot_eval(tiny_checkpoint, cubby_dataset, lerobot_cli, tmp_path):
+def test_rope_finetunes_resumes_and_loads_in_lerobot_eval(
+    tiny_checkpoint, cubby_dataset, lerobot_cli, run_module, tmp_path
+):
     root, repo_id = cubby_dataset
     out = tmp_path / "rope"
     common = [f"--dataset.repo_id={repo_id}", f"--dataset.root={root}", f"--output_dir={out}", "--batch_size=8",
               "--save_freq=2", "--method=rope", "--rope.ratio=0.25", "--rope.horizon=20",
               "--rope.rollout_batch_size=32", "--policy.device=cpu", "--wandb.enable=false",
               "--policy.push_to_hub=false"]  # fmt: skip
-    r = _finetune([f"--policy.path={tiny_checkpoint}", "--steps=3", *common], tmp_path)
+    r = run_module(FINETUNE, [f"--policy.path={tiny_checkpoint}", "--steps=3", *common], tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     steps = [e for e in _log(out) if e["phase"] == "rope"]
     assert len(steps) == 3
@@ -92,7 +87,7 @@ def test_rope_finetunes_resumes_and_loads_in_lerobot_eval(tiny_checkpoint, cubby
 
     # Resume from the last checkpoint and go on to step 5.
     config_path = out / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
-    r = _finetune([f"--config_path={config_path}", "--resume=true", "--steps=5"], tmp_path)
+    r = run_module(FINETUNE, [f"--config_path={config_path}", "--resume=true", "--steps=5"], tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     assert [e["step"] for e in _log(out) if e["phase"] == "rope"] == [4, 5]
 
@@ -104,14 +99,14 @@ def test_rope_finetunes_resumes_and_loads_in_lerobot_eval(tiny_checkpoint, cubby
     assert json.loads((ev / "eval_info.json").read_text())["overall"]["n_episodes"] == 1
 
 
-def test_dagger_relabels_collisions_into_a_reusable_dataset(tiny_checkpoint, cubby_dataset, tmp_path):
+def test_dagger_relabels_collisions_into_a_reusable_dataset(tiny_checkpoint, cubby_dataset, run_module, tmp_path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
 
     root, repo_id = cubby_dataset
     out = tmp_path / "dagger"
-    r = _finetune([f"--policy.path={tiny_checkpoint}", f"--dataset.repo_id={repo_id}", f"--dataset.root={root}",
+    r = run_module(FINETUNE, [f"--policy.path={tiny_checkpoint}", f"--dataset.repo_id={repo_id}", f"--dataset.root={root}",
                    f"--output_dir={out}", "--batch_size=8", "--steps=2", "--method=dagger", "--dagger.expert=default",
                    "--dagger.rollouts_per_round=32", "--dagger.horizon=20", "--dagger.steps_per_round=2",
                    "--dagger.expert_time_limit=0.2", "--dagger.workers=2", "--policy.device=cpu",
@@ -134,8 +129,8 @@ def test_dagger_relabels_collisions_into_a_reusable_dataset(tiny_checkpoint, cub
     assert policy.config.type == "avoid_everything"
 
 
-def test_finetune_needs_a_checkpoint(cubby_dataset, tmp_path):
+def test_finetune_needs_a_checkpoint(cubby_dataset, run_module, tmp_path):
     root, repo_id = cubby_dataset
-    r = _finetune(["--policy.type=avoid_everything", f"--dataset.repo_id={repo_id}", f"--dataset.root={root}",
+    r = run_module(FINETUNE, ["--policy.type=avoid_everything", f"--dataset.repo_id={repo_id}", f"--dataset.root={root}",
                    f"--output_dir={tmp_path / 'x'}", "--policy.push_to_hub=false"], tmp_path)  # fmt: skip
     assert r.returncode != 0 and "policy.path" in r.stderr
