@@ -46,16 +46,25 @@ class EpisodeMetrics:
         return asdict(self)
 
 
-def pose_errors(qs: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """`right_gripper` position error (m) and geodesic orientation error (deg) per configuration `(T, 7)`."""
+def pose_errors_batched(q: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """`right_gripper` position error (m) and geodesic orientation error (deg) of `q (B, 7)` against
+    `target (B, 7)` (xyz + wxyz), on `q`'s device."""
     from lerobot_avoid_everything.geometry.transforms import quaternion_to_matrix
     from lerobot_avoid_everything.robot.kinematics import frame_pose
 
-    T = frame_pose(torch.as_tensor(qs, dtype=torch.float64), C.EEF_FRAME).numpy()
-    R_t = quaternion_to_matrix(torch.as_tensor(target[3:], dtype=torch.float64)).numpy()
-    pos = np.linalg.norm(T[:, :3, 3] - np.asarray(target[:3]), axis=-1)
-    cos = (np.einsum("ij,tij->t", R_t, T[:, :3, :3]) - 1) / 2
-    return pos, np.rad2deg(np.arccos(np.clip(cos, -1.0, 1.0)))
+    T = frame_pose(q, C.EEF_FRAME)
+    pos = (T[:, :3, 3] - target[:, :3]).norm(dim=-1)
+    R = quaternion_to_matrix(target[:, 3:])
+    cos = ((R.transpose(1, 2) @ T[:, :3, :3]).diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2
+    return pos, torch.rad2deg(torch.arccos(cos.clamp(-1.0, 1.0)))
+
+
+def pose_errors(qs: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position error (m) and orientation error (deg) per configuration `(T, 7)` against one target `(7,)`."""
+    q = torch.as_tensor(np.asarray(qs), dtype=torch.float64)
+    tgt = torch.as_tensor(np.asarray(target), dtype=torch.float64)[None].expand(len(q), -1)
+    pos, ori = pose_errors_batched(q, tgt)
+    return pos.numpy(), ori.numpy()
 
 
 class MeshCollisions:

@@ -15,7 +15,7 @@ import torch
 from torch import Tensor
 
 from lerobot_avoid_everything.collision.batched import sphere_clearances
-from lerobot_avoid_everything.evaluation.metrics import REACH_ORIENTATION_DEG, REACH_POSITION_M
+from lerobot_avoid_everything.evaluation.metrics import REACH_ORIENTATION_DEG, REACH_POSITION_M, pose_errors_batched
 from lerobot_avoid_everything.robot import constants as C
 
 OBS_STATE, OBS_TARGET, ACTION = "observation.state", "observation.target", "action"
@@ -75,14 +75,7 @@ def correct_configurations(q: Tensor, cuboids: Tensor, cylinders: Tensor, cfg: R
 
 def reached(q: Tensor, target: Tensor) -> Tensor:
     """`(B,)` bool: the gripper at `q` is within 1 cm and 15° of `target` (xyz + wxyz)."""
-    from lerobot_avoid_everything.geometry.transforms import quaternion_to_matrix
-    from lerobot_avoid_everything.robot.kinematics import frame_pose
-
-    T = frame_pose(q, C.EEF_FRAME)
-    pos = (T[:, :3, 3] - target[:, :3]).norm(dim=-1)
-    R = quaternion_to_matrix(target[:, 3:])
-    cos = ((R.transpose(1, 2) @ T[:, :3, :3]).diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2
-    ori = torch.rad2deg(torch.arccos(cos.clamp(-1.0, 1.0)))
+    pos, ori = pose_errors_batched(q, target)
     return (pos < REACH_POSITION_M) & (ori < REACH_ORIENTATION_DEG)
 
 
