@@ -46,4 +46,13 @@ fi
 
 "$PY" -m pip install --quiet --upgrade pip
 "$PY" -m pip install --quiet -e '.[dev]'
-echo "environment ready: $("$PY" --version) in .venv"
+
+# franka-sim (the Franka protocol peer the real-robot tests drive) pins numpy 1.26 and MuJoCo < 3.3, so it gets
+# its own environment next to .venv (lerobot_avoid_everything.real.sim_peer looks there).
+if ! .venv-franka-sim/bin/python -c 'import franka_sim' >/dev/null 2>&1; then
+  rm -rf .venv-franka-sim
+  "$PY" -m venv .venv-franka-sim
+  .venv-franka-sim/bin/python -m pip install --quiet --upgrade pip
+  .venv-franka-sim/bin/python -m pip install --quiet 'franka-sim==1.1.7'
+fi
+echo "environment ready: $("$PY" --version) in .venv (franka-sim in .venv-franka-sim)"

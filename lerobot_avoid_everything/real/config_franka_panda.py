@@ -1,0 +1,51 @@
+"""`FrankaPandaConfig`, registered with LeRobot's `RobotConfig` as `franka_panda` (light: imports only LeRobot's
+config classes, so the discovery shim can import it and `--robot.type=franka_panda` works in every LeRobot CLI).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from lerobot.cameras.configs import CameraConfig
+from lerobot.robots.config import RobotConfig
+
+# The usual Panda home pose (franka-sim's own start pose lines joints 1 and 3 up).
+HOME_Q = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
+
+
+@RobotConfig.register_subclass("franka_panda")
+@dataclass
+class FrankaPandaConfig(RobotConfig):
+    # --- connection (franky-control, the Franka network protocol) ---
+    fci_ip: str = "172.16.0.2"
+    # Real-time scheduling of libfranka's control thread. Off only for simulators and non-RT kernels.
+    realtime: bool = True
+    # franky's scaling of the Panda's velocity/acceleration/jerk limits for every motion it generates.
+    dynamics_factor: float = 0.2
+
+    # --- depth cameras (LeRobot camera configs, e.g. intelrealsense with use_depth=true) ---
+    cameras: dict[str, CameraConfig] = field(default_factory=dict)
+    # JSON {camera name: intrinsics, depth_scale, T_base_camera} (see real.cloud.save_calibrations).
+    calibration_file: Path | None = None
+
+    # --- safety (real.safety): applied to every send_action, never bypassed ---
+    control_rate_hz: float = 25.0  # the tick the per-step limits are derived for
+    speed_fraction: float = 0.5  # of the Panda's velocity and acceleration limits
+    max_input_age_s: float = 0.2  # watchdog: newest depth frame and the observation behind an action
+    home_q: tuple[float, ...] = HOME_Q
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not self.control_rate_hz > 0:
+            raise ValueError(f"control_rate_hz must be positive, got {self.control_rate_hz}")
+        if not 0 < self.speed_fraction <= 1:
+            raise ValueError(f"speed_fraction must be in (0, 1], got {self.speed_fraction}")
+        if not 0 < self.dynamics_factor <= 1:
+            raise ValueError(f"dynamics_factor must be in (0, 1], got {self.dynamics_factor}")
+        if not self.max_input_age_s > 0:
+            raise ValueError(f"max_input_age_s must be positive, got {self.max_input_age_s}")
+        if len(self.home_q) != 7:
+            raise ValueError(f"home_q needs 7 joint angles, got {len(self.home_q)}")
+        if self.cameras and self.calibration_file is None:
+            raise ValueError(f"cameras {sorted(self.cameras)} need a calibration_file (intrinsics and extrinsics)")

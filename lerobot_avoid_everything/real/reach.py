@@ -1,0 +1,261 @@
+"""Reach a target pose with the policy in a fixed-rate reactive loop, on the arm or (`--dry_run=true`) in MuJoCo.
+
+    python -m lerobot_avoid_everything.real.reach --policy_path=outputs/train/cpu/checkpoints/last/pretrained_model \
+        --target="[0.5, 0.0, 0.4, 0.0, 1.0, 0.0, 0.0]" --robot.fci_ip=172.16.0.2 \
+        --robot.cameras="{front: {type: intelrealsense, serial_number_or_name: '123', width: 640, height: 480, fps: 30, use_depth: true, use_rgb: false}}" \
+        --robot.calibration_file=cams.json
+    python -m lerobot_avoid_everything.real.reach --policy_path=... --dry_run=true --family=cubby
+
+Each tick (`rate_hz`, the paper ran ~25 Hz): read joints and the newest depth frames (camera), build the
+obstacle cloud (`DepthToCloudProcessorStep`), run the policy (model), send its next configuration through the
+robot's safety layer (send); then wait for the next tick. The per-tick latency of each stage is logged and
+summarised; the loop stops when the gripper reaches the target (1 cm, 15°, the paper's success thresholds) or
+at `timeout_s`. The dry run renders the depth camera of a MuJoCo scene every tick and applies the same cloud
+pipeline and the same safety checks to a simulated arm.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_avoid_everything.real.config_franka_panda import FrankaPandaConfig
+from lerobot_avoid_everything.real.safety import StepLimits, check_target, limit_step
+from lerobot_avoid_everything.robot import constants as C
+
+logger = logging.getLogger(__name__)
+STAGES = ("camera", "cloud", "model", "send")
+
+
+@dataclass
+class ReachConfig:
+    policy_path: str = ""
+    # Target gripper pose in the base frame: x y z (m) + quaternion w x y z. Dry run: the scene's own target.
+    target: list[float] | None = None
+    rate_hz: float = 25.0
+    timeout_s: float = 20.0
+    device: str = "cpu"
+    go_home: bool = True  # move to robot.home_q first (point-to-point, franky's trajectory)
+    robot: FrankaPandaConfig = field(default_factory=FrankaPandaConfig)
+    # Cloud (DepthToCloudProcessorStep): workspace crop and robot self-filter margin.
+    workspace_min: tuple[float, float, float] = (-1.0, -1.0, -0.05)
+    workspace_max: tuple[float, float, float] = (1.5, 1.0, 1.5)
+    robot_margin: float = 0.03
+    # Dry run in MuJoCo (no arm, no camera): a scene of `family` drawn with `seed`.
+    dry_run: bool = False
+    family: str = "cubby"
+    seed: int = 0
+    log_file: Path | None = None
+
+    def __post_init__(self):
+        if not self.policy_path:
+            raise ValueError("--policy_path is required (a checkpoint's pretrained_model folder or a Hub id)")
+        if self.target is not None and len(self.target) != 7:
+            raise ValueError(f"--target needs 7 numbers (x y z qw qx qy qz), got {len(self.target)}")
+        if self.target is None and not self.dry_run:
+            raise ValueError("--target is required on the arm (x y z qw qx qy qz in the base frame)")
+        if not self.rate_hz > 0 or not self.timeout_s > 0:
+            raise ValueError(f"rate_hz and timeout_s must be positive, got {self.rate_hz}, {self.timeout_s}")
+
+
+class PolicyStep:
+    """One policy call: `(q, cloud, target) -> next configuration (7,)`, on the checkpoint's own processors."""
+
+    def __init__(self, policy_path: str, device: str = "cpu"):
+        from lerobot_avoid_everything.evaluation.runner import load_policy
+
+        self.policy, self.pre, self.post = load_policy(policy_path, device)
+        self.policy.reset()
+
+    def __call__(self, q: np.ndarray, cloud: np.ndarray, target: np.ndarray) -> np.ndarray:
+        import torch
+        from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
+
+        batch = {
+            OBS_STATE: torch.as_tensor(q, dtype=torch.float32)[None],
+            "observation.target": torch.as_tensor(target, dtype=torch.float32)[None],
+            OBS_ENV_STATE: torch.as_tensor(cloud, dtype=torch.float32)[None],
+        }
+        with torch.inference_mode():
+            action = self.post(self.policy.select_action(self.pre(batch)))
+        return action[0].double().cpu().numpy()
+
+
+class ArmSession:
+    """The arm: `FrankaPanda` + the registered depth-to-cloud step."""
+
+    def __init__(self, cfg: ReachConfig):
+        from lerobot_avoid_everything.real.franka_panda import FrankaPanda
+        from lerobot_avoid_everything.real.processor import JOINT_KEYS, DepthToCloudProcessorStep
+
+        if cfg.robot.calibration_file is None:
+            raise ValueError("--robot.calibration_file is required: the policy needs the camera's cloud")
+        self.keys = JOINT_KEYS
+        self.robot = FrankaPanda(cfg.robot)
+        self.to_cloud = DepthToCloudProcessorStep(
+            calibration_file=str(cfg.robot.calibration_file), workspace_min=cfg.workspace_min,
+            workspace_max=cfg.workspace_max, robot_margin=cfg.robot_margin,
+        )  # fmt: skip
+        self.robot.connect()
+        if cfg.go_home:
+            self.robot.move_to(np.asarray(cfg.robot.home_q))
+        self.target = np.asarray(cfg.target, dtype=np.float64)
+
+    def observe(self) -> tuple[np.ndarray, np.ndarray, float]:
+        t0 = time.perf_counter()
+        obs = self.robot.get_observation()
+        t1 = time.perf_counter()
+        from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
+
+        out = self.to_cloud.observation(obs)
+        return out[OBS_STATE].astype(np.float64), out[OBS_ENV_STATE], t1 - t0
+
+    def send(self, q_next: np.ndarray) -> np.ndarray:
+        sent = self.robot.send_action(dict(zip(self.keys, q_next.tolist(), strict=True)))
+        return np.array([sent[k] for k in self.keys])
+
+    def close(self) -> None:
+        self.robot.disconnect()
+
+
+class DryRunSession:
+    """MuJoCo instead of the arm: the env's scene and depth camera, rendered every tick, the same cloud pipeline
+    and the same safety checks (`check_target`, `limit_step`) in front of the simulated servos."""
+
+    def __init__(self, cfg: ReachConfig):
+        from lerobot_avoid_everything.real.cameras import MujocoDepthRenderer
+        from lerobot_avoid_everything.real.cloud import CloudBuilder
+        from lerobot_avoid_everything.sim.env import AvoidEverythingEnv
+        from lerobot_avoid_everything.sim.model import DEPTH_CAMERA
+
+        self.env = AvoidEverythingEnv(task=cfg.family, obs_type="depth", fps=round(cfg.rate_hz))
+        obs, _ = self.env.reset(seed=cfg.seed)
+        self.target = np.asarray(cfg.target if cfg.target is not None else obs["target"], dtype=np.float64)
+        self.camera = MujocoDepthRenderer(self.env.model, DEPTH_CAMERA)
+        calib = self.camera.calibration(self.env.data)
+        self.to_cloud = CloudBuilder(
+            {"depth": calib}, workspace_min=cfg.workspace_min, workspace_max=cfg.workspace_max,
+            robot_margin=cfg.robot_margin, seed=cfg.seed,
+        )  # fmt: skip
+        self.limits = StepLimits(dt=1.0 / cfg.rate_hz, speed_fraction=cfg.robot.speed_fraction)
+        self.q_cmd = self.env.data.qpos[:7].copy()
+        self.last_step = np.zeros(C.DOF)
+
+    def observe(self) -> tuple[np.ndarray, np.ndarray, float]:
+        t0 = time.perf_counter()
+        q = self.env.data.qpos[:7].copy()
+        depth = self.camera.render(self.env.data)
+        t1 = time.perf_counter()
+        return q, self.to_cloud({"depth": depth}, q), t1 - t0
+
+    def send(self, q_next: np.ndarray) -> np.ndarray:
+        q_send = limit_step(check_target(q_next), self.q_cmd, self.last_step, self.limits)
+        self.last_step, self.q_cmd = q_send - self.q_cmd, q_send
+        self.env.step(q_send)
+        return q_send
+
+    def close(self) -> None:
+        self.camera.close()
+        self.env.close()
+
+
+def control_loop(session, policy: PolicyStep, rate_hz: float, timeout_s: float) -> dict:
+    """Run ticks until reached or timeout; the per-tick record and its summary."""
+    from lerobot_avoid_everything.evaluation.metrics import REACH_ORIENTATION_DEG, REACH_POSITION_M, pose_errors
+
+    period = 1.0 / rate_hz
+    ticks, reached = [], False
+    start = next_tick = time.perf_counter()
+    while time.perf_counter() - start < timeout_s:
+        t0 = time.perf_counter()
+        q, cloud, camera_s = session.observe()
+        t1 = time.perf_counter()
+        q_next = policy(q, cloud, session.target)
+        t2 = time.perf_counter()
+        sent = session.send(q_next)
+        t3 = time.perf_counter()
+        pos, ori = pose_errors(q[None], session.target)
+        ticks.append({
+            "t": t0 - start, "camera_ms": camera_s * 1e3, "cloud_ms": (t1 - t0 - camera_s) * 1e3,
+            "model_ms": (t2 - t1) * 1e3, "send_ms": (t3 - t2) * 1e3, "tick_ms": (t3 - t0) * 1e3,
+            "q": q.tolist(), "policy_q": q_next.tolist(), "sent_q": sent.tolist(),
+            "position_error_m": float(pos[0]), "orientation_error_deg": float(ori[0]),
+        })  # fmt: skip
+        if pos[0] < REACH_POSITION_M and ori[0] < REACH_ORIENTATION_DEG:
+            reached = True
+            break
+        next_tick += period
+        sleep = next_tick - time.perf_counter()
+        if sleep > 0:
+            time.sleep(sleep)
+        else:
+            next_tick = time.perf_counter()  # late: start the next tick now rather than bursting to catch up
+    return {"ticks": ticks, "summary": summarize(ticks, rate_hz, reached)}
+
+
+def summarize(ticks: list[dict], rate_hz: float, reached: bool) -> dict:
+    if not ticks:
+        return {"ticks": 0, "reached": reached}
+    lat = {s: np.array([t[f"{s}_ms"] for t in ticks]) for s in (*STAGES, "tick")}
+    duration = ticks[-1]["t"] + ticks[-1]["tick_ms"] / 1e3
+    return {
+        "ticks": len(ticks),
+        "reached": reached,
+        "target_rate_hz": rate_hz,
+        "achieved_rate_hz": len(ticks) / duration if duration > 0 else float("nan"),
+        "overruns": int((lat["tick"] > 1e3 / rate_hz).sum()),
+        "latency_ms": {s: {"mean": float(v.mean()), "p50": float(np.median(v)), "p95": float(np.percentile(v, 95))}
+                       for s, v in lat.items()},
+        "final_position_error_m": ticks[-1]["position_error_m"],
+        "final_orientation_error_deg": ticks[-1]["orientation_error_deg"],
+    }  # fmt: skip
+
+
+def format_summary(summary: dict) -> str:
+    rows = [f"{'stage':<8} {'mean ms':>8} {'p50 ms':>8} {'p95 ms':>8}"]
+    for stage, v in summary.get("latency_ms", {}).items():
+        rows.append(f"{stage:<8} {v['mean']:>8.1f} {v['p50']:>8.1f} {v['p95']:>8.1f}")
+    rows.append(
+        f"{summary['ticks']} ticks, {summary.get('achieved_rate_hz', 0):.1f} Hz achieved of "
+        f"{summary.get('target_rate_hz', 0):.0f} Hz, {summary.get('overruns', 0)} overruns; reached: "
+        f"{summary['reached']}; final position error {summary.get('final_position_error_m', float('nan')) * 100:.1f} cm"
+    )
+    return "\n".join(rows)
+
+
+def run(cfg: ReachConfig) -> dict:
+    policy = PolicyStep(cfg.policy_path, cfg.device)
+    session = DryRunSession(cfg) if cfg.dry_run else ArmSession(cfg)
+    try:
+        result = control_loop(session, policy, cfg.rate_hz, cfg.timeout_s)
+    finally:
+        session.close()
+    result["config"] = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items() if k != "robot"}
+    result["target"] = session.target.tolist()
+    if cfg.log_file is not None:
+        cfg.log_file.parent.mkdir(parents=True, exist_ok=True)
+        cfg.log_file.write_text(json.dumps(result, indent=1, default=str))
+    return result
+
+
+def main(argv: list[str] | None = None) -> dict:
+    import draccus
+
+    import lerobot_avoid_everything.real.cameras  # noqa: F401  (registers the replay depth camera type)
+
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    cfg = draccus.parse(ReachConfig, args=argv)
+    result = run(cfg)
+    print(format_summary(result["summary"]))  # noqa: T201
+    if cfg.log_file is not None:
+        print(f"per-tick log: {cfg.log_file}")  # noqa: T201
+    return result
+
+
+if __name__ == "__main__":
+    main()

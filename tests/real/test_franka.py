@@ -1,0 +1,131 @@
+"""FrankaPanda against a real protocol peer: franka-sim (MuJoCo behind the Franka network protocol), started in
+its own environment on a loopback address, driven by franky exactly as an arm would be."""
+
+import time
+
+import numpy as np
+import pytest
+
+from lerobot_avoid_everything.real.cameras import render_depth_frame
+from lerobot_avoid_everything.real.cloud import save_calibrations
+from lerobot_avoid_everything.real.config_franka_panda import HOME_Q, FrankaPandaConfig
+from lerobot_avoid_everything.real.franka_panda import JOINT_KEYS, FrankaPanda
+from lerobot_avoid_everything.real.reach import ReachConfig, run
+from lerobot_avoid_everything.real.safety import StaleInputError, StepLimits, UnsafeCommandError
+from lerobot_avoid_everything.real.sim_peer import FrankaSimPeer
+from lerobot_avoid_everything.sim.env import sample_problem
+
+HOST = "127.0.0.3"
+
+
+@pytest.fixture(scope="module")
+def peer():
+    with FrankaSimPeer(HOST) as p:
+        yield p
+
+
+@pytest.fixture(scope="module")
+def camera_files(tmp_path_factory):
+    """A synthetic depth frame of a cubby scene (robot at home) and its calibration, as files."""
+    problem = sample_problem("cubby", np.random.default_rng(3))
+    depth, calib = render_depth_frame(problem.cuboids, problem.cylinders, np.asarray(HOME_Q))
+    root = tmp_path_factory.mktemp("camera")
+    np.save(root / "front.npy", depth)
+    save_calibrations(root / "cams.json", {"front": calib})
+    return root / "front.npy", root / "cams.json", problem
+
+
+def _config(camera_files, **kw) -> FrankaPandaConfig:
+    from lerobot_avoid_everything.real.cameras import ReplayDepthCameraConfig
+
+    depth_file, calib_file, _ = camera_files
+    return FrankaPandaConfig(
+        id="test_panda", fci_ip=HOST, realtime=False, calibration_file=calib_file,
+        cameras={"front": ReplayDepthCameraConfig(depth_file=depth_file, fps=30)}, **kw,
+    )  # fmt: skip
+
+
+def _settled(robot: FrankaPanda, wait_s: float = 0.6, window_s: float = 0.4) -> float:
+    """Largest joint motion (rad) over `window_s` after `wait_s` for the stop to finish."""
+    time.sleep(wait_s)
+    q0 = robot.joint_positions()
+    time.sleep(window_s)
+    return float(np.abs(robot.joint_positions() - q0).max())
+
+
+def test_control_loop_moves_the_arm_within_the_step_limits(peer, camera_files, tiny_checkpoint):
+    _, _, problem = camera_files
+    cfg = ReachConfig(
+        policy_path=str(tiny_checkpoint), target=list(problem.target), rate_hz=10.0, timeout_s=3.0,
+        robot=_config(camera_files, control_rate_hz=10.0),
+    )  # fmt: skip
+    result = run(cfg)
+    ticks = result["ticks"]
+    assert len(ticks) >= 10, result["summary"]
+    q = np.array([t["q"] for t in ticks])
+    assert np.abs(q[-1] - q[0]).max() > 0.01, ("the arm did not move", result["summary"], peer.log()[-2000:])
+    sent = np.array([ticks[0]["q"]] + [t["sent_q"] for t in ticks])
+    limits = StepLimits(dt=1 / 10.0, speed_fraction=cfg.robot.speed_fraction)
+    steps = np.diff(sent, axis=0)
+    assert np.all(np.abs(steps) <= limits.max_step + 1e-9), np.abs(steps).max(0)
+    assert np.all(np.abs(np.diff(steps, axis=0)) <= limits.max_step_change + 1e-9)
+    assert set(result["summary"]["latency_ms"]) == {"camera", "cloud", "model", "send", "tick"}
+
+
+def test_nan_and_stale_inputs_are_refused_and_the_arm_held(peer, camera_files):
+    from lerobot.robots.utils import make_robot_from_config
+
+    robot = make_robot_from_config(_config(camera_files, control_rate_hz=25.0))  # LeRobot's own factory
+    assert isinstance(robot, FrankaPanda) and set(robot.cameras) == {"front"}
+    robot.connect()
+    try:
+        assert set(robot.get_observation()) == {*JOINT_KEYS, "front"}
+        for _ in range(10):  # get the arm moving so that holding is observable
+            obs = robot.get_observation()
+            robot.send_action({k: obs[k] + (0.2 if k == JOINT_KEYS[0] else 0.0) for k in JOINT_KEYS})
+            time.sleep(0.04)
+        with pytest.raises(UnsafeCommandError, match="not finite"):
+            robot.send_action({**{k: obs[k] for k in JOINT_KEYS}, JOINT_KEYS[3]: float("nan")})
+        assert _settled(robot) < 1e-3
+
+        obs = robot.get_observation()
+        with pytest.raises(UnsafeCommandError, match="panda_joint4=0.5000 not in"):
+            robot.send_action({**{k: obs[k] for k in JOINT_KEYS}, JOINT_KEYS[3]: 0.5})
+
+        robot.cameras["front"].stall()
+        time.sleep(0.3)
+        obs = robot.get_observation()  # fresh joints, old depth frame
+        with pytest.raises(StaleInputError, match="camera 'front'"):
+            robot.send_action({k: obs[k] + (0.2 if k == JOINT_KEYS[0] else 0.0) for k in JOINT_KEYS})
+        assert _settled(robot) < 1e-3
+        with pytest.raises(KeyError, match="panda_joint7.pos"):
+            robot.send_action({k: obs[k] for k in JOINT_KEYS[:6]})
+    finally:
+        robot.disconnect()
+    assert not robot.is_connected
+
+
+def test_an_action_computed_from_an_old_observation_is_refused(peer, camera_files):
+    robot = FrankaPanda(_config(camera_files, max_input_age_s=0.1))
+    robot.connect()
+    try:
+        obs = robot.get_observation()
+        time.sleep(0.2)  # a slow policy
+        with pytest.raises(StaleInputError, match="observation behind this action"):
+            robot.send_action({k: obs[k] for k in JOINT_KEYS})
+    finally:
+        robot.disconnect()
+
+
+def test_dry_run_drives_the_mujoco_env(tiny_checkpoint, run_module, tmp_path):
+    log = tmp_path / "reach.json"
+    r = run_module(
+        "lerobot_avoid_everything.real.reach",
+        [f"--policy_path={tiny_checkpoint}", "--dry_run=true", "--timeout_s=2", "--rate_hz=10", f"--log_file={log}"],
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "ticks" in r.stdout and "model" in r.stdout
+    import json
+
+    ticks = json.loads(log.read_text())["ticks"]
+    assert len(ticks) >= 3 and all(t["cloud_ms"] > 0 for t in ticks)

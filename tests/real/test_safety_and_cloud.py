@@ -1,0 +1,136 @@
+"""The safety layer and the depth-to-cloud pipeline, without an arm."""
+
+import numpy as np
+import pytest
+import torch
+
+from lerobot_avoid_everything.geometry import scene_sdf
+from lerobot_avoid_everything.real.cameras import render_depth_frame
+from lerobot_avoid_everything.real.cloud import (
+    CameraCalibration,
+    CloudBuilder,
+    depth_to_points_base,
+    fit_rigid_transform,
+    load_calibrations,
+    save_calibrations,
+)
+from lerobot_avoid_everything.real.safety import StepLimits, UnsafeCommandError, check_target, limit_step
+from lerobot_avoid_everything.robot import constants as C
+
+
+def test_check_target_refuses_and_names_the_joint():
+    q = C.NEUTRAL_CONFIG.copy()
+    assert np.array_equal(check_target(q), q)
+    with pytest.raises(UnsafeCommandError, match="panda_joint2"):
+        check_target(np.where(np.arange(7) == 1, np.inf, q))
+    with pytest.raises(UnsafeCommandError, match=r"panda_joint6=3\.9000 not in"):
+        check_target(np.where(np.arange(7) == 5, 3.9, q))
+    with pytest.raises(UnsafeCommandError, match="shape"):
+        check_target(q[:6])
+
+
+def test_limit_step_bounds_velocity_and_acceleration():
+    limits = StepLimits(dt=0.04, speed_fraction=0.5)
+    q = (C.JOINT_LIMITS_LOWER + C.JOINT_LIMITS_UPPER) / 2
+    target = C.JOINT_LIMITS_UPPER  # ≥ 1.5 rad away on every joint: no tick below reaches it
+    # From rest, a far target: the first step is bounded by the acceleration window.
+    q1 = limit_step(target, q, np.zeros(7), limits)
+    assert np.allclose(q1 - q, limits.max_step_change)
+    # Ramp up: the step grows by at most max_step_change per tick and never exceeds max_step.
+    steps, last, q_last = [], np.zeros(7), q
+    for _ in range(12):
+        q_next = limit_step(target, q_last, last, limits)
+        last, q_last = q_next - q_last, q_next
+        steps.append(last)
+    steps = np.array(steps)
+    assert np.all(np.abs(steps) <= limits.max_step + 1e-12)
+    assert np.all(np.abs(np.diff(steps, axis=0)) <= limits.max_step_change + 1e-12)
+    assert np.allclose(steps[-1], limits.max_step)  # cruise at the velocity bound
+    # A sudden "stay" decelerates at the acceleration bound instead of stopping at once.
+    q_stop = limit_step(q_last, q_last, last, limits)
+    assert np.allclose(q_stop - q_last, last - limits.max_step_change)
+
+
+def test_limit_step_stays_inside_joint_limits():
+    limits = StepLimits(dt=0.04)
+    q = C.JOINT_LIMITS_UPPER - 1e-3
+    out = limit_step(q, q, np.full(7, limits.max_step.min()), limits)  # moving towards the limit, asked to stop
+    assert np.all(out <= C.JOINT_LIMITS_UPPER)
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    cub = np.zeros((3, 10))
+    cub[0] = [0.6, 0.0, 0.2, 1, 0, 0, 0, 0.3, 0.6, 0.4]  # a box in front of the robot
+    cub[1] = [0.0, 0.0, -0.02, 1, 0, 0, 0, 2.0, 2.0, 0.02]  # the floor, below the crop
+    cyl = np.zeros((1, 9))
+    q = C.NEUTRAL_CONFIG
+    depth, calib = render_depth_frame(cub, cyl, q)
+    return cub, cyl, q, depth, calib
+
+
+def test_depth_back_projection_lands_on_the_surfaces(rendered):
+    cub, cyl, q, depth, calib = rendered
+    builder = CloudBuilder({"front": calib}, robot_margin=0.02)
+    points = depth_to_points_base(depth, calib)
+    robot = builder.robot_mask(points, q)
+    assert robot.sum() > 100  # the camera sees the arm
+    sdf = scene_sdf(*(torch.as_tensor(a[None], dtype=torch.float64) for a in (points[~robot], cub, cyl)))[0]
+    assert sdf.abs().max() < 0.01  # everything else lies on an obstacle surface (mm quantisation + fit)
+
+
+def test_cloud_removes_the_robot_and_crops_the_workspace(rendered):
+    cub, cyl, q, depth, calib = rendered
+    builder = CloudBuilder({"front": calib}, robot_margin=0.02, workspace_min=(-1, -1, 0.005))
+    cloud = builder({"front": depth}, q)
+    assert cloud.shape == (4096, 3) and cloud.dtype == np.float32
+    assert not builder.robot_mask(cloud, q).any()
+    assert cloud[:, 2].min() > 0.005  # floor cropped
+    sdf = scene_sdf(*(torch.as_tensor(a[None], dtype=torch.float64) for a in (cloud, cub[:1], cyl)))[0]
+    assert sdf.abs().max() < 0.01  # only the box is left
+    with pytest.raises(KeyError, match="front"):
+        builder({"side": depth}, q)
+
+
+def test_calibration_round_trip_and_fit(tmp_path, rendered):
+    *_, calib = rendered
+    save_calibrations(tmp_path / "c.json", {"front": calib})
+    assert load_calibrations(tmp_path / "c.json")["front"] == calib
+    with pytest.raises(ValueError, match="rigid"):
+        CameraCalibration(fx=1, fy=1, cx=0, cy=0, T_base_camera=(2 * np.eye(4)).tolist())
+    rng = np.random.default_rng(0)
+    T = np.asarray(calib.T_base_camera)
+    points_camera = rng.uniform(-0.5, 0.5, (8, 3)) + [0, 0, 1.5]
+    points_base = points_camera @ T[:3, :3].T + T[:3, 3] + rng.normal(0, 1e-3, (8, 3))
+    T_fit, rms = fit_rigid_transform(points_camera, points_base)
+    assert np.abs(T_fit - T).max() < 5e-3 and rms < 3e-3
+    with pytest.raises(ValueError, match="non-collinear"):
+        fit_rigid_transform(np.zeros((3, 3)), np.zeros((3, 3)))
+
+
+def test_processor_step_is_registered_and_round_trips(tmp_path, rendered):
+    from lerobot.processor import RobotProcessorPipeline
+    from lerobot.processor.converters import observation_to_transition, transition_to_observation
+    from lerobot.processor.pipeline import ProcessorStepRegistry
+    from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
+
+    from lerobot_avoid_everything.real.processor import JOINT_KEYS, DepthToCloudProcessorStep
+
+    *_, q, depth, calib = rendered
+    save_calibrations(tmp_path / "c.json", {"front": calib})
+    assert ProcessorStepRegistry.get("avoid_everything_depth_to_cloud") is DepthToCloudProcessorStep
+    pipeline = RobotProcessorPipeline(
+        steps=[DepthToCloudProcessorStep(calibration_file=str(tmp_path / "c.json"))],
+        to_transition=observation_to_transition, to_output=transition_to_observation,
+    )  # fmt: skip
+    pipeline.save_pretrained(tmp_path / "pipe")
+    loaded = RobotProcessorPipeline.from_pretrained(
+        tmp_path / "pipe", config_filename=next(p.name for p in (tmp_path / "pipe").glob("*.json")),
+        to_transition=observation_to_transition, to_output=transition_to_observation,
+    )  # fmt: skip
+    raw = {**dict(zip(JOINT_KEYS, q.tolist(), strict=True)), "front": depth}
+    out = loaded(raw)
+    assert out[OBS_ENV_STATE].shape == (4096, 3) and np.allclose(out[OBS_STATE], q)
+    assert "front" not in out
+    with pytest.raises(KeyError, match="panda_joint1.pos"):
+        loaded({"front": depth})
