@@ -3,9 +3,10 @@
 `python benchmarks/bench_eval.py` rewrites the `evaluation` section of benchmarks/RESULTS.md. It
 1. times policy rollouts (problems per minute, fully observed, 70-step protocol) for the tiny and the
    full-size network, untrained (throughput does not depend on the weights: every episode runs 70 steps);
-2. generates a cubby dataset with the expert, trains the CPU preset (`configs/train_cpu.json`) on it with
-   `lerobot-train`, and evaluates it from the depth camera on fresh cubby problems next to the expert on the
-   true scene (oracle) and OctoMap + RRTConnect on the same depth frames.
+2. the CPU learning benchmark: generates a cubby dataset with the expert, trains the CPU preset
+   (`configs/train_cpu.json`) on it with `lerobot-train` for a fixed number of steps, and evaluates it from the
+   depth camera on fresh cubby problems next to the same network untrained, the expert on the true scene
+   (oracle) and OctoMap + RRTConnect on the same depth frames.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -57,6 +59,21 @@ def dataset(root: Path, scenes: int, problems: int, seed: int) -> tuple[Path, st
     return root, "local/bench_eval_cubby"
 
 
+def untrained_copy(ckpt: Path, out: Path, seed: int = 0) -> Path:
+    """The checkpoint's folder (config, processors) with freshly initialised weights: the learning baseline."""
+    import shutil
+
+    import torch
+
+    from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
+    from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
+
+    shutil.copytree(ckpt, out)
+    torch.manual_seed(seed)
+    AvoidEverythingPolicy(AvoidEverythingConfig.from_pretrained(ckpt)).save_pretrained(out)
+    return out
+
+
 def throughput(ckpt: Path, n: int, out: Path) -> float:
     s = EvalSettings(methods=("policy",), policy_path=str(ckpt), num_problems=n, seed=1000, batch_size=n,
                      render_episodes=0, output_dir=str(out))  # fmt: skip
@@ -87,6 +104,16 @@ def main() -> None:
             num_problems=args.eval_problems, seed=2000, obs_type="depth", render_episodes=0, output_dir=str(tmp / "ev"),
         )  # fmt: skip
         results = evaluate(s, progress=lambda m: print(m, flush=True))
+        untrained = evaluate(
+            replace(s, methods=("policy",), policy_path=str(untrained_copy(cpu, tmp / "untrained")),
+                    output_dir=str(tmp / "ev_untrained")), progress=lambda m: None,
+        )  # fmt: skip
+    methods = results["methods"]
+    results["methods"] = {
+        "policy": methods.pop("policy"),
+        "policy, untrained": untrained["methods"]["policy"],
+        **methods,
+    }
     table = markdown_table(results)
     ppm = {m: e["problems_per_minute"] for m, e in results["methods"].items()}
     md = f"""## Evaluation: throughput and a first comparison (cubby, depth camera)
@@ -103,8 +130,8 @@ physics at 2 ms, both collision checks per step:
 
 CPU preset trained with `lerobot-train --config_path=configs/train_cpu.json` for {args.steps} steps
 (batch 32, {train_min:.1f} min) on {n_frames} expert frames from {args.scenes} cubby scenes, then evaluated on
-{args.eval_problems} fresh cubby problems (other seeds) from the randomised depth camera (640×480). The
-expert sees the true scene (oracle, {s.expert_time_limit} s budget); OctoMap + RRTConnect (5 mm, 5 s) sees the
+{args.eval_problems} fresh cubby problems (other seeds) from the randomised depth camera (640×480), next to
+the same network untrained (fresh weights, same processors: the learning baseline). The expert sees the true scene (oracle, {s.expert_time_limit} s budget); OctoMap + RRTConnect (5 mm, 5 s) sees the
 same depth frames. Throughput of this run, problems / minute: {", ".join(f"{m} {v:.1f}" for m, v in ppm.items())}.
 
 {table}

@@ -7,7 +7,14 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-BENCHMARKS = ["bench_foundation.py", "bench_data.py", "bench_policy.py", "bench_eval.py", "bench_finetune.py", "bench_real.py"]
+BENCHMARKS = [
+    "bench_foundation.py",
+    "bench_data.py",
+    "bench_policy.py",
+    "bench_eval.py",
+    "bench_finetune.py",
+    "bench_real.py",
+]
 
 
 def main() -> None:

@@ -218,6 +218,10 @@ class Finetuner:
         ckpt = self.save()
         (self.out / "finetune_log.json").write_text(json.dumps(self.log, indent=2))
         logging.info(f"checkpoint: {ckpt / 'pretrained_model'}")
+        if self.cfg.policy.push_to_hub:  # as lerobot-train does; the card records the fine-tuning settings
+            self.policy.push_model_to_hub(self.cfg, dataset_meta=self.dataset.meta)
+            self.pre.push_to_hub(self.cfg.policy.repo_id)
+            self.post.push_to_hub(self.cfg.policy.repo_id)
         return ckpt
 
 

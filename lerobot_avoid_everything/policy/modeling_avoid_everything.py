@@ -53,6 +53,12 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
     config_class = AvoidEverythingConfig
     name = "avoid_everything"
 
+    def generate_model_card(self, dataset_repo_id, model_type, license, tags, cfg=None, dataset_meta=None):
+        """The project's card (`hub_cards/model_card.md`), used by LeRobot's `push_model_to_hub`."""
+        from lerobot_avoid_everything.policy.card import render_model_card
+
+        return render_model_card(self, cfg, dataset_meta, license=license, tags=tags)
+
     def __init__(self, config: AvoidEverythingConfig, **kwargs):
         # LeRobot passes dataset_stats / dataset_meta; joint normalisation uses the fixed limits instead.
         super().__init__(config)

@@ -1,0 +1,73 @@
+"""The model card pushed with a checkpoint, filled from real metadata: the network and training configs, the
+dataset's generation parameters (`meta/avoid_everything.json` of builder datasets), the fine-tuning settings and,
+when one was written next to the run (`<output_dir>/eval/results.json`), the evaluation table."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, is_dataclass
+from pathlib import Path
+
+NETWORK_FIELDS = (
+    "num_robot_points", "num_obstacle_points", "num_target_points", "sa_widths", "sa_radii", "sa_max_neighbors",
+    "dim_model", "n_heads", "n_layers", "dim_feedforward", "collision_loss_weight", "inference_precision",
+)  # fmt: skip
+
+
+def _json(value) -> str:
+    return json.dumps(asdict(value) if is_dataclass(value) else value, indent=2, default=str)
+
+
+def _table(rows: list[tuple[str, object]]) -> str:
+    return "\n".join(["| setting | value |", "|---|---|", *(f"| {k} | `{v}` |" for k, v in rows)])
+
+
+def render_model_card(policy, cfg=None, dataset_meta=None, license: str | None = None, tags: list[str] | None = None):
+    """A `huggingface_hub.ModelCard` for `policy` trained by `cfg` (a LeRobot `TrainPipelineConfig` or the
+    fine-tuning config) on the dataset described by `dataset_meta`."""
+    from huggingface_hub import ModelCard, ModelCardData
+
+    import hub_cards
+    from lerobot_avoid_everything.evaluation.report import markdown_table
+
+    pc = policy.config
+    n_params = sum(p.numel() for p in policy.parameters())
+    network = _table(
+        [(f, getattr(pc, f)) for f in NETWORK_FIELDS if hasattr(pc, f)] + [("parameters", f"{n_params:,}")]
+    )
+    dataset_id = cfg.dataset.repo_id if cfg is not None and cfg.dataset is not None else None
+    training, finetune, evaluation, generation = "Not recorded (card rendered without a training config).", "", "", ""
+    if cfg is not None:
+        training = _table([
+            ("steps", cfg.steps), ("batch_size", cfg.batch_size), ("seed", cfg.seed),
+            ("optimizer", _json(cfg.optimizer).replace("\n", " ")), ("scheduler", _json(cfg.scheduler).replace("\n", " ")),
+        ])  # fmt: skip
+        if hasattr(cfg, "method"):  # the ROPE/DAgger fine-tuning config
+            finetune = _table([("method", cfg.method), ("rope", _json(cfg.rope).replace("\n", " ")),
+                               ("dagger", _json(cfg.dagger).replace("\n", " "))])  # fmt: skip
+        results = Path(cfg.output_dir) / "eval" / "results.json" if cfg.output_dir else None
+        if results is not None and results.exists():
+            evaluation = markdown_table(json.loads(results.read_text()))
+    if not evaluation:
+        evaluation = (
+            "No evaluation was stored with this run. Write one before pushing with "
+            "`python -m lerobot_avoid_everything.evaluation --policy-path <checkpoint> --output-dir <output_dir>/eval`."
+        )
+    if dataset_meta is not None and (Path(dataset_meta.root) / "meta" / "avoid_everything.json").exists():
+        meta = json.loads((Path(dataset_meta.root) / "meta" / "avoid_everything.json").read_text())
+        generation = _json({k: meta[k] for k in ("generation", "expert", "statistics") if k in meta})
+    dataset_line = f"[{dataset_id}](https://huggingface.co/datasets/{dataset_id})" if dataset_id else "not recorded"
+    if dataset_meta is not None:
+        dataset_line += (
+            f", {dataset_meta.total_episodes} episodes, {dataset_meta.total_frames} frames at {dataset_meta.fps} fps"
+        )
+    card_data = ModelCardData(
+        license=license or "apache-2.0", library_name="lerobot", pipeline_tag="robotics",
+        tags=sorted({*(tags or []), "robotics", "lerobot", "avoid_everything", "motion-planning", "franka-panda"}),
+        model_name="avoid_everything", datasets=dataset_id,
+    )  # fmt: skip
+    template = (Path(hub_cards.__file__).resolve().parent / "model_card.md").read_text()
+    return ModelCard.from_template(
+        card_data, template_str=template, repo_id=getattr(pc, "repo_id", None) or "<repo_id>", network=network,
+        training=training, dataset_line=dataset_line, generation=generation, finetune=finetune, evaluation=evaluation,
+    )  # fmt: skip
