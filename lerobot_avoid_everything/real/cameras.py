@@ -24,9 +24,11 @@ from lerobot_avoid_everything.real.cloud import CameraCalibration
 @CameraConfig.register_subclass("avoid_everything_replay_depth")
 @dataclass
 class ReplayDepthCameraConfig(CameraConfig):
-    """`depth_file`: a `.npy` depth frame `(H, W)` or `(H, W, 1)` uint16 in device units (e.g. mm)."""
+    """`depth_file`: a `.npy` depth frame `(H, W)` or `(H, W, 1)` uint16 in device units (e.g. mm).
+    `stall_after_s`: stop publishing that long after connecting (a hung camera, for watchdog drills)."""
 
     depth_file: Path | None = None
+    stall_after_s: float | None = None
     fps: int | None = 30
     width: int | None = None
     height: int | None = None
@@ -86,8 +88,10 @@ class ReplayDepthCamera(Camera):
             raise TimeoutError(f"{self}: no frame within 2 s of connecting")
 
     def _loop(self) -> None:
-        period = 1.0 / self.fps
+        period, t0 = 1.0 / self.fps, time.perf_counter()
         while not self._stop.wait(period):
+            if self.config.stall_after_s is not None and time.perf_counter() - t0 > self.config.stall_after_s:
+                self._stalled.set()
             if not self._stalled.is_set():
                 self.latest_depth_frame, self.latest_timestamp = self._frame, time.perf_counter()
                 self._new.set()

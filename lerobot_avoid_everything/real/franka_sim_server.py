@@ -9,10 +9,9 @@ What it changes relative to franka-sim's own entry point, and why:
   (franka-sim leaves that one unbound, so the kernel would bind it to every interface on the first send).
 - It never downloads: the arm model is built from the FR3 URDF that franka-sim ships, with the meshes dropped
   (they are not in the wheel) and the joint ranges replaced by `--joint-limits` (the Panda's, from this
-  project's constants), so the peer refuses what the Panda would. Inertials and joint friction stay the URDF's; every joint gets Menagerie's
-  rotor inertia (armature).
-  Without collision geoms franka-sim's self-collision reflex is off; this project's safety layer does not rely on
-  it.
+  project's constants), so the peer refuses what the Panda would. Inertials and joint friction stay the URDF's;
+  every joint gets Menagerie's rotor inertia (armature). Without collision geoms franka-sim's self-collision
+  reflex is off; this project's safety layer does not rely on it.
 - The arm starts at `--initial-q` (franka-sim's own start pose lines joints 1 and 3 up).
 """
 

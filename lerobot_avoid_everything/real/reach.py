@@ -9,8 +9,9 @@
 Each tick (`rate_hz`, the paper ran ~25 Hz): read joints and the newest depth frames (camera), build the
 obstacle cloud (`DepthToCloudProcessorStep`), run the policy (model), send its next configuration through the
 robot's safety layer (send); then wait for the next tick. The per-tick latency of each stage is logged and
-summarised; the loop stops when the gripper reaches the target (1 cm, 15°, the paper's success thresholds) or
-at `timeout_s`. The dry run renders the depth camera of a MuJoCo scene every tick and applies the same cloud
+summarised; the loop stops when the gripper reaches the target (1 cm, 15°, the paper's success thresholds), at
+`timeout_s`, or when the safety layer refuses a command (the arm is then held). The per-tick log is written on
+every exit. The dry run renders the depth camera of a MuJoCo scene every tick and applies the same cloud
 pipeline and the same safety checks to a simulated arm.
 """
 
@@ -25,7 +26,13 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_avoid_everything.real.config_franka_panda import FrankaPandaConfig
-from lerobot_avoid_everything.real.safety import StepLimits, check_target, limit_step
+from lerobot_avoid_everything.real.safety import (
+    StaleInputError,
+    StepLimits,
+    UnsafeCommandError,
+    check_target,
+    limit_step,
+)
 from lerobot_avoid_everything.robot import constants as C
 
 logger = logging.getLogger(__name__)
@@ -102,8 +109,12 @@ class ArmSession:
             workspace_max=cfg.workspace_max, robot_margin=cfg.robot_margin,
         )  # fmt: skip
         self.robot.connect()
-        if cfg.go_home:
-            self.robot.move_to(np.asarray(cfg.robot.home_q))
+        try:
+            if cfg.go_home:
+                self.robot.move_to(np.asarray(cfg.robot.home_q))
+        except BaseException:
+            self.robot.disconnect()
+            raise
         self.target = np.asarray(cfg.target, dtype=np.float64)
 
     def observe(self) -> tuple[np.ndarray, np.ndarray, float]:
@@ -164,12 +175,12 @@ class DryRunSession:
         self.env.close()
 
 
-def control_loop(session, policy: PolicyStep, rate_hz: float, timeout_s: float) -> dict:
-    """Run ticks until reached or timeout; the per-tick record and its summary."""
+def control_loop(session, policy: PolicyStep, rate_hz: float, timeout_s: float, ticks: list[dict]) -> str:
+    """Run ticks until reached, timeout or a refused command (the arm is then held); appends one record per tick
+    to `ticks` (so a crash keeps the finished ones) and returns why it stopped."""
     from lerobot_avoid_everything.evaluation.metrics import REACH_ORIENTATION_DEG, REACH_POSITION_M, pose_errors
 
     period = 1.0 / rate_hz
-    ticks, reached = [], False
     start = next_tick = time.perf_counter()
     while time.perf_counter() - start < timeout_s:
         t0 = time.perf_counter()
@@ -177,7 +188,11 @@ def control_loop(session, policy: PolicyStep, rate_hz: float, timeout_s: float) 
         t1 = time.perf_counter()
         q_next = policy(q, cloud, session.target)
         t2 = time.perf_counter()
-        sent = session.send(q_next)
+        try:
+            sent = session.send(q_next)
+        except (UnsafeCommandError, StaleInputError) as e:
+            logger.error("command refused, arm held: %s", e)
+            return f"refused: {e}"
         t3 = time.perf_counter()
         pos, ori = pose_errors(q[None], session.target)
         ticks.append({
@@ -187,25 +202,26 @@ def control_loop(session, policy: PolicyStep, rate_hz: float, timeout_s: float) 
             "position_error_m": float(pos[0]), "orientation_error_deg": float(ori[0]),
         })  # fmt: skip
         if pos[0] < REACH_POSITION_M and ori[0] < REACH_ORIENTATION_DEG:
-            reached = True
-            break
+            return "reached"
         next_tick += period
         sleep = next_tick - time.perf_counter()
         if sleep > 0:
             time.sleep(sleep)
         else:
             next_tick = time.perf_counter()  # late: start the next tick now rather than bursting to catch up
-    return {"ticks": ticks, "summary": summarize(ticks, rate_hz, reached)}
+    return "timeout"
 
 
-def summarize(ticks: list[dict], rate_hz: float, reached: bool) -> dict:
+def summarize(ticks: list[dict], rate_hz: float, stop_reason: str) -> dict:
+    reached = stop_reason == "reached"
     if not ticks:
-        return {"ticks": 0, "reached": reached}
+        return {"ticks": 0, "reached": reached, "stop_reason": stop_reason}
     lat = {s: np.array([t[f"{s}_ms"] for t in ticks]) for s in (*STAGES, "tick")}
     duration = ticks[-1]["t"] + ticks[-1]["tick_ms"] / 1e3
     return {
         "ticks": len(ticks),
         "reached": reached,
+        "stop_reason": stop_reason,
         "target_rate_hz": rate_hz,
         "achieved_rate_hz": len(ticks) / duration if duration > 0 else float("nan"),
         "overruns": int((lat["tick"] > 1e3 / rate_hz).sum()),
@@ -222,8 +238,8 @@ def format_summary(summary: dict) -> str:
         rows.append(f"{stage:<8} {v['mean']:>8.1f} {v['p50']:>8.1f} {v['p95']:>8.1f}")
     rows.append(
         f"{summary['ticks']} ticks, {summary.get('achieved_rate_hz', 0):.1f} Hz achieved of "
-        f"{summary.get('target_rate_hz', 0):.0f} Hz, {summary.get('overruns', 0)} overruns; reached: "
-        f"{summary['reached']}; final position error {summary.get('final_position_error_m', float('nan')) * 100:.1f} cm"
+        f"{summary.get('target_rate_hz', 0):.0f} Hz, {summary.get('overruns', 0)} overruns; stopped: "
+        f"{summary['stop_reason']}; final position error {summary.get('final_position_error_m', float('nan')) * 100:.1f} cm"
     )
     return "\n".join(rows)
 
@@ -231,15 +247,21 @@ def format_summary(summary: dict) -> str:
 def run(cfg: ReachConfig) -> dict:
     policy = PolicyStep(cfg.policy_path, cfg.device)
     session = DryRunSession(cfg) if cfg.dry_run else ArmSession(cfg)
+    ticks: list[dict] = []
+    stop_reason = "crashed"
     try:
-        result = control_loop(session, policy, cfg.rate_hz, cfg.timeout_s)
+        stop_reason = control_loop(session, policy, cfg.rate_hz, cfg.timeout_s, ticks)
     finally:
         session.close()
-    result["config"] = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items() if k != "robot"}
-    result["target"] = session.target.tolist()
-    if cfg.log_file is not None:
-        cfg.log_file.parent.mkdir(parents=True, exist_ok=True)
-        cfg.log_file.write_text(json.dumps(result, indent=1, default=str))
+        result = {
+            "summary": summarize(ticks, cfg.rate_hz, stop_reason),
+            "ticks": ticks,
+            "target": session.target.tolist(),
+            "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items() if k != "robot"},
+        }
+        if cfg.log_file is not None:  # written on every exit, a crash included
+            cfg.log_file.parent.mkdir(parents=True, exist_ok=True)
+            cfg.log_file.write_text(json.dumps(result, indent=1, default=str))
     return result
 
 

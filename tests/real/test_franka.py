@@ -1,7 +1,9 @@
 """FrankaPanda against a real protocol peer: franka-sim (MuJoCo behind the Franka network protocol), started in
 its own environment on a loopback address, driven by franky exactly as an arm would be."""
 
+import json
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -35,14 +37,14 @@ def camera_files(tmp_path_factory):
     return root / "front.npy", root / "cams.json", problem
 
 
-def _config(camera_files, **kw) -> FrankaPandaConfig:
+def _config(camera_files, stall_after_s=None, **kw) -> FrankaPandaConfig:
     from lerobot_avoid_everything.real.cameras import ReplayDepthCameraConfig
 
     depth_file, calib_file, _ = camera_files
+    camera = ReplayDepthCameraConfig(depth_file=depth_file, fps=30, stall_after_s=stall_after_s)
     return FrankaPandaConfig(
-        id="test_panda", fci_ip=HOST, realtime=False, calibration_file=calib_file,
-        cameras={"front": ReplayDepthCameraConfig(depth_file=depth_file, fps=30)}, **kw,
-    )  # fmt: skip
+        id="test_panda", fci_ip=HOST, realtime=False, calibration_file=calib_file, cameras={"front": camera}, **kw
+    )
 
 
 def _settled(robot: FrankaPanda, wait_s: float = 0.6, window_s: float = 0.4) -> float:
@@ -70,6 +72,21 @@ def test_control_loop_moves_the_arm_within_the_step_limits(peer, camera_files, t
     assert np.all(np.abs(steps) <= limits.max_step + 1e-9), np.abs(steps).max(0)
     assert np.all(np.abs(np.diff(steps, axis=0)) <= limits.max_step_change + 1e-9)
     assert set(result["summary"]["latency_ms"]) == {"camera", "cloud", "model", "send", "tick"}
+    assert result["summary"]["stop_reason"] in ("timeout", "reached")
+
+
+def test_control_loop_stops_and_holds_when_the_camera_hangs(peer, camera_files, tiny_checkpoint, tmp_path):
+    _, _, problem = camera_files
+    log = tmp_path / "reach.json"
+    cfg = ReachConfig(
+        policy_path=str(tiny_checkpoint), target=list(problem.target), rate_hz=10.0, timeout_s=10.0, log_file=log,
+        robot=_config(camera_files, stall_after_s=1.0, control_rate_hz=10.0),
+    )  # fmt: skip
+    result = run(cfg)
+    reason = result["summary"]["stop_reason"]
+    assert reason.startswith("refused") and "camera 'front'" in reason, reason
+    assert len(result["ticks"]) >= 3 and result["ticks"][-1]["t"] < 3.0  # stopped soon after the stall
+    assert json.loads(log.read_text())["summary"]["stop_reason"] == reason
 
 
 def test_nan_and_stale_inputs_are_refused_and_the_arm_held(peer, camera_files):
@@ -125,7 +142,35 @@ def test_dry_run_drives_the_mujoco_env(tiny_checkpoint, run_module, tmp_path):
     )
     assert r.returncode == 0, r.stderr[-3000:]
     assert "ticks" in r.stdout and "model" in r.stdout
-    import json
-
     ticks = json.loads(log.read_text())["ticks"]
     assert len(ticks) >= 3 and all(t["cloud_ms"] > 0 for t in ticks)
+
+
+def _bound_addresses(pid: int) -> set[str]:
+    """IPv4 addresses the process's TCP/UDP sockets are bound to (from /proc)."""
+    import os
+    import socket
+    import struct
+
+    inodes = set()
+    for fd in os.listdir(f"/proc/{pid}/fd"):
+        target = os.readlink(f"/proc/{pid}/fd/{fd}")
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    addresses = set()
+    for table in ("tcp", "udp"):
+        for line in Path(f"/proc/{pid}/net/{table}").read_text().splitlines()[1:]:
+            fields = line.split()
+            if fields[9] in inodes:
+                addresses.add(socket.inet_ntoa(struct.pack("<I", int(fields[1].split(":")[0], 16))))
+    return addresses
+
+
+def test_the_peer_binds_only_its_loopback_address(peer, camera_files):
+    robot = FrankaPanda(_config(camera_files))
+    robot.connect()  # the state stream's UDP socket exists once a client is connected
+    try:
+        time.sleep(0.3)
+        assert _bound_addresses(peer.process.pid) == {HOST}
+    finally:
+        robot.disconnect()
