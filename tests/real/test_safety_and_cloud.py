@@ -134,3 +134,34 @@ def test_processor_step_is_registered_and_round_trips(tmp_path, rendered):
     assert "front" not in out
     with pytest.raises(KeyError, match="panda_joint1.pos"):
         loaded({"front": depth})
+
+
+def test_calibration_command_recovers_the_camera_pose(tmp_path, rendered, run_module):
+    from lerobot_avoid_everything.robot.kinematics import frame_pose
+
+    *_, calib = rendered
+    T = np.asarray(calib.T_base_camera)
+    rng = np.random.default_rng(1)
+    qs = rng.uniform(C.JOINT_LIMITS_LOWER * 0.5, C.JOINT_LIMITS_UPPER * 0.5, (10, 7))
+    tips = frame_pose(torch.as_tensor(qs))[:, :3, 3].numpy()
+    seen = (tips - T[:3, 3]) @ T[:3, :3] + rng.normal(0, 2e-3, tips.shape)  # camera frame, 2 mm noise
+    obs = [{"q": q.tolist(), "camera_xyz": p.tolist()} for q, p in zip(qs, seen, strict=True)]
+    (tmp_path / "obs.json").write_text(__import__("json").dumps(obs))
+    out = tmp_path / "cams.json"
+    args = [
+        str(tmp_path / "obs.json"),
+        "--camera",
+        "front",
+        "--intrinsics",
+        "600",
+        "600",
+        "320",
+        "240",
+        "--out",
+        str(out),
+    ]
+    r = run_module("lerobot_avoid_everything.real.calibrate", args)
+    assert r.returncode == 0, r.stderr[-2000:]
+    fitted = load_calibrations(out)["front"]
+    assert np.abs(np.asarray(fitted.T_base_camera) - T).max() < 0.01 and fitted.fx == 600
+    assert "RMS residual" in r.stdout
