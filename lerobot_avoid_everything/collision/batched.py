@@ -7,10 +7,9 @@ to the scene minus its radius) is below the margin.
 
 from __future__ import annotations
 
-import functools
-
 import torch
 
+from lerobot_avoid_everything._caching import tensor_cache
 from lerobot_avoid_everything._validation import check_tensor
 from lerobot_avoid_everything.geometry.scene import check_scene
 from lerobot_avoid_everything.geometry.sdf import scene_sdf
@@ -31,7 +30,7 @@ def sphere_clearances(q: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.T
     return clearance.masked_fill(~_scene_sphere_mask(str(q.device)), float("inf"))
 
 
-@functools.lru_cache(maxsize=8)
+@tensor_cache(maxsize=8)
 def _scene_sphere_mask(device: str) -> torch.Tensor:
     ids = [GEOMETRY_LINKS.index(n) for n in SCENE_COLLISION_LINKS]
     return torch.isin(torch.as_tensor(sphere_model().link_ids, device=device), torch.tensor(ids, device=device))
@@ -49,7 +48,7 @@ def scene_collision(
     return scene_clearance(q, cuboids, cylinders) < margin
 
 
-@functools.lru_cache(maxsize=8)
+@tensor_cache(maxsize=8)
 def _pair_tensors(device: str) -> tuple[torch.Tensor, torch.Tensor]:
     pairs = torch.as_tensor(sphere_model().self_pairs, device=device)
     return pairs[:, 0], pairs[:, 1]

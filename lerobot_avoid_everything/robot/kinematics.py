@@ -7,18 +7,18 @@ Jacobian backward).
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Sequence
 
 import pytorch_kinematics as pk
 import torch
 
+from lerobot_avoid_everything._caching import tensor_cache
 from lerobot_avoid_everything._validation import check_tensor
 from lerobot_avoid_everything.robot.constants import DOF, EEF_FRAME, GEOMETRY_LINKS, JOINT_NAMES
 from lerobot_avoid_everything.robot.description import FRAME_NAMES, urdf_text
 
 
-@functools.lru_cache(maxsize=16)
+@tensor_cache(maxsize=16)
 def _chain(device: str, dtype: torch.dtype) -> pk.Chain:
     # pytorch-kinematics logs a warning per mesh it cannot resolve; meshes are irrelevant to kinematics.
     import logging

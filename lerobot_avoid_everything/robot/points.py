@@ -13,6 +13,7 @@ from typing import Literal
 import numpy as np
 import torch
 
+from lerobot_avoid_everything._caching import tensor_cache
 from lerobot_avoid_everything._validation import check_tensor
 from lerobot_avoid_everything.robot.constants import DOF
 from lerobot_avoid_everything.robot.description import ASSETS_DIR
@@ -36,7 +37,7 @@ def point_samples(which: str) -> tuple[np.ndarray, np.ndarray]:
     return data[f"{which}_points"], data[f"{which}_link_ids"]
 
 
-@functools.lru_cache(maxsize=32)
+@tensor_cache(maxsize=32)
 def _grouped(which: str, device: str, dtype: torch.dtype) -> tuple[tuple[int, torch.Tensor], ...]:
     # Points are stored grouped by link, so one matmul per link moves them all; order is preserved.
     points, link_ids = point_samples(which)
@@ -56,7 +57,7 @@ def robot_points(q: torch.Tensor, which: PointSet = "robot") -> torch.Tensor:
     return torch.cat([transform_points(T[:, lid], pts) for lid, pts in groups], dim=1)
 
 
-@functools.lru_cache(maxsize=32)
+@tensor_cache(maxsize=32)
 def _gripper_tensor(device: str, dtype: torch.dtype) -> torch.Tensor:
     return torch.as_tensor(point_samples("gripper")[0], dtype=dtype, device=device)
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from lerobot_avoid_everything._caching import tensor_cache
 from lerobot_avoid_everything._validation import check_tensor
 from lerobot_avoid_everything.robot.constants import DOF, GEOMETRY_LINKS
 from lerobot_avoid_everything.robot.description import ASSETS_DIR
@@ -52,7 +53,7 @@ def sphere_model() -> SphereModel:
     )
 
 
-@functools.lru_cache(maxsize=32)
+@tensor_cache(maxsize=32)
 def sphere_tensors(device: str, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """`(centers (S, 3), radii (S,), link_ids (S,))` as tensors on a device (cached; treat as read-only)."""
     m = sphere_model()

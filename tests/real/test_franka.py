@@ -80,7 +80,8 @@ def test_control_loop_stops_and_holds_when_the_camera_hangs(peer, camera_files, 
     log = tmp_path / "reach.json"
     cfg = ReachConfig(
         policy_path=str(tiny_checkpoint), target=list(problem.target), rate_hz=10.0, timeout_s=10.0, log_file=log,
-        robot=_config(camera_files, stall_after_s=1.0, control_rate_hz=10.0),
+        go_home=False,  # the peer starts at home; the stall clock starts at connect
+        robot=_config(camera_files, stall_after_s=1.5, control_rate_hz=10.0),
     )  # fmt: skip
     result = run(cfg)
     reason = result["summary"]["stop_reason"]
