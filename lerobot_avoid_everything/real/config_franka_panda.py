@@ -10,6 +10,11 @@ from pathlib import Path
 from lerobot.cameras.configs import CameraConfig
 from lerobot.robots.config import RobotConfig
 
+from lerobot_avoid_everything.robot.constants import JOINT_NAMES
+
+# The robot's observation and action keys for the joints (rad), LeRobot's `<motor>.pos` convention.
+JOINT_KEYS = tuple(f"{name}.pos" for name in JOINT_NAMES)
+
 # The usual Panda home pose (franka-sim's own start pose lines joints 1 and 3 up).
 HOME_Q = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
 

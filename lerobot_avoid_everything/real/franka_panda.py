@@ -19,7 +19,7 @@ import numpy as np
 from lerobot.cameras.utils import make_cameras_from_configs
 from lerobot.robots.robot import Robot
 
-from lerobot_avoid_everything.real.config_franka_panda import FrankaPandaConfig
+from lerobot_avoid_everything.real.config_franka_panda import JOINT_KEYS, FrankaPandaConfig
 from lerobot_avoid_everything.real.safety import (
     StaleInputError,
     StepLimits,
@@ -30,7 +30,6 @@ from lerobot_avoid_everything.real.safety import (
 from lerobot_avoid_everything.robot import constants as C
 
 logger = logging.getLogger(__name__)
-JOINT_KEYS = tuple(f"{name}.pos" for name in C.JOINT_NAMES)
 
 
 class FrankaPanda(Robot):

@@ -17,9 +17,8 @@ from lerobot.processor.pipeline import ObservationProcessorStep, ProcessorStepRe
 from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
 
 from lerobot_avoid_everything.real.cloud import CloudBuilder, load_calibrations
+from lerobot_avoid_everything.real.config_franka_panda import JOINT_KEYS
 from lerobot_avoid_everything.robot import constants as C
-
-JOINT_KEYS = tuple(f"{name}.pos" for name in C.JOINT_NAMES)
 
 
 @ProcessorStepRegistry.register("avoid_everything_depth_to_cloud")
