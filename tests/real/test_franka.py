@@ -59,7 +59,9 @@ def test_control_loop_moves_the_arm_within_the_step_limits(peer, camera_files, t
     _, _, problem = camera_files
     cfg = ReachConfig(
         policy_path=str(tiny_checkpoint), target=list(problem.target), rate_hz=10.0, timeout_s=3.0,
-        robot=_config(camera_files, control_rate_hz=10.0),
+        # This test is about motion and step limits; a loaded CI machine can stall one tick past the default
+        # 0.2 s watchdog (which then rightly stops the loop: tested below).
+        robot=_config(camera_files, control_rate_hz=10.0, max_input_age_s=1.0),
     )  # fmt: skip
     result = run(cfg)
     ticks = result["ticks"]
