@@ -11,6 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
+ROOT = Path(__file__).resolve().parents[1]
 _HEADER = """# Benchmark results
 
 Every figure comes from a command in this folder, run on the machine named in its section. Ratios compare
@@ -53,3 +54,13 @@ def write_section(name: str, markdown: str) -> None:
     pattern = re.compile(rf"<!-- begin {re.escape(name)} -->.*?<!-- end {re.escape(name)} -->", re.S)
     text = pattern.sub(lambda _: block, text) if pattern.search(text) else text.rstrip() + "\n\n" + block + "\n"
     RESULTS.write_text(text)
+
+
+def cpu_preset_overrides() -> dict:
+    """The policy fields of `configs/train_cpu.json` as `AvoidEverythingConfig` keyword arguments."""
+    import json
+
+    preset = json.loads((ROOT / "configs" / "train_cpu.json").read_text())["policy"]
+    kw = {k: v for k, v in preset.items() if k not in ("type", "device", "push_to_hub")}
+    kw["sa_widths"] = tuple(tuple(w) for w in kw["sa_widths"])
+    return kw

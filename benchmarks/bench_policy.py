@@ -19,15 +19,13 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _results import machine, write_section  # noqa: E402
+from _results import cpu_preset_overrides, machine, write_section  # noqa: E402
 
 import lerobot_avoid_everything.policy.network as network  # noqa: E402
 from lerobot_avoid_everything.policy import point_ops  # noqa: E402
 from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig  # noqa: E402
 from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy  # noqa: E402
 from lerobot_avoid_everything.scenes import sample_scene_and_problems  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @contextlib.contextmanager
@@ -182,13 +180,6 @@ def bench_memory(small: int = 2, large: int = 8) -> list[str]:
         rows.append((label, per_sample, ms))
     base = rows[0][1]
     return [f"| {label} | {gb:.3f} | {base / gb:.2f}x less | {ms:.0f} |" for label, gb, ms in rows]
-
-
-def cpu_preset_overrides() -> dict:
-    preset = json.loads((ROOT / "configs" / "train_cpu.json").read_text())["policy"]
-    kw = {k: v for k, v in preset.items() if k not in ("type", "device", "push_to_hub")}
-    kw["sa_widths"] = tuple(tuple(w) for w in kw["sa_widths"])
-    return kw
 
 
 def bench_training_rate(batches: list[dict], B: int = 32, steps: int = 10) -> list[str]:

@@ -20,9 +20,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _results import machine, write_section  # noqa: E402
+from _results import cpu_preset_overrides, machine, write_section  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
 HOST = "127.0.0.4"
 
 
@@ -49,13 +48,6 @@ def save_policy(out: Path, overrides: dict) -> Path:
     pre.save_pretrained(out)
     post.save_pretrained(out)
     return out
-
-
-def cpu_preset() -> dict:
-    preset = json.loads((ROOT / "configs" / "train_cpu.json").read_text())["policy"]
-    kw = {k: v for k, v in preset.items() if k not in ("type", "device", "push_to_hub")}
-    kw["sa_widths"] = tuple(tuple(w) for w in kw["sa_widths"])
-    return kw
 
 
 def camera_files(root: Path):
@@ -99,7 +91,7 @@ def main() -> None:
     variants = {
         "full model, fp32 (baseline)": save_policy(work / "full", {}),
         "full model, bf16 autocast": save_policy(work / "full_bf16", {"inference_precision": "bfloat16"}),
-        "CPU preset, fp32": save_policy(work / "cpu", cpu_preset()),
+        "CPU preset, fp32": save_policy(work / "cpu", cpu_preset_overrides()),
     }
     results = {}
     with FrankaSimPeer(HOST):

@@ -22,12 +22,11 @@ from lerobot.robots.robot import Robot
 from lerobot_avoid_everything.real.config_franka_panda import JOINT_KEYS, FrankaPandaConfig
 from lerobot_avoid_everything.real.safety import (
     StaleInputError,
+    StepLimiter,
     StepLimits,
     UnsafeCommandError,
     check_target,
-    limit_step,
 )
-from lerobot_avoid_everything.robot import constants as C
 
 logger = logging.getLogger(__name__)
 
@@ -42,8 +41,7 @@ class FrankaPanda(Robot):
         self.cameras = make_cameras_from_configs(config.cameras)
         self.limits = StepLimits(dt=1.0 / config.control_rate_hz, speed_fraction=config.speed_fraction)
         self._arm = None
-        self._q_cmd: np.ndarray | None = None
-        self._last_step = np.zeros(C.DOF)
+        self._limiter: StepLimiter | None = None
         self._obs_time: float | None = None
         self._frame_times: dict[str, float] = {}
 
@@ -83,9 +81,8 @@ class FrankaPanda(Robot):
         for cam in self.cameras.values():
             cam.connect()
         self.configure()
-        self._q_cmd = self.joint_positions()
-        self._last_step = np.zeros(C.DOF)
-        logger.info("%s connected at %s, q=%s", self, self.config.fci_ip, np.round(self._q_cmd, 3))
+        self._limiter = StepLimiter(self.limits, self.joint_positions())
+        logger.info("%s connected at %s, q=%s", self, self.config.fci_ip, np.round(self._limiter.q_cmd, 3))
 
     def configure(self) -> None:
         self._arm.relative_dynamics_factor = self.config.dynamics_factor
@@ -125,14 +122,11 @@ class FrankaPanda(Robot):
             raise KeyError(f"action lacks {missing}; expected keys {list(JOINT_KEYS)}")
         try:
             self._watchdog()
-            q_target = check_target(np.array([float(action[k]) for k in JOINT_KEYS]))
+            q_send = self._limiter(np.array([float(action[k]) for k in JOINT_KEYS]))
         except (UnsafeCommandError, StaleInputError):
             self.hold()
             raise
-        q_send = limit_step(q_target, self._q_cmd, self._last_step, self.limits)
         self._arm.move(franky.JointMotion(q_send.tolist(), return_when_finished=False), asynchronous=True)
-        self._last_step = q_send - self._q_cmd
-        self._q_cmd = q_send
         return dict(zip(JOINT_KEYS, q_send.tolist(), strict=True))
 
     def hold(self) -> None:
@@ -140,8 +134,7 @@ class FrankaPanda(Robot):
         import franky
 
         self._arm.move(franky.JointStopMotion(), asynchronous=True)
-        self._q_cmd = self.joint_positions()
-        self._last_step = np.zeros(C.DOF)
+        self._limiter.reset(self.joint_positions())
 
     def move_to(self, q: np.ndarray, timeout_s: float = 30.0) -> None:
         """Blocking point-to-point joint motion (franky's trajectory, dynamics factor applied), e.g. to home."""
@@ -152,8 +145,7 @@ class FrankaPanda(Robot):
         if not self._arm.join_motion(timeout=timeout_s):
             self.hold()
             raise TimeoutError(f"move_to did not finish within {timeout_s} s")
-        self._q_cmd = self.joint_positions()
-        self._last_step = np.zeros(C.DOF)
+        self._limiter.reset(self.joint_positions())
 
     def _watchdog(self) -> None:
         now, bound = time.perf_counter(), self.config.max_input_age_s

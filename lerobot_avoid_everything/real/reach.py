@@ -26,14 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_avoid_everything.real.config_franka_panda import FrankaPandaConfig
-from lerobot_avoid_everything.real.safety import (
-    StaleInputError,
-    StepLimits,
-    UnsafeCommandError,
-    check_target,
-    limit_step,
-)
-from lerobot_avoid_everything.robot import constants as C
+from lerobot_avoid_everything.real.safety import StaleInputError, StepLimiter, StepLimits, UnsafeCommandError
 
 logger = logging.getLogger(__name__)
 STAGES = ("camera", "cloud", "model", "send")
@@ -136,7 +129,7 @@ class ArmSession:
 
 class DryRunSession:
     """MuJoCo instead of the arm: the env's scene and depth camera, rendered every tick, the same cloud pipeline
-    and the same safety checks (`check_target`, `limit_step`) in front of the simulated servos."""
+    and the same safety checks (`safety.StepLimiter`) in front of the simulated servos."""
 
     def __init__(self, cfg: ReachConfig):
         from lerobot_avoid_everything.real.cameras import MujocoDepthRenderer
@@ -153,9 +146,8 @@ class DryRunSession:
             {"depth": calib}, workspace_min=cfg.workspace_min, workspace_max=cfg.workspace_max,
             robot_margin=cfg.robot_margin, seed=cfg.seed,
         )  # fmt: skip
-        self.limits = StepLimits(dt=1.0 / cfg.rate_hz, speed_fraction=cfg.robot.speed_fraction)
-        self.q_cmd = self.env.data.qpos[:7].copy()
-        self.last_step = np.zeros(C.DOF)
+        limits = StepLimits(dt=1.0 / cfg.rate_hz, speed_fraction=cfg.robot.speed_fraction)
+        self.limiter = StepLimiter(limits, self.env.data.qpos[:7])
 
     def observe(self) -> tuple[np.ndarray, np.ndarray, float]:
         t0 = time.perf_counter()
@@ -165,8 +157,7 @@ class DryRunSession:
         return q, self.to_cloud({"depth": depth}, q), t1 - t0
 
     def send(self, q_next: np.ndarray) -> np.ndarray:
-        q_send = limit_step(check_target(q_next), self.q_cmd, self.last_step, self.limits)
-        self.last_step, self.q_cmd = q_send - self.q_cmd, q_send
+        q_send = self.limiter(q_next)
         self.env.step(q_send)
         return q_send
 

@@ -82,3 +82,22 @@ def limit_step(q_target: np.ndarray, q_last: np.ndarray, last_step: np.ndarray, 
     lo = np.maximum(-limits.max_step, last_step - limits.max_step_change)
     hi = np.minimum(limits.max_step, last_step + limits.max_step_change)
     return np.clip(q_last + np.clip(step, lo, hi), C.JOINT_LIMITS_LOWER, C.JOINT_LIMITS_UPPER)
+
+
+class StepLimiter:
+    """The per-tick limiter with its state: the last commanded configuration and the step that reached it."""
+
+    def __init__(self, limits: StepLimits, q_start: np.ndarray):
+        self.limits = limits
+        self.reset(q_start)
+
+    def reset(self, q: np.ndarray) -> None:
+        """Restart from rest at `q` (after a hold, or a point-to-point move)."""
+        self.q_cmd = np.asarray(q, dtype=np.float64).copy()
+        self.last_step = np.zeros(C.DOF)
+
+    def __call__(self, q_target: np.ndarray) -> np.ndarray:
+        """`check_target` then `limit_step`: the configuration to send this tick."""
+        q_send = limit_step(check_target(q_target), self.q_cmd, self.last_step, self.limits)
+        self.last_step, self.q_cmd = q_send - self.q_cmd, q_send
+        return q_send
