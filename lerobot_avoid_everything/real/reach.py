@@ -27,6 +27,7 @@ import numpy as np
 
 from lerobot_avoid_everything.real.config_franka_panda import FrankaPandaConfig
 from lerobot_avoid_everything.real.safety import StaleInputError, StepLimiter, StepLimits, UnsafeCommandError
+from lerobot_avoid_everything.robot import constants as C
 
 logger = logging.getLogger(__name__)
 STAGES = ("camera", "cloud", "model", "send")
@@ -70,6 +71,10 @@ class PolicyStep:
         from lerobot_avoid_everything.evaluation.runner import load_policy
 
         self.policy, self.pre, self.post = load_policy(policy_path, device)
+        # One call before the loop: the first pays for JIT compilation (numba ball query) and allocator warm-up,
+        # hundreds of ms that would otherwise trip the watchdog on the first tick.
+        rng = np.random.default_rng(0)
+        self(C.NEUTRAL_CONFIG, rng.uniform(-1, 1, (4096, 3)), np.array([0.5, 0, 0.4, 0, 1, 0, 0]))
         self.policy.reset()
 
     def __call__(self, q: np.ndarray, cloud: np.ndarray, target: np.ndarray) -> np.ndarray:

@@ -83,7 +83,8 @@ def test_control_loop_stops_and_holds_when_the_camera_hangs(peer, camera_files, 
     cfg = ReachConfig(
         policy_path=str(tiny_checkpoint), target=list(problem.target), rate_hz=10.0, timeout_s=10.0, log_file=log,
         go_home=False,  # the peer starts at home; the stall clock starts at connect
-        robot=_config(camera_files, stall_after_s=1.5, control_rate_hz=10.0),
+        # A bound above a loaded machine's slowest tick, so that it is the hung camera that trips the watchdog.
+        robot=_config(camera_files, stall_after_s=1.5, control_rate_hz=10.0, max_input_age_s=0.5),
     )  # fmt: skip
     result = run(cfg)
     reason = result["summary"]["stop_reason"]
