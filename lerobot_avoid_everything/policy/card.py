@@ -14,8 +14,8 @@ NETWORK_FIELDS = (
 )  # fmt: skip
 
 
-def _json(value) -> str:
-    return json.dumps(asdict(value) if is_dataclass(value) else value, indent=2, default=str)
+def _json(value, indent: int | None = None) -> str:
+    return json.dumps(asdict(value) if is_dataclass(value) else value, indent=indent, default=str)
 
 
 def _table(rows: list[tuple[str, object]]) -> str:
@@ -40,11 +40,11 @@ def render_model_card(policy, cfg=None, dataset_meta=None, license: str | None =
     if cfg is not None:
         training = _table([
             ("steps", cfg.steps), ("batch_size", cfg.batch_size), ("seed", cfg.seed),
-            ("optimizer", _json(cfg.optimizer).replace("\n", " ")), ("scheduler", _json(cfg.scheduler).replace("\n", " ")),
+            ("optimizer", _json(cfg.optimizer)), ("scheduler", _json(cfg.scheduler)),
         ])  # fmt: skip
         if hasattr(cfg, "method"):  # the ROPE/DAgger fine-tuning config
-            finetune = _table([("method", cfg.method), ("rope", _json(cfg.rope).replace("\n", " ")),
-                               ("dagger", _json(cfg.dagger).replace("\n", " "))])  # fmt: skip
+            finetune = _table([("method", cfg.method), ("rope", _json(cfg.rope)),
+                               ("dagger", _json(cfg.dagger))])  # fmt: skip
         results = Path(cfg.output_dir) / "eval" / "results.json" if cfg.output_dir else None
         if results is not None and results.exists():
             evaluation = markdown_table(json.loads(results.read_text()))
@@ -55,7 +55,7 @@ def render_model_card(policy, cfg=None, dataset_meta=None, license: str | None =
         )
     if dataset_meta is not None and (Path(dataset_meta.root) / "meta" / "avoid_everything.json").exists():
         meta = json.loads((Path(dataset_meta.root) / "meta" / "avoid_everything.json").read_text())
-        generation = _json({k: meta[k] for k in ("generation", "expert", "statistics") if k in meta})
+        generation = _json({k: meta[k] for k in ("generation", "expert", "statistics") if k in meta}, indent=2)
     dataset_line = f"[{dataset_id}](https://huggingface.co/datasets/{dataset_id})" if dataset_id else "not recorded"
     if dataset_meta is not None:
         dataset_line += (
