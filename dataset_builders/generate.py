@@ -27,6 +27,8 @@ FAMILIES = ("cubby", "merged_cubby", "dresser", "tabletop")
 
 @dataclass
 class GenerationConfig:
+    # One family, or several separated by commas ("tabletop,cubby"): scene i is then of family i mod n, so a
+    # mixed dataset interleaves its families evenly and each episode's `task` names its own family.
     family: str = "cubby"
     num_scenes: int = 4
     problems_per_scene: int = 4
@@ -38,13 +40,21 @@ class GenerationConfig:
     expert: dict = field(default_factory=dict)  # ExpertConfig fields
 
     def __post_init__(self) -> None:
-        if self.family not in FAMILIES:
-            raise ValueError(f"`family` must be one of {FAMILIES}, got {self.family!r}")
+        bad = [f for f in self.family.split(",") if f not in FAMILIES]
+        if bad or len(set(self.families)) != len(self.families):
+            raise ValueError(f"`family` must be one of {FAMILIES} or distinct ones joined by ',', got {self.family!r}")
         for name in ("num_scenes", "problems_per_scene", "scenes_per_shard"):
             if getattr(self, name) < 1:
                 raise ValueError(f"`{name}` must be >= 1, got {getattr(self, name)}")
         if len(self.split) != 3 or abs(sum(self.split) - 1.0) > 1e-6 or min(self.split) < 0:
             raise ValueError(f"`split` must be three non-negative fractions summing to 1, got {self.split}")
+
+    @property
+    def families(self) -> tuple[str, ...]:
+        return tuple(self.family.split(","))
+
+    def scene_family(self, scene_index: int) -> str:
+        return self.families[scene_index % len(self.families)]
 
     @property
     def num_shards(self) -> int:
@@ -71,7 +81,8 @@ def generate_shard(cfg: GenerationConfig, shard: int, shard_dir: str) -> dict:
     for scene_index in range(first, min(first + cfg.scenes_per_shard, cfg.num_scenes)):
         rng = np.random.default_rng([cfg.seed, scene_index])
         try:
-            scene, problems = sample_scene_and_problems(cfg.family, rng, cfg.problems_per_scene, expert_cfg.margin)
+            family = cfg.scene_family(scene_index)
+            scene, problems = sample_scene_and_problems(family, rng, cfg.problems_per_scene, expert_cfg.margin)
         except RuntimeError as exc:  # no acceptable scene for this index: record it, never drop it silently
             records.append({"scene_index": scene_index, "problem": -1, "type": "none", "success": False,
                             "reason": f"no_scene: {exc}", "planning_time": 0.0, "smoothing_time": 0.0, "length": 0})  # fmt: skip
@@ -112,7 +123,7 @@ def load_shards(cfg: GenerationConfig, shard_dir: Path) -> tuple[list[Episode], 
                 episodes.append(Episode(
                     trajectory=data[f"traj_{key}"], target=data[f"target_{key}"],
                     cuboids=data[f"cuboids_{r['scene_index']}"], cylinders=data[f"cylinders_{r['scene_index']}"],
-                    task=f"{cfg.family}/{r['type']}", split=scene_split(cfg.seed, r["scene_index"], cfg.split),
+                    task=f"{cfg.scene_family(r['scene_index'])}/{r['type']}", split=scene_split(cfg.seed, r["scene_index"], cfg.split),
                     scene_index=r["scene_index"],
                 ))  # fmt: skip
     return episodes, records
@@ -255,7 +266,8 @@ def main(argv: list[str] | None = None) -> None:
 
     d = ExpertConfig()
     p = argparse.ArgumentParser(prog="python -m dataset_builders.generate", description=__doc__.split("\n\n")[0])
-    p.add_argument("--family", choices=FAMILIES, default="cubby")
+    p.add_argument("--family", default="cubby",
+                   help=f"one of {', '.join(FAMILIES)}, or several joined by ',' for a mixed dataset")
     p.add_argument("--num-scenes", type=int, default=4)
     p.add_argument("--problems-per-scene", type=int, default=4)
     p.add_argument("--seed", type=int, default=0)
@@ -280,6 +292,10 @@ def main(argv: list[str] | None = None) -> None:
     args = p.parse_args(argv)
     expert = {"planner": args.planner, "time_limit": args.time_limit, "margin": args.margin,
               "max_steps": args.max_steps, "fps": args.fps, "shortcut_iterations": args.shortcut_iterations}  # fmt: skip
+    try:
+        GenerationConfig(family=args.family)
+    except ValueError as exc:
+        p.error(str(exc))
     cfg = GenerationConfig(family=args.family, num_scenes=args.num_scenes, problems_per_scene=args.problems_per_scene,
                            seed=args.seed, scenes_per_shard=args.scenes_per_shard, max_cuboids=args.max_cuboids,
                            max_cylinders=args.max_cylinders, split=tuple(args.split), expert=expert)  # fmt: skip

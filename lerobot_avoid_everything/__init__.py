@@ -5,4 +5,19 @@ expert, policy, sim, evaluation, fine-tuning and real-robot packages. Importing 
 no optional dependency (LeRobot imports it in every CLI): subpackages are imported on first use.
 """
 
+import os as _os
+import sys as _sys
+
+# MuJoCo chooses its OpenGL backend once, when it is first imported; its default (GLFW) needs a display and
+# fails at the first render on a headless machine (`gladLoadGL error`). Choose offscreen EGL there, unless the
+# user chose a backend or MuJoCo is already loaded.
+if (
+    _sys.platform.startswith("linux")
+    and "MUJOCO_GL" not in _os.environ
+    and not _os.environ.get("DISPLAY")
+    and not _os.environ.get("WAYLAND_DISPLAY")
+    and "mujoco" not in _sys.modules
+):
+    _os.environ["MUJOCO_GL"] = "egl"
+
 __version__ = "0.1.0"

@@ -164,13 +164,13 @@ def rollout_policy(s: EvalSettings, problems: list[EpisodeProblem], progress=pri
 
 
 def execute_plan(s: EvalSettings, problem: EpisodeProblem, trajectory: np.ndarray | None, seed: int) -> np.ndarray:
-    """The configurations the simulated arm goes through when it is sent `trajectory` one row per step, then
-    its last row until the gripper reaches the target or the episode ends (the start only, with no plan)."""
+    """The configurations the simulated arm goes through when it is sent `trajectory` one row per step through
+    the same env step as the policy, within the same episode length (the start only, with no plan)."""
     env, obs = _env(s, problem, seed)
     qs = [obs["agent_pos"].astype(np.float64)]
     if trajectory is not None:
-        for k in range(1, s.episode_length + 1):
-            obs, _, terminated, truncated, _ = env.step(trajectory[min(k, len(trajectory) - 1)])
+        for k in range(1, min(len(trajectory), s.episode_length + 1)):
+            obs, _, terminated, truncated, _ = env.step(trajectory[k])
             qs.append(obs["agent_pos"].astype(np.float64))
             if terminated or truncated:
                 break

@@ -38,6 +38,9 @@ class ExpertConfig:
     shortcut_iterations: int = 300
     fps: int = 18  # dataset frames per second: timestep 1/18 s ≈ the reference's 0.055 s
     max_steps: int = 60
+    # False: sampled at near-constant speed from the first step (the appendix's "similar velocities"); True:
+    # start and end at rest (benchmarks/RESULTS.md compares the two).
+    rest_at_ends: bool = False
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -141,7 +144,8 @@ def solve(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig, rng:
         return ExpertResult(False, reason, None, t1 - t0, 0.0)
     path = shortcut(path, checker, cfg.shortcut_iterations, cfg.edge_resolution, rng)
     traj, reason = time_parameterize(
-        path, 1.0 / cfg.fps, C.VELOCITY_LIMITS, C.ACCELERATION_LIMITS, checker, cfg.max_steps, cfg.edge_resolution
+        path, 1.0 / cfg.fps, C.VELOCITY_LIMITS, C.ACCELERATION_LIMITS, checker, cfg.max_steps, cfg.edge_resolution,
+        rest_at_ends=cfg.rest_at_ends,
     )
     t2 = time.perf_counter()
     return ExpertResult(traj is not None, reason, traj, t1 - t0, t2 - t1)

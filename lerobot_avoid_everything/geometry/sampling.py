@@ -15,10 +15,31 @@ from lerobot_avoid_everything.geometry.scene import check_scene, cuboid_mask, cy
 from lerobot_avoid_everything.geometry.transforms import quaternion_to_matrix
 
 
-def primitive_areas(cuboids: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
-    """Surface areas `(B, K + M)` of every row (0 for padding), cuboids first."""
+# A face whose outward normal points down (n_z below this) and whose centre lies at or under the ground
+# (z <= GROUND_Z) rests on the floor or is the floor's underside: no camera sees it and it bounds no free space
+# the arm can reach, so it gets no points (it would take half the floor's share of the cloud).
+_DOWN_NORMAL_Z = -0.5
+GROUND_Z = 1e-3  # m
+
+
+def box_face_areas(cuboids: torch.Tensor) -> torch.Tensor:
+    """Visible areas `(..., 6)` of the faces -x, +x, -y, +y, -z, +z of each cuboid row: zero for faces that
+    face down at or below the ground (see `_DOWN_NORMAL_Z`) and for padding rows."""
     s = cuboids[..., 7:10]
-    box = 2.0 * (s[..., 0] * s[..., 1] + s[..., 1] * s[..., 2] + s[..., 2] * s[..., 0])
+    per_axis = torch.stack([s[..., 1] * s[..., 2], s[..., 0] * s[..., 2], s[..., 0] * s[..., 1]], dim=-1)
+    areas = per_axis.repeat_interleave(2, dim=-1)
+    R = quaternion_to_matrix(cuboids[..., 3:7])  # (..., 3, 3): columns are the local axes in the base frame
+    signs = torch.tensor([-1.0, 1.0], dtype=cuboids.dtype, device=cuboids.device).repeat(3)
+    normal_z = R[..., 2, :].repeat_interleave(2, dim=-1) * signs  # z of each face's outward normal
+    centre_z = cuboids[..., 2:3] + normal_z * (0.5 * s).repeat_interleave(2, dim=-1)
+    hidden = (normal_z < _DOWN_NORMAL_Z) & (centre_z <= GROUND_Z)
+    return torch.where(hidden, torch.zeros_like(areas), areas) * cuboid_mask(cuboids)[..., None]
+
+
+def primitive_areas(cuboids: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
+    """Sampled surface areas `(B, K + M)` of every row (0 for padding), cuboids first: boxes count only their
+    visible faces (`box_face_areas`)."""
+    box = box_face_areas(cuboids).sum(-1)
     r, h = cylinders[..., 7], cylinders[..., 8]
     cyl = 2.0 * math.pi * r * (r + h)
     return torch.cat([box * cuboid_mask(cuboids), cyl * cylinder_mask(cylinders)], dim=-1)
@@ -54,14 +75,11 @@ def sample_scene_surface(
     is_box = prim < K
     u = uniform(B, num_points, 3)
 
-    # Box: pick a face with probability proportional to its area, then a uniform point on it.
+    # Box: pick one of the six faces with probability proportional to its visible area, then a uniform point.
     half = 0.5 * p[..., 7:10]
-    face_areas = torch.stack(
-        [half[..., 1] * half[..., 2], half[..., 0] * half[..., 2], half[..., 0] * half[..., 1]], dim=-1
-    )
-    cdf = face_areas.cumsum(-1) / face_areas.sum(-1, keepdim=True).clamp_min(1e-30)
-    axis = (uniform(B, num_points, 1) > cdf).sum(-1).clamp_max(2)  # normal axis of the face
-    sign = torch.where(uniform(B, num_points) < 0.5, -1.0, 1.0).to(dtype)
+    face_areas = box_face_areas(p[..., :10]).flatten(0, 1)  # (B N, 6): -x, +x, -y, +y, -z, +z
+    face = torch.multinomial(face_areas.clamp_min(1e-30), 1, generator=generator).view(B, num_points)
+    axis, sign = face // 2, (2 * (face % 2) - 1).to(dtype)
     box_local = (2.0 * u - 1.0) * half
     normal_coord = (sign * half.gather(-1, axis[..., None])[..., 0])[..., None]
     box_local = torch.where(torch.nn.functional.one_hot(axis, 3).bool(), normal_coord, box_local)

@@ -46,6 +46,12 @@ class AvoidEverythingConfig(PreTrainedConfig):
     n_layers: int = 8
     dim_feedforward: int = 2048
     dropout: float = 0.1
+    # A target-pose token beside the joint token: the one deviation from the appendix (see `MPiFormer`'s
+    # docstring and benchmarks/RESULTS.md, "Learning"); False gives the appendix's model.
+    target_token: bool = True
+    # The head outputs Δq (normalised joints) in units of this step; 0.05 is about the largest normalised step
+    # of the expert at the velocity limits and 18 fps (2 · 2.175 / 18 / 5.79 = 0.042 for joint 1).
+    delta_scale: float = 0.05
 
     # -- losses and training (FACTS §4)
     collision_loss_weight: float = 5.0
@@ -100,6 +106,8 @@ class AvoidEverythingConfig(PreTrainedConfig):
             raise ValueError(f"`dim_model` must be >= 6 for the 3-D position encoding, got {self.dim_model}")
         if self.inference_precision not in ("float32", "bfloat16"):
             raise ValueError(f"`inference_precision` must be 'float32' or 'bfloat16', got {self.inference_precision!r}")
+        if not self.delta_scale > 0.0:
+            raise ValueError(f"`delta_scale` must be positive, got {self.delta_scale}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"`dropout` must be in [0, 1), got {self.dropout}")
 

@@ -100,10 +100,10 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
             generator = torch.Generator(device=cub.device).manual_seed(self.config.obstacle_sampling_seed)
         return sample_scene_surface(cub, cyl, n, generator)
 
-    def _point_cloud(self, q: Tensor, target: Tensor, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+    def _point_cloud(self, q: Tensor, T_base_target: Tensor, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
         B = q.shape[0]
         robot = robot_points(q).index_select(1, self.robot_point_index)
-        tgt = gripper_points(pose_to_matrix(target)).index_select(1, self.target_point_index)
+        tgt = gripper_points(T_base_target).index_select(1, self.target_point_index)
         obstacles = self._obstacle_points(batch, B, q.dtype)
         xyz = torch.cat([robot, obstacles, tgt], dim=1)
         emb = self.class_embedding.weight
@@ -118,12 +118,13 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
         return xyz, feats
 
     def _next_configuration(self, q: Tensor, batch: dict[str, Tensor]) -> Tensor:
-        target = _check_key(batch, OBS_TARGET, (7,)).to(q.dtype)
-        xyz, feats = self._point_cloud(q, target, batch)
+        T_base_target = pose_to_matrix(_check_key(batch, OBS_TARGET, (7,)).to(q.dtype))
+        xyz, feats = self._point_cloud(q, T_base_target, batch)
         q_n = normalize_joints(q)
         low_precision = not self.training and self.config.inference_precision == "bfloat16"
         with torch.autocast(q.device.type, dtype=torch.bfloat16, enabled=low_precision):
-            delta = self.model(xyz, feats, q_n, random_start=not self.config.deterministic and self.training)
+            random_start = not self.config.deterministic and self.training
+            delta = self.model(xyz, feats, q_n, T_base_target, random_start=random_start)
         delta = delta.to(q.dtype)
         return unnormalize_joints((q_n + delta).clamp(-1.0, 1.0))
 

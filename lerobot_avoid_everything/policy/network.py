@@ -8,12 +8,16 @@ the policy's job (`modeling_avoid_everything.py`).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import torch
 import torch.utils.checkpoint
 from torch import nn
 
 from lerobot_avoid_everything.policy.point_ops import ball_query, farthest_point_sample, gather_points
+
+if TYPE_CHECKING:
+    from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
 
 # Workspace box for the positional encoding of point-token centres (FACTS §3).
 WORKSPACE_LOW = (-1.5, -1.5, -0.1)
@@ -23,6 +27,10 @@ WORKSPACE_HIGH = (1.5, 1.5, 1.5)
 class SetAbstraction(nn.Module):
     """FPS keeps `ratio` of the points; each centre's ball of ≤ K neighbours goes through a shared MLP
     (neighbour feature ⊕ offset from the centre), then max-pool. BatchNorm + ReLU between layers, plain last.
+
+    Offsets are divided by the ball's radius (so they span [-1, 1], as PointNet++'s `normalize_xyz`): raw
+    offsets of a 5 cm ball are ~50x smaller than the unit-scale point features beside them, and the first layer
+    then sees almost no geometry.
 
     The MLP runs channels-last as `Linear` on the flattened `(B·M·K, C)` neighbours: one GEMM per layer, which
     the CPU's BLAS (and bf16 AMX under autocast) runs faster than 1x1 convolutions on `(B, C, M, K)`.
@@ -64,7 +72,8 @@ class SetAbstraction(nn.Module):
         centre_idx = farthest_point_sample(xyz, num_centres, random_start).to(xyz.device)
         centres = gather_points(xyz, centre_idx)  # (B, M, 3)
         nbr = ball_query(xyz, centres, self.radius, self.max_neighbors)  # (B, M, K)
-        grouped = torch.cat([gather_points(features, nbr), gather_points(xyz, nbr) - centres[:, :, None]], dim=-1)
+        offsets = (gather_points(xyz, nbr) - centres[:, :, None]) / self.radius
+        grouped = torch.cat([gather_points(features, nbr), offsets], dim=-1)
         if self.checkpoint and torch.is_grad_enabled():
             return centres, torch.utils.checkpoint.checkpoint(self._pool, grouped, use_reentrant=False)
         return centres, self._pool(grouped)  # (B, M, C)
@@ -108,7 +117,31 @@ def sinusoidal_position_encoding(xyz: torch.Tensor, dim: int, max_octaves: float
 
 
 class MPiFormer(nn.Module):
-    def __init__(self, cfg):
+    """PointNet++ (three set-abstraction layers) → point tokens with a 3-D position encoding, plus a joint token
+    (linear map of the normalised joints) and a learned action token → pre-norm transformer encoder → the action
+    token's output → one linear layer → Δq (appendix A).
+
+    `forward(xyz (B, P, 3), features (B, P, F), q_normalized (B, 7), T_base_target (B, 4, 4))` returns the
+    normalised step `(B, 7)`.
+
+    One deviation from the appendix, on by default (`cfg.target_token`; off gives the appendix's model): a
+    target token, a linear map of the target pose (position + the first two rotation columns, a continuous
+    encoding), beside the joint token. The target's gripper points stay in the cloud. Measured reason
+    (benchmarks/RESULTS.md, "Learning"): with only the cloud, the target's pose must survive three rounds of
+    farthest-point sampling and max-pooling into a handful of tokens, and the CPU preset learns the step's
+    direction several times slower per sample than with the token.
+
+    Two choices of scale, measured in benchmarks/RESULTS.md ("Learning"), make it learn as fast per sample as an
+    MLP on the joints and target pose; the layers are the appendix's:
+    - the token-type embedding starts at std 0.02 (transformer practice), not `nn.Embedding`'s 1: at std 1 it
+      is ~10x the joint token's content, so the pre-norm LayerNorms hand the attention and the head an almost
+      constant vector and the joint and target signal must be amplified out of it over thousands of steps;
+    - the head predicts Δq in units of `cfg.delta_scale` (a typical normalised step): a head whose weights must
+      be ~1e-3 to output ~0.02 after the final LayerNorm is updated by Adam at ~100 % of its size per step at
+      the CPU preset's rate.
+    """
+
+    def __init__(self, cfg: AvoidEverythingConfig):
         super().__init__()
         d = self.dim = cfg.dim_model
         self.sa = nn.ModuleList()
@@ -122,29 +155,39 @@ class MPiFormer(nn.Module):
             in_features = widths[-1]
         self.point_proj = nn.Linear(in_features, d) if in_features != d else nn.Identity()
         self.joint_token = nn.Linear(7, d)
+        self.target_token = nn.Linear(9, d) if cfg.target_token else None
         self.action_token = nn.Parameter(torch.zeros(1, 1, d))
-        self.token_type = nn.Embedding(3, d)  # point tokens, joint token, action token
+        self.token_type = nn.Embedding(4, d)  # point tokens, joint token, action token, target token
         layer = nn.TransformerEncoderLayer(
             d, cfg.n_heads, cfg.dim_feedforward, cfg.dropout, activation="gelu", batch_first=True, norm_first=True
         )
         self.transformer = nn.TransformerEncoder(layer, cfg.n_layers, norm=nn.LayerNorm(d), enable_nested_tensor=False)
         self.head = nn.Linear(d, 7)
+        self.delta_scale = cfg.delta_scale
         nn.init.normal_(self.action_token, std=0.02)
-        # Start from small steps: a default-initialised head asks for ±1 rad steps, the clamp to the joint
-        # limits then saturates and passes no gradient, and training stalls.
-        nn.init.normal_(self.head.weight, std=1e-3)
+        nn.init.normal_(self.token_type.weight, std=0.02)
+        # Start from small steps (a fraction of `delta_scale`): a default-initialised head asks for steps of
+        # several `delta_scale`, which the clamp to the joint limits can saturate.
+        nn.init.normal_(self.head.weight, std=0.02)
         nn.init.zeros_(self.head.bias)
 
     def forward(
-        self, xyz: torch.Tensor, features: torch.Tensor, q_normalized: torch.Tensor, random_start: bool = False
-    ):
+        self,
+        xyz: torch.Tensor,
+        features: torch.Tensor,
+        q_normalized: torch.Tensor,
+        T_base_target: torch.Tensor,
+        random_start: bool = False,
+    ) -> torch.Tensor:
         for sa in self.sa:
             xyz, features = sa(xyz, features, random_start)
         tokens = self.point_proj(features) + sinusoidal_position_encoding(xyz, self.dim)
         B = tokens.shape[0]
-        joint = self.joint_token(q_normalized)[:, None]
-        action = self.action_token.expand(B, -1, -1)
         types = self.token_type.weight
-        seq = torch.cat([tokens + types[0], joint + types[1], action + types[2]], dim=1)
+        seq = [tokens + types[0], self.joint_token(q_normalized)[:, None] + types[1]]
+        if self.target_token is not None:
+            pose = torch.cat([T_base_target[:, :3, 3], T_base_target[:, :3, 0], T_base_target[:, :3, 1]], dim=-1)
+            seq.append(self.target_token(pose)[:, None] + types[3])
+        seq = torch.cat([*seq, self.action_token.expand(B, -1, -1) + types[2]], dim=1)  # action token last
         out = self.transformer(seq)
-        return self.head(out[:, -1])
+        return self.head(out[:, -1]) * self.delta_scale

@@ -78,8 +78,12 @@ def rotate_z(points: np.ndarray, yaw: float, pivot: np.ndarray) -> np.ndarray:
 
 
 def floor_slab() -> Cuboid:
-    """The floor under the robot (Avoid Everything's cubby addition): a 3 m slab whose top is z = 0."""
-    return Cuboid((0.0, 0.0, -0.01), (3.0, 3.0, 0.02))
+    """The floor under the robot (Avoid Everything's cubby addition): the reference's 2 x 2 x 0.0045 m slab,
+    top at z = 0. A wider slab only adds obstacle points out of the arm's reach (FACTS §5)."""
+    return Cuboid((0.0, 0.0, -FLOOR_THICKNESS / 2), (2.0, 2.0, FLOOR_THICKNESS))
+
+
+FLOOR_THICKNESS = 0.0045  # m
 
 
 # Problems live inside the expert's joint range (95 % of the limits, appendix B) so that it can plan them.

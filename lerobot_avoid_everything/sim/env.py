@@ -2,8 +2,9 @@
 
 Each episode is one problem: a scene of the task's family, a start configuration and a target pose, either
 sampled from the episode seed or given as `options["problem"]` (the evaluation runner passes its problem
-set). Actions are the next absolute joint configuration (rad, what `select_action` returns); the position
-actuators track it for 1/fps s of physics. Observations (LeRobot's `preprocess_observation` maps them):
+set). Actions are the next absolute joint configuration (rad, what `select_action` returns); each step sets
+it exactly, clipped to the joint limits (the paper's rollout protocol, FACTS §7): MuJoCo renders and judges
+contacts, it does not filter the command. Dynamics belong to the real arm only. Observations (LeRobot's `preprocess_observation` maps them):
 - `agent_pos (7,)` → `observation.state`; `target (7,)` → `observation.target`;
 - `obs_type="scene"`: `scene.cuboids (40, 10)`, `scene.cylinders (16, 9)` → `observation.scene.*`;
 - `obs_type="depth"`: `environment_state (4096, 3)` from the randomised depth camera (sim/depth.py).
@@ -127,9 +128,11 @@ class AvoidEverythingEnv(gym.Env):
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (7,) or not np.all(np.isfinite(a)):
             raise ValueError(f"action must be 7 finite joint positions (rad), got shape {a.shape}: {a}")
-        self.data.ctrl[:7] = np.clip(a, C.JOINT_LIMITS_LOWER, C.JOINT_LIMITS_UPPER)
-        for _ in range(max(1, round(1.0 / (self.fps * self.model.opt.timestep)))):
-            mujoco.mj_step(self.model, self.data)
+        q = np.clip(a, C.JOINT_LIMITS_LOWER, C.JOINT_LIMITS_UPPER)
+        self.data.qpos[:7] = q
+        self.data.ctrl[:7] = q
+        self.data.qvel[:] = 0.0
+        mujoco.mj_forward(self.model, self.data)
         self._steps += 1
         info = self._step_info()
         terminated = bool(info["reached"])

@@ -1,3 +1,5 @@
+import json
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -13,7 +15,7 @@ def test_every_family_is_registered():
         assert f"AvoidEverything/{family}-v0" in gym.registry
 
 
-def test_scene_observation_and_position_servos_track_a_command():
+def test_scene_observation_and_the_command_is_executed_exactly():
     env = gym.make("AvoidEverything/tabletop-v0", disable_env_checker=True)
     obs, info = env.reset(seed=2)
     assert obs["agent_pos"].shape == (7,) and obs["target"].shape == (7,)
@@ -22,11 +24,10 @@ def test_scene_observation_and_position_servos_track_a_command():
     q0 = obs["agent_pos"].astype(np.float64)
     cmd = q0 + np.array([0.05, -0.05, 0.05, 0.05, -0.05, 0.05, 0.05])  # one expert-sized step per joint
     obs, reward, terminated, truncated, info = env.step(cmd)
-    moved = np.abs(obs["agent_pos"] - q0)
-    assert (moved > 0.02).all()  # the servos move within one 1/18 s step ...
-    for _ in range(5):
-        obs, *_ = env.step(cmd)
-    np.testing.assert_allclose(obs["agent_pos"], cmd, atol=2e-3)  # ... and settle on the command
+    np.testing.assert_allclose(obs["agent_pos"], cmd, atol=1e-6)  # the next state is the command, in one step
+    hi = np.asarray(env.unwrapped.action_space.high, dtype=np.float64)
+    obs, *_ = env.step(hi + 0.5)  # beyond the limits: clipped onto them, not tracked past them
+    np.testing.assert_allclose(obs["agent_pos"], hi, atol=1e-6)
     assert set(info) >= {"is_success", "reached", "sphere_collision", "mesh_penetration", "position_error"}
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.shape == (240, 320, 3) and frame.std() > 1  # a real picture
@@ -35,6 +36,37 @@ def test_scene_observation_and_position_servos_track_a_command():
     with pytest.raises(ValueError, match="finite"):
         env.step(np.full(7, np.nan))
     env.close()
+
+
+def test_expert_dataset_actions_replayed_through_the_env_are_followed_and_reach(cubby_dataset):
+    """The expert's own demonstrations, sent action by action: followed within 0.01 rad every step, every
+    target reached, never flagged as colliding (sphere model)."""
+    import pandas as pd
+
+    from lerobot_avoid_everything.evaluation.runner import dataset_problems
+
+    root, _ = cubby_dataset
+    splits = json.loads((root / "meta" / "info.json").read_text())["splits"]
+    ordered = sorted(splits, key=lambda name: int(splits[name].split(":")[0]))  # episode ranges, in order
+    problems = [p for name in ordered for p in dataset_problems(root, name)]
+    frames = pd.concat([pd.read_parquet(p) for p in sorted((root / "data").rglob("*.parquet"))])
+    episodes = sorted(frames["episode_index"].unique())
+    assert len(problems) == len(episodes) >= 3
+    for ep, problem in zip(episodes, problems, strict=True):
+        rows = frames[frames["episode_index"] == ep].sort_values("frame_index")
+        actions = np.stack(rows["action"].to_numpy()).astype(np.float64)
+        env = gym.make(f"AvoidEverything/{problem.family}-v0", episode_length=70, disable_env_checker=True)
+        obs, info = env.reset(seed=0, options={"problem": problem})
+        reached = False
+        for a in actions:
+            obs, _, terminated, truncated, info = env.step(a)
+            assert np.abs(obs["agent_pos"] - a).max() < 0.01
+            assert not info["sphere_collision"]
+            if terminated:
+                reached = True
+                break
+        env.close()
+        assert reached, f"episode {ep}: final position error {info['position_error']:.4f} m"
 
 
 def test_depth_cloud_lies_on_the_obstacles_and_the_camera_moves_per_episode():

@@ -1,0 +1,164 @@
+"""In-process learning runs on a LeRobotDataset's frames: the Mπformer against a plain MLP control.
+
+Both train with the policy's own loss (`AvoidEverythingPolicy.forward`: task-space BC + collision hinge, the
+same input noise), the same batches, optimiser and schedule; only the network that maps the inputs to Δq
+differs. The control is a 3-layer MLP on (normalised joints, target pose): it sees the target exactly and no
+obstacles, so it bounds how fast the target-reaching part of the task can be learnt from these frames.
+
+Teacher-forced figures on held-out episodes: the cosine between the predicted and the expert joint step, and
+the ratio of their lengths (1 = the expert's speed), for frames where the expert moves.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
+from lerobot_avoid_everything.policy.modeling_avoid_everything import (
+    OBS_CUBOIDS,
+    OBS_CYLINDERS,
+    OBS_TARGET,
+    AvoidEverythingPolicy,
+)
+from lerobot_avoid_everything.robot.constants import normalize_joints, unnormalize_joints
+
+KEYS = ("observation.state", OBS_TARGET, OBS_CUBOIDS, OBS_CYLINDERS, "action")
+
+
+def load_frames(root: str | Path) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+    """Every frame of a dataset as float32 tensors keyed by the contract, and the episode index per frame."""
+    import pandas as pd
+
+    frames = pd.concat([pd.read_parquet(p) for p in sorted((Path(root) / "data").rglob("*.parquet"))])
+    out = {}
+    for k in KEYS:
+        col = frames[k].to_numpy()
+        out[k] = torch.from_numpy(np.stack([np.stack(v) if v.dtype == object else v for v in col]).astype(np.float32))
+    return out, torch.from_numpy(frames["episode_index"].to_numpy())
+
+
+def split_by_episode(frames: dict, episodes: torch.Tensor, held_out: float = 0.1, seed: int = 0):
+    eps = episodes.unique()
+    perm = eps[torch.randperm(len(eps), generator=torch.Generator().manual_seed(seed))]
+    test = set(perm[: max(1, int(len(eps) * held_out))].tolist())
+    mask = torch.tensor([int(e) in test for e in episodes])
+    return {k: v[~mask] for k, v in frames.items()}, {k: v[mask] for k, v in frames.items()}
+
+
+class MLPControl(AvoidEverythingPolicy):
+    """The control network: Δq = MLP(q_n, target pose); the rest (loss, noise, clamp) is the policy's."""
+
+    def __init__(self, config: AvoidEverythingConfig, width: int = 256):
+        super().__init__(config)
+        self.model = nn.Sequential(
+            nn.Linear(14, width), nn.ReLU(), nn.Linear(width, width), nn.ReLU(), nn.Linear(width, 7)
+        )  # fmt: skip
+
+    def _next_configuration(self, q, batch):
+        q_n = normalize_joints(q)
+        delta = self.model(torch.cat([q_n, batch[OBS_TARGET].to(q.dtype)], dim=-1))
+        return unnormalize_joints((q_n + delta).clamp(-1.0, 1.0))
+
+
+def features() -> tuple[dict, dict]:
+    from lerobot.configs.types import FeatureType, PolicyFeature
+
+    inputs = {
+        "observation.state": PolicyFeature(FeatureType.STATE, (7,)),
+        OBS_TARGET: PolicyFeature(FeatureType.STATE, (7,)),
+        OBS_CUBOIDS: PolicyFeature(FeatureType.ENV, (40, 10)),
+        OBS_CYLINDERS: PolicyFeature(FeatureType.ENV, (16, 9)),
+    }
+    return inputs, {"action": PolicyFeature(FeatureType.ACTION, (7,))}
+
+
+def make_policy(kind: str, overrides: dict, seed: int = 0) -> AvoidEverythingPolicy:
+    torch.manual_seed(seed)
+    inputs, outputs = features()
+    cfg = AvoidEverythingConfig(input_features=inputs, output_features=outputs, device="cpu", **overrides)
+    return MLPControl(cfg) if kind == "mlp" else AvoidEverythingPolicy(cfg)
+
+
+@torch.no_grad()
+def teacher_forced(policy: AvoidEverythingPolicy, held: dict, max_frames: int = 512) -> dict:
+    """Cosine and length ratio of the predicted to the expert step on held-out frames where the expert moves."""
+    policy.eval()
+    was = policy.config.deterministic
+    policy.config.deterministic = True
+    q, a = held["observation.state"], held["action"]
+    moving = (a - q).norm(dim=-1) > 1e-4
+    idx = moving.nonzero()[:, 0][:max_frames]
+    batch = {k: v[idx] for k, v in held.items()}
+    preds = [policy._next_configuration(batch["observation.state"][i : i + 64], {k: v[i : i + 64] for k, v in batch.items()})
+             for i in range(0, len(idx), 64)]  # fmt: skip
+    step_pred = torch.cat(preds) - batch["observation.state"]
+    step_exp = batch["action"] - batch["observation.state"]
+    cos = nn.functional.cosine_similarity(step_pred, step_exp, dim=-1)
+    ratio = step_pred.norm(dim=-1) / step_exp.norm(dim=-1)
+    policy.config.deterministic = was
+    policy.train()
+    return {"cosine": float(cos.mean()), "step_ratio": float(ratio.mean())}
+
+
+def train(policy: AvoidEverythingPolicy, train_frames: dict, held: dict, steps: int, batch_size: int,
+          eval_every: int, seed: int = 0, log=print, on_eval=None) -> list[dict]:  # fmt: skip
+    """AdamW with the config's preset and schedule; a curve of teacher-forced figures against samples."""
+    cfg = policy.config
+    opt = cfg.get_optimizer_preset().build(policy.get_optim_params())
+    sched = cfg.get_scheduler_preset().build(opt, steps)
+    gen = torch.Generator().manual_seed(seed)
+    n = len(train_frames["action"])
+    curve, t0 = [], time.perf_counter()
+    policy.train()
+    for step in range(1, steps + 1):
+        idx = torch.randint(0, n, (batch_size,), generator=gen)
+        loss, info = policy.forward({k: v[idx] for k, v in train_frames.items()})
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        nn.utils.clip_grad_norm_(policy.parameters(), cfg.optimizer_grad_clip_norm)
+        opt.step()
+        sched.step()
+        if step % eval_every == 0 or step == steps:
+            row = {"step": step, "samples": step * batch_size, "loss": float(loss), **teacher_forced(policy, held),
+                   "seconds": time.perf_counter() - t0}  # fmt: skip
+            if on_eval is not None:
+                row.update(on_eval(policy))
+            curve.append(row)
+            log(json.dumps(row))
+    return curve
+
+
+def cpu_preset(**extra) -> dict:
+    preset = json.loads((Path(__file__).resolve().parents[1] / "configs" / "train_cpu.json").read_text())["policy"]
+    kw = {k: v for k, v in preset.items() if k not in ("type", "device", "push_to_hub")}
+    kw["sa_widths"] = tuple(tuple(w) for w in kw["sa_widths"])
+    kw.update(extra)
+    return kw
+
+
+if __name__ == "__main__":
+    import argparse
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("root")
+    ap.add_argument("--kind", default="mpiformer")
+    ap.add_argument("--steps", type=int, default=600)
+    ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--eval-every", type=int, default=200)
+    ap.add_argument("--set", nargs="*", default=[], help="config overrides key=json")
+    args = ap.parse_args()
+    frames, eps = load_frames(args.root)
+    tr, held = split_by_episode(frames, eps)
+    over = cpu_preset(**{k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)})
+    over.setdefault("optimizer_warmup_steps", 100)
+    print(f"{len(tr['action'])} train frames, {len(held['action'])} held out; {args.kind} {args.set}")
+    p = make_policy(args.kind, over)
+    print("params", sum(x.numel() for x in p.parameters()))
+    train(p, tr, held, args.steps, args.batch, args.eval_every)
