@@ -12,7 +12,6 @@ the ratio of their lengths (1 = the expert's speed), for frames where the expert
 from __future__ import annotations
 
 import json
-import math
 import time
 from pathlib import Path
 
@@ -34,14 +33,10 @@ KEYS = ("observation.state", OBS_TARGET, OBS_CUBOIDS, OBS_CYLINDERS, "action")
 
 def load_frames(root: str | Path) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
     """Every frame of a dataset as float32 tensors keyed by the contract, and the episode index per frame."""
-    import pandas as pd
+    from lerobot_avoid_everything.frames import read_frames
 
-    frames = pd.concat([pd.read_parquet(p) for p in sorted((Path(root) / "data").rglob("*.parquet"))])
-    out = {}
-    for k in KEYS:
-        col = frames[k].to_numpy()
-        out[k] = torch.from_numpy(np.stack([np.stack(v) if v.dtype == object else v for v in col]).astype(np.float32))
-    return out, torch.from_numpy(frames["episode_index"].to_numpy())
+    frames = read_frames(root)
+    return {k: torch.from_numpy(frames[k].astype(np.float32)) for k in KEYS}, torch.from_numpy(frames["episode_index"])
 
 
 def split_by_episode(frames: dict, episodes: torch.Tensor, held_out: float = 0.1, seed: int = 0):
@@ -133,6 +128,46 @@ def train(policy: AvoidEverythingPolicy, train_frames: dict, held: dict, steps: 
             curve.append(row)
             log(json.dumps(row))
     return curve
+
+
+@torch.no_grad()
+def closed_loop(policy: AvoidEverythingPolicy, problems: list, horizon: int = 70) -> dict:
+    """Batched closed-loop rollouts through the env's step (the evaluation protocol): shares of problems
+    reached (1 cm, 15°), collided (sphere model) and solved (reached with no collision so far)."""
+    from lerobot_avoid_everything.sim.env import AvoidEverythingEnv
+
+    was = policy.config.deterministic
+    policy.config.deterministic = True
+    policy.eval()
+    envs, obs = [], []
+    for p in problems:
+        env = AvoidEverythingEnv(task=p.family, obs_type="scene", episode_length=horizon, render_mode=None)
+        o, _ = env.reset(seed=0, options={"problem": p})
+        envs.append(env)
+        obs.append(o)
+    keys = {"agent_pos": "observation.state", "target": OBS_TARGET, "scene.cuboids": OBS_CUBOIDS,
+            "scene.cylinders": OBS_CYLINDERS}  # fmt: skip
+    active = list(range(len(envs)))
+    reached, collided, solved = np.zeros(len(envs), bool), np.zeros(len(envs), bool), np.zeros(len(envs), bool)
+    for _ in range(horizon):
+        if not active:
+            break
+        batch = {k: torch.from_numpy(np.stack([obs[j][o] for j in active])) for o, k in keys.items()}
+        actions = policy.select_action(batch).numpy()
+        still = []
+        for a, j in zip(actions, active, strict=True):
+            obs[j], _, terminated, truncated, info = envs[j].step(a)
+            collided[j] |= info["sphere_collision"]
+            if terminated:
+                reached[j], solved[j] = True, info["is_success"]
+            elif not truncated:
+                still.append(j)
+        active = still
+    for env in envs:
+        env.close()
+    policy.config.deterministic = was
+    policy.train()
+    return {"success": float(solved.mean()), "reached": float(reached.mean()), "collided": float(collided.mean())}
 
 
 def cpu_preset(**extra) -> dict:

@@ -266,8 +266,9 @@ def main(argv: list[str] | None = None) -> None:
 
     d = ExpertConfig()
     p = argparse.ArgumentParser(prog="python -m dataset_builders.generate", description=__doc__.split("\n\n")[0])
-    p.add_argument("--family", default="cubby",
-                   help=f"one of {', '.join(FAMILIES)}, or several joined by ',' for a mixed dataset")
+    p.add_argument(
+        "--family", default="cubby", help=f"one of {', '.join(FAMILIES)}, or several joined by ',' for a mixed dataset"
+    )
     p.add_argument("--num-scenes", type=int, default=4)
     p.add_argument("--problems-per-scene", type=int, default=4)
     p.add_argument("--seed", type=int, default=0)

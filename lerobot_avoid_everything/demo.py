@@ -2,9 +2,11 @@
 
 The chain: check the robot model (spheres, IK, the collision model against MuJoCo, the planner checker),
 generate a small cubby dataset with the expert (LeRobotDataset v3), train the CPU preset on it with
-`lerobot-train`, and evaluate the checkpoint in MuJoCo on fresh cubby problems: fully observed next to the
-expert on the true scene, and from the randomised depth camera next to OctoMap + RRTConnect. Tables are
-printed; the report (JSON), plots and rendered rollouts land under `--output-dir`.
+`lerobot-train` (a short run: it shows the pipeline, it does not reach yet), and evaluate in MuJoCo on fresh
+cubby problems the checkpoint shipped inside the package (trained on 2 cores by `configs/train_cpu.json`)
+beside the short run's: fully observed next to the expert on the true scene, and from the randomised depth
+camera next to OctoMap + RRTConnect. Tables are printed; the report (JSON), plots and rendered rollouts land
+under `--output-dir`. Runs headless (the package picks MuJoCo's EGL backend when there is no display).
 """
 
 from __future__ import annotations
@@ -91,23 +93,30 @@ def run(output_dir: Path, seed: int = 0, train_steps: int = 300, eval_problems: 
     t = report["training"]
     print(f"BC loss {t['first_bc']:.3f} -> {t['last_bc']:.3f} in {t['steps']} steps; checkpoint {t['checkpoint']}")
 
+    from lerobot_avoid_everything.checkpoints import cpu_checkpoint
     from lerobot_avoid_everything.evaluation.report import markdown_table
     from lerobot_avoid_everything.evaluation.runner import EvalSettings, evaluate
 
     report["evaluation"] = {}
-    for obs_type, methods, title in (
-        ("scene", ("policy", "expert"), "fully observed: policy and the expert on the true scene (oracle)"),
-        ("depth", ("policy", "octomap_rrtconnect"), "from the depth camera: policy and OctoMap + RRTConnect"),
+    policies = (("shipped CPU checkpoint", str(cpu_checkpoint())), (f"{train_steps}-step run", t["checkpoint"]))
+    for obs_type, baseline, title in (
+        ("scene", "expert", "fully observed, beside the expert on the true scene (oracle)"),
+        ("depth", "octomap_rrtconnect", "from the depth camera, beside OctoMap + RRTConnect"),
     ):
-        _stage(f"MuJoCo evaluation, {title}")
-        settings = EvalSettings(
-            methods=methods, policy_path=t["checkpoint"], family="cubby", num_problems=eval_problems,
-            seed=seed + 1000, obs_type=obs_type, render_episodes=1, output_dir=str(output_dir / f"eval_{obs_type}"),
-        )  # fmt: skip
-        results = evaluate(settings, progress=lambda m: print(m, flush=True))
-        report["evaluation"][obs_type] = {m: e["summary"] for m, e in results["methods"].items()}
-        print(markdown_table(results))
-        print(f"plots and rollouts: {(output_dir / f'eval_{obs_type}').resolve()}")
+        report["evaluation"][obs_type] = {}
+        for k, (name, path) in enumerate(policies):
+            _stage(f"MuJoCo evaluation of the {name}, {title}")
+            out = output_dir / f"eval_{obs_type}_{'shipped' if k == 0 else 'short_run'}"
+            settings = EvalSettings(
+                methods=("policy", baseline) if k == 0 else ("policy",), policy_path=path, family="cubby",
+                num_problems=eval_problems, seed=seed + 1000, obs_type=obs_type, render_episodes=1,
+                output_dir=str(out),
+            )  # fmt: skip
+            results = evaluate(settings, progress=lambda m: print(m, flush=True))
+            for m, e in results["methods"].items():
+                report["evaluation"][obs_type][name if m == "policy" else m] = e["summary"]
+            print(markdown_table(results))
+            print(f"plots and rollouts: {out.resolve()}")
 
     output_dir.mkdir(parents=True, exist_ok=True)
     path = output_dir / "report.json"
@@ -118,6 +127,7 @@ def run(output_dir: Path, seed: int = 0, train_steps: int = 300, eval_problems: 
 
 def train(output_dir: Path, steps: int) -> dict:
     """Train the CPU preset on the demo dataset with LeRobot's own `lerobot-train`, streaming its log."""
+    import os
     import re
     import subprocess
     import sys
@@ -130,7 +140,9 @@ def train(output_dir: Path, steps: int) -> dict:
            f"--save_freq={steps}", "--log_freq=10"]  # fmt: skip
     print(" ".join(cmd), flush=True)
     bcs = []
-    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) as proc:
+    # The dataset is local: nothing is fetched from the Hub, so a machine without its network trains too.
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env) as proc:
         for line in proc.stdout:
             if m := re.search(r"step:(\S+) .* bc:([0-9.]+)", line):
                 bcs.append(float(m.group(2)))

@@ -59,7 +59,9 @@ class EvalSettings:
 # -- problems ------------------------------------------------------------------------------------------------
 def dataset_problems(root: str | Path, split: str = "test", limit: int | None = None) -> list[EpisodeProblem]:
     """The first frame of every episode of `split` (episode ranges in meta/info.json) as problems."""
-    import pandas as pd
+    import pyarrow.parquet as pq
+
+    from lerobot_avoid_everything.frames import read_frames
 
     root = Path(root)
     info = json.loads((root / "meta" / "info.json").read_text())
@@ -67,20 +69,20 @@ def dataset_problems(root: str | Path, split: str = "test", limit: int | None = 
     if split not in splits:
         raise KeyError(f"dataset {root} has no split {split!r} (has {sorted(splits)})")
     lo, hi = (int(x) for x in splits[split].split(":"))
-    tasks = pd.read_parquet(root / "meta" / "tasks.parquet")
-    task_names = {int(i): name for name, i in zip(tasks.index, tasks["task_index"], strict=True)}
-    frames = pd.concat([pd.read_parquet(p) for p in sorted((root / "data").rglob("*.parquet"))])
-    first = frames[frames["frame_index"] == 0].set_index("episode_index").sort_index()
+    tasks = pq.read_table(root / "meta" / "tasks.parquet").to_pydict()
+    task_names = dict(zip(tasks["task_index"], tasks["task"], strict=True))
+    frames = read_frames(root)
+    first = {int(e): i for i, e in enumerate(frames["episode_index"]) if frames["frame_index"][i] == 0}
     problems = []
     for ep in range(lo, hi):
-        row = first.loc[ep]
-        family, _, problem_type = task_names[int(row["task_index"])].partition("/")
+        i = first[ep]
+        family, _, problem_type = task_names[int(frames["task_index"][i])].partition("/")
         problems.append(
             EpisodeProblem(
-                cuboids=np.stack(row["observation.scene.cuboids"]).astype(np.float64),
-                cylinders=np.stack(row["observation.scene.cylinders"]).astype(np.float64).reshape(-1, 9),
-                start=np.asarray(row["observation.state"], dtype=np.float64),
-                target=np.asarray(row["observation.target"], dtype=np.float64),
+                cuboids=frames["observation.scene.cuboids"][i].astype(np.float64),
+                cylinders=frames["observation.scene.cylinders"][i].astype(np.float64).reshape(-1, 9),
+                start=frames["observation.state"][i].astype(np.float64),
+                target=frames["observation.target"][i].astype(np.float64),
                 family=family,
                 problem_type=problem_type,
             )

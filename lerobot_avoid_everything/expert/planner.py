@@ -144,7 +144,13 @@ def solve(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig, rng:
         return ExpertResult(False, reason, None, t1 - t0, 0.0)
     path = shortcut(path, checker, cfg.shortcut_iterations, cfg.edge_resolution, rng)
     traj, reason = time_parameterize(
-        path, 1.0 / cfg.fps, C.VELOCITY_LIMITS, C.ACCELERATION_LIMITS, checker, cfg.max_steps, cfg.edge_resolution,
+        path,
+        1.0 / cfg.fps,
+        C.VELOCITY_LIMITS,
+        C.ACCELERATION_LIMITS,
+        checker,
+        cfg.max_steps,
+        cfg.edge_resolution,
         rest_at_ends=cfg.rest_at_ends,
     )
     t2 = time.perf_counter()

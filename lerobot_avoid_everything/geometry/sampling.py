@@ -14,7 +14,6 @@ import torch
 from lerobot_avoid_everything.geometry.scene import check_scene, cuboid_mask, cylinder_mask
 from lerobot_avoid_everything.geometry.transforms import quaternion_to_matrix
 
-
 # A face whose outward normal points down (n_z below this) and whose centre lies at or under the ground
 # (z <= GROUND_Z) rests on the floor or is the floor's underside: no camera sees it and it bounds no free space
 # the arm can reach, so it gets no points (it would take half the floor's share of the cloud).

@@ -10,8 +10,18 @@ from pathlib import Path
 
 NETWORK_FIELDS = (
     "num_robot_points", "num_obstacle_points", "num_target_points", "sa_widths", "sa_radii", "sa_max_neighbors",
-    "dim_model", "n_heads", "n_layers", "dim_feedforward", "collision_loss_weight", "inference_precision",
+    "dim_model", "n_heads", "n_layers", "dim_feedforward", "target_token", "delta_scale", "collision_loss_weight",
+    "inference_precision",
 )  # fmt: skip
+
+DEVIATIONS = {
+    True: "Deviation from the paper's appendix A: a **target-pose token** (a linear map of the target position and"
+    " the first two columns of its rotation) joins the joint token; the target's gripper points stay in the cloud."
+    " Measured reason: with the target only in the cloud, the CPU preset learns the step's direction several"
+    " times slower per sample (benchmarks/RESULTS.md of the project, 'Learning'). `target_token=false` gives the"
+    " appendix's token set.",
+    False: "Token set as in the paper's appendix A (point tokens, joint token, learned action token).",
+}
 
 
 def _json(value, indent: int | None = None) -> str:
@@ -22,18 +32,34 @@ def _table(rows: list[tuple[str, object]]) -> str:
     return "\n".join(["| setting | value |", "|---|---|", *(f"| {k} | `{v}` |" for k, v in rows)])
 
 
+def evaluation_tables(eval_dir: Path) -> str:
+    """The metrics table of every evaluation stored under `eval_dir` (`results.json`, or one per subfolder,
+    e.g. `eval/cubby_depth/results.json`), each under a heading that says its problems and observation."""
+    from lerobot_avoid_everything.evaluation.report import markdown_table
+
+    parts = []
+    for path in sorted(eval_dir.glob("**/results.json")):
+        results = json.loads(path.read_text())
+        s = results.get("settings", {})
+        where = f"{s.get('num_problems')} fresh {s.get('family')} problems" if not s.get("dataset_root") else (
+            f"the {s.get('split')} split of {s.get('dataset_root')}")  # fmt: skip
+        parts.append(f"### {where}, {s.get('obs_type', 'scene')} observation\n\n{markdown_table(results)}")
+    return "\n\n".join(parts)
+
+
 def render_model_card(policy, cfg=None, dataset_meta=None, license: str | None = None, tags: list[str] | None = None):
     """A `huggingface_hub.ModelCard` for `policy` trained by `cfg` (a LeRobot `TrainPipelineConfig` or the
     fine-tuning config) on the dataset described by `dataset_meta`."""
     from huggingface_hub import ModelCard, ModelCardData
 
     import hub_cards
-    from lerobot_avoid_everything.evaluation.report import markdown_table
 
     pc = policy.config
     n_params = sum(p.numel() for p in policy.parameters())
-    network = _table(
-        [(f, getattr(pc, f)) for f in NETWORK_FIELDS if hasattr(pc, f)] + [("parameters", f"{n_params:,}")]
+    network = (
+        _table([(f, getattr(pc, f)) for f in NETWORK_FIELDS if hasattr(pc, f)] + [("parameters", f"{n_params:,}")])
+        + "\n\n"
+        + DEVIATIONS[bool(getattr(pc, "target_token", False))]
     )
     dataset_id = cfg.dataset.repo_id if cfg is not None and cfg.dataset is not None else None
     training, finetune, evaluation, generation = "Not recorded (card rendered without a training config).", "", "", ""
@@ -45,9 +71,7 @@ def render_model_card(policy, cfg=None, dataset_meta=None, license: str | None =
         if hasattr(cfg, "method"):  # the ROPE/DAgger fine-tuning config
             finetune = _table([("method", cfg.method), ("rope", _json(cfg.rope)),
                                ("dagger", _json(cfg.dagger))])  # fmt: skip
-        results = Path(cfg.output_dir) / "eval" / "results.json" if cfg.output_dir else None
-        if results is not None and results.exists():
-            evaluation = markdown_table(json.loads(results.read_text()))
+        evaluation = evaluation_tables(Path(cfg.output_dir) / "eval") if cfg.output_dir else ""
     if not evaluation:
         evaluation = (
             "No evaluation was stored with this run. Write one before pushing with "

@@ -1,5 +1,6 @@
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -51,11 +52,11 @@ def test_counts_are_proportional_to_area():
 
 
 def test_box_faces_are_sampled_by_area():
-    cub, cyl = pack_scene([Cuboid((0, 0, 0), (0.1, 0.2, 0.4))], [])
+    cub, cyl = pack_scene([Cuboid((0, 0, 0.5), (0.1, 0.2, 0.4))], [])  # in the air: all six faces visible
     n = 80000
     p = sample_scene_surface(
         torch.as_tensor(cub)[None], torch.as_tensor(cyl)[None], n, torch.Generator().manual_seed(2)
-    )[0]
+    )[0] - torch.tensor([0.0, 0.0, 0.5])
     half = torch.tensor([0.05, 0.1, 0.2])
     on_face = (p.abs() - half).abs() < 1e-6  # (n, 3): which pair of faces each point is on
     frac = on_face.double().mean(0)
@@ -65,6 +66,28 @@ def test_box_faces_are_sampled_by_area():
     on_y = on_face[:, 1]
     hist = torch.histc(p[on_y, 2], bins=4, min=-0.2, max=0.2)
     assert float((hist / hist.sum() - 0.25).abs().max()) < 0.02
+
+
+def test_faces_on_or_under_the_ground_get_no_points():
+    """The floor's underside and the bottom of a box standing on the floor are never seen: no points there,
+    and the floor's share of the cloud is its top face's."""
+    from lerobot_avoid_everything.scenes.base import floor_slab
+
+    floor = floor_slab()
+    box = Cuboid((0.5, 0.0, 0.1), (0.2, 0.2, 0.2))  # stands on the floor (bottom face at z = 0)
+    yawed = Cuboid((-0.5, 0.3, 0.15), (0.1, 0.3, 0.3), (np.cos(0.3), 0.0, 0.0, np.sin(0.3)))  # also on the floor
+    cub, cyl = pack_scene([floor, box, yawed], [])
+    p = sample_scene_surface(torch.as_tensor(cub)[None], torch.as_tensor(cyl)[None], 60000,
+                             torch.Generator().manual_seed(3))[0]  # fmt: skip
+    below = p[:, 2] < -1e-6
+    assert bool((p[below, :2].abs().max(dim=-1).values > 1.0 - 1e-5).all())  # only the floor's thin sides
+    # The boxes' bottom faces (at z = 0) are not sampled: the share at z <= 0 is the floor's top and sides.
+    top = 2.0 * 2.0
+    box_faces = 4 * 0.2 * 0.2 + 0.2 * 0.2
+    yawed_faces = 2 * (0.1 * 0.3 + 0.3 * 0.3) + 0.1 * 0.3
+    floor_sides = 4 * 2.0 * floor.size[2]
+    expected = (top + floor_sides) / (top + floor_sides + box_faces + yawed_faces)
+    assert abs(float((p[:, 2] < 1e-6).double().mean()) - expected) < 0.01
 
 
 def test_cylinder_caps_and_side_by_area():

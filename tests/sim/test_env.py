@@ -41,20 +41,19 @@ def test_scene_observation_and_the_command_is_executed_exactly():
 def test_expert_dataset_actions_replayed_through_the_env_are_followed_and_reach(cubby_dataset):
     """The expert's own demonstrations, sent action by action: followed within 0.01 rad every step, every
     target reached, never flagged as colliding (sphere model)."""
-    import pandas as pd
-
     from lerobot_avoid_everything.evaluation.runner import dataset_problems
+    from lerobot_avoid_everything.frames import read_frames
 
     root, _ = cubby_dataset
     splits = json.loads((root / "meta" / "info.json").read_text())["splits"]
     ordered = sorted(splits, key=lambda name: int(splits[name].split(":")[0]))  # episode ranges, in order
     problems = [p for name in ordered for p in dataset_problems(root, name)]
-    frames = pd.concat([pd.read_parquet(p) for p in sorted((root / "data").rglob("*.parquet"))])
-    episodes = sorted(frames["episode_index"].unique())
+    frames = read_frames(root, ["episode_index", "frame_index", "action"])
+    episodes = np.unique(frames["episode_index"])
     assert len(problems) == len(episodes) >= 3
     for ep, problem in zip(episodes, problems, strict=True):
-        rows = frames[frames["episode_index"] == ep].sort_values("frame_index")
-        actions = np.stack(rows["action"].to_numpy()).astype(np.float64)
+        rows = np.nonzero(frames["episode_index"] == ep)[0]
+        actions = frames["action"][rows[np.argsort(frames["frame_index"][rows])]].astype(np.float64)
         env = gym.make(f"AvoidEverything/{problem.family}-v0", episode_length=70, disable_env_checker=True)
         obs, info = env.reset(seed=0, options={"problem": problem})
         reached = False

@@ -1,0 +1,40 @@
+"""A LeRobotDataset's frames as numpy arrays, read straight from its parquet files with pyarrow.
+
+For tools that need every frame at once (evaluation problem sets, learning benchmarks, tests) without a
+DataLoader. pandas is avoided on purpose: once `datasets` (hence LeRobot) is imported, pandas turns the
+`(K, 10)` scene columns into `datasets`' extension dtype, which breaks filtering and concatenation
+(`'PandasArrayExtensionDtype' object has no attribute 'v'`). Extension columns are read as their storage.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _to_numpy(column) -> np.ndarray:
+    import pyarrow as pa
+
+    arr, shape = column, []
+    if isinstance(arr.type, pa.ExtensionType):
+        arr = arr.storage
+    while pa.types.is_list(arr.type) or pa.types.is_large_list(arr.type) or pa.types.is_fixed_size_list(arr.type):
+        lengths = arr.value_lengths().to_numpy(zero_copy_only=False)
+        if len(lengths) and (lengths != lengths[0]).any():
+            raise ValueError(f"ragged list column of type {column.type}: lengths {sorted(set(lengths.tolist()))[:5]}")
+        shape.append(int(lengths[0]) if len(lengths) else 0)
+        arr = arr.flatten()
+    return arr.to_numpy(zero_copy_only=False).reshape(len(column), *shape)
+
+
+def read_frames(root: str | Path, columns: list[str] | None = None) -> dict[str, np.ndarray]:
+    """Every frame of the dataset at `root`, column by column: `{key: (num_frames, *shape)}`, in file order."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    files = sorted((Path(root) / "data").rglob("*.parquet"))
+    if not files:
+        raise FileNotFoundError(f"{root}: no parquet files under data/ (not a LeRobotDataset root?)")
+    table = pa.concat_tables([pq.read_table(f, columns=columns) for f in files])
+    return {name: _to_numpy(table[name].combine_chunks()) for name in table.column_names}

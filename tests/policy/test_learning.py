@@ -1,0 +1,70 @@
+"""The CPU preset learns the expert's step (not only memorises it): after a short run on a small tabletop set,
+the teacher-forced step on held-out episodes points the expert's way."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from dataset_builders.generate import GenerationConfig, build
+from lerobot_avoid_everything.frames import read_frames
+from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
+from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
+
+ROOT = Path(__file__).resolve().parents[2]
+STEPS = 500  # AdamW steps of batch 32 (about 2 minutes on 2 cores)
+KEYS = ("observation.state", "observation.target", "observation.scene.cuboids", "observation.scene.cylinders",
+        "action")  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def tabletop_frames(tmp_path_factory):
+    root = tmp_path_factory.mktemp("learning") / "tabletop"
+    build(GenerationConfig(family="tabletop", num_scenes=100, problems_per_scene=4, seed=3), root,
+          "local/learning_tabletop", workers=2, progress=False)  # fmt: skip
+    frames = read_frames(root)
+    return {k: torch.from_numpy(frames[k].astype(np.float32)) for k in KEYS}, torch.from_numpy(frames["episode_index"])
+
+
+def test_cpu_preset_step_generalises_to_held_out_episodes(tabletop_frames):
+    frames, episodes = tabletop_frames
+    held_out = episodes % 5 == 0  # a fifth of the episodes, never trained on
+    train = {k: v[~held_out] for k, v in frames.items()}
+    test = {k: v[held_out] for k, v in frames.items()}
+
+    preset = json.loads((ROOT / "configs" / "train_cpu.json").read_text())["policy"]
+    for key in ("type", "device", "push_to_hub"):
+        preset.pop(key)
+    from lerobot.configs.types import FeatureType, PolicyFeature
+
+    shapes = {"observation.state": (7,), "observation.target": (7,), "observation.scene.cuboids": (40, 10),
+              "observation.scene.cylinders": (16, 9)}  # fmt: skip
+    cfg = AvoidEverythingConfig(
+        input_features={k: PolicyFeature(FeatureType.STATE, s) for k, s in shapes.items()},
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (7,))},
+        device="cpu",
+        **preset,
+    )
+    policy = AvoidEverythingPolicy(cfg).train()
+    optimizer = cfg.get_optimizer_preset().build(policy.parameters())
+    scheduler = cfg.get_scheduler_preset().build(optimizer, STEPS)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(STEPS):
+        idx = torch.randint(0, len(train["action"]), (32,), generator=gen)
+        loss, _ = policy({k: v[idx] for k, v in train.items()})
+        optimizer.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.optimizer_grad_clip_norm)
+        optimizer.step()
+        scheduler.step()
+
+    moving = (test["action"] - test["observation.state"]).norm(dim=-1) > 1e-4
+    batch = {k: v[moving][:400] for k, v in test.items()}
+    policy.config.deterministic = True
+    predicted = policy.select_action(batch) - batch["observation.state"]
+    expert = batch["action"] - batch["observation.state"]
+    cosine = torch.nn.functional.cosine_similarity(predicted, expert, dim=-1).mean().item()
+    ratio = (predicted.norm(dim=-1) / expert.norm(dim=-1)).mean().item()
+    assert cosine >= 0.8, f"held-out teacher-forced cosine {cosine:.2f} (step ratio {ratio:.2f}) after {STEPS} steps"

@@ -1,0 +1,24 @@
+"""The README's main job runs as a stranger would run it: a clean environment (no DISPLAY, no MUJOCO_GL, no
+HF_HUB_OFFLINE), small settings, every stage through to the metrics tables."""
+
+import json
+import os
+import subprocess
+import sys
+
+
+def test_demo_runs_end_to_end_in_a_clean_environment(tmp_path):
+    env = {"HOME": os.environ.get("HOME", str(tmp_path)), "PATH": os.environ.get("PATH", "/usr/bin:/bin")}
+    out = tmp_path / "demo"
+    r = subprocess.run(
+        [sys.executable, "-m", "lerobot_avoid_everything.demo", "--output-dir", str(out), "--train-steps", "4",
+         "--eval-problems", "1"],
+        env=env, capture_output=True, text=True, timeout=1200, cwd=tmp_path,
+    )  # fmt: skip
+    assert r.returncode == 0, (r.stdout[-3000:], r.stderr[-3000:])
+    report = json.loads((out / "report.json").read_text())
+    for obs_type, baseline in (("scene", "expert"), ("depth", "octomap_rrtconnect")):
+        methods = report["evaluation"][obs_type]
+        assert {"shipped CPU checkpoint", "4-step run", baseline} <= set(methods)
+    assert "| **policy** |" in r.stdout  # the metrics tables were printed
+    assert list(out.glob("eval_depth_shipped/rollout_*.gif"))  # rendered headless
