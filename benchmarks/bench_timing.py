@@ -9,9 +9,14 @@ share of all steps smaller than that noise. Run: `python -m benchmarks.bench_tim
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks._results import machine, write_section  # noqa: E402
 from lerobot_avoid_everything.evaluation.baselines import expert_plan
 from lerobot_avoid_everything.evaluation.runner import fresh_problems
 from lerobot_avoid_everything.expert.planner import ExpertConfig
@@ -23,8 +28,8 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--problems", type=int, default=24)
     args = ap.parse_args(argv)
-    print("| family | timing | solved | steps (mean) | first step, max joint (rad) | steps < noise |")
-    print("|---|---|---|---|---|---|")
+    rows = ["| family | timing | solved | steps (mean) | first step, max joint (rad) | steps < noise |",
+            "|---|---|---|---|---|---|"]  # fmt: skip
     for family in ("tabletop", "cubby"):
         problems = fresh_problems(family, args.problems, seed=123)
         for rest in (True, False):
@@ -34,8 +39,20 @@ def main(argv=None) -> None:
             first = np.mean([s[0] for s in steps])
             small = np.mean(np.concatenate(steps) < NOISE_MAX_JOINT)
             name = "rest at ends" if rest else "constant speed"
-            print(f"| {family} | {name} | {len(ok)}/{len(trajs)} | {np.mean([len(t) for t in ok]):.1f} | "
+            rows.append(f"| {family} | {name} | {len(ok)}/{len(trajs)} | {np.mean([len(t) for t in ok]):.1f} | "
                   f"{first:.3f} | {100 * small:.0f} % |")  # fmt: skip
+    table = "\n".join(rows)
+    print(table)
+    write_section("timing", f"""## Expert timing: at rest at the ends, or at near-constant speed
+
+Machine: {machine()}. Command: `python benchmarks/bench_timing.py --problems {args.problems}`. The same fresh
+problems planned by the default expert, timed both ways. "First step": the largest joint change of the first
+step; "steps < noise": the share of all steps whose largest joint change is below the policy's input noise
+(σ = 0.015 rad per joint, ≈ 0.03 rad for the largest of 7). A policy trained on rest-to-rest data sees a
+start state whose expert step is inside its noise and creeps; the default is near-constant speed.
+
+{table}
+""")
 
 
 if __name__ == "__main__":
