@@ -4,7 +4,8 @@ Each episode is one problem: a scene of the task's family, a start configuration
 sampled from the episode seed or given as `options["problem"]` (the evaluation runner passes its problem
 set). Actions are the next absolute joint configuration (rad, what `select_action` returns); each step sets
 it exactly, clipped to the joint limits (the paper's rollout protocol, FACTS §7): MuJoCo renders and judges
-contacts, it does not filter the command. Dynamics belong to the real arm only. Observations (LeRobot's `preprocess_observation` maps them):
+contacts, it does not filter the command; dynamics belong to the real arm only. Observations (LeRobot's
+`preprocess_observation` maps them):
 - `agent_pos (7,)` → `observation.state`; `target (7,)` → `observation.target`;
 - `obs_type="scene"`: `scene.cuboids (40, 10)`, `scene.cylinders (16, 9)` → `observation.scene.*`;
 - `obs_type="depth"`: `environment_state (4096, 3)` from the randomised depth camera (sim/depth.py).
@@ -111,7 +112,6 @@ class AvoidEverythingEnv(gym.Env):
             randomize_camera(self.model, self.np_random)
         self.data = mujoco.MjData(self.model)
         self.data.qpos[:7] = self.problem.start
-        self.data.ctrl[:7] = self.problem.start
         mujoco.mj_forward(self.model, self.data)
         self._spheres = PlannerCollisionChecker(self.problem.cuboids, self.problem.cylinders, self_collision=False)
         self._mesh = MeshCollisions(self.problem.cuboids, self.problem.cylinders)
@@ -130,8 +130,6 @@ class AvoidEverythingEnv(gym.Env):
             raise ValueError(f"action must be 7 finite joint positions (rad), got shape {a.shape}: {a}")
         q = np.clip(a, C.JOINT_LIMITS_LOWER, C.JOINT_LIMITS_UPPER)
         self.data.qpos[:7] = q
-        self.data.ctrl[:7] = q
-        self.data.qvel[:] = 0.0
         mujoco.mj_forward(self.model, self.data)
         self._steps += 1
         info = self._step_info()

@@ -1,21 +1,16 @@
-"""The simulated Panda scene: the project's MuJoCo Panda with position actuators, obstacles and a depth camera.
+"""The simulated Panda scene: the project's MuJoCo Panda, the obstacles, a depth camera and a view camera.
 
-Built per episode with MjSpec (obstacles change with the problem). Joint position servos with the gains of
-MuJoCo Menagerie's Panda (stiff, like the arm's own 1 kHz joint position controller), gravity compensated on
-every link (as the arm's controller does), and the gripper fixed open as in the robot description.
+Built per episode with MjSpec (obstacles change with the problem), the gripper fixed open as in the robot
+description. No actuators: the env sets each commanded configuration exactly (the paper's rollout protocol)
+and MuJoCo only computes the kinematics, renders and reports contacts.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from lerobot_avoid_everything.robot.description import JOINTS
 from lerobot_avoid_everything.robot.mujoco_model import OBSTACLE_GROUP, add_obstacles, panda_spec
 
-# Stiffness (N·m/rad) and damping (N·m·s/rad) per joint, as in MuJoCo Menagerie's franka_emika_panda.
-JOINT_STIFFNESS = (4500.0, 4500.0, 3500.0, 3500.0, 2000.0, 2000.0, 2000.0)
-JOINT_DAMPING = (450.0, 450.0, 350.0, 350.0, 200.0, 200.0, 200.0)
-TIMESTEP = 0.002
 DEPTH_CAMERA = "depth_camera"
 VIEW_CAMERA = "view"
 VISUAL_MARKER_GROUP = 1  # rendered by default (MuJoCo shows groups 0-2)
@@ -35,19 +30,7 @@ def scene_model(cuboids: np.ndarray, cylinders: np.ndarray, visual: bool = True,
             name="target_marker", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.015, 0, 0], pos=list(target[:3]),
             contype=0, conaffinity=0, group=VISUAL_MARKER_GROUP, rgba=[0.1, 0.8, 0.2, 0.9],
         )  # fmt: skip
-    spec.option.timestep = TIMESTEP
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     names = add_obstacles(spec, cuboids, cylinders)
-    revolute = [j for j in JOINTS if j.revolute]
-    for body in spec.bodies:
-        if body.name != "world":
-            body.gravcomp = 1.0
-    for j, kp, kv in zip(revolute, JOINT_STIFFNESS, JOINT_DAMPING, strict=True):
-        act = spec.add_actuator(name=f"{j.name}_position", target=j.name)
-        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
-        act.set_to_position(kp=kp, kv=kv)
-        act.ctrlrange = [j.lower, j.upper]
-        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
     spec.worldbody.add_camera(name=DEPTH_CAMERA, pos=[2.0, 0.0, 0.8], fovy=58.0)
     spec.worldbody.add_camera(name=VIEW_CAMERA, pos=[-0.4, -1.7, 1.4], fovy=50.0)  # behind and beside the robot
     spec.worldbody.add_light(pos=[0.5, 0.0, 3.0], dir=[0, 0, -1], diffuse=[0.8, 0.8, 0.8])

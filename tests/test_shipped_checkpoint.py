@@ -1,0 +1,29 @@
+"""The checkpoint shipped in the package: found by its command, loaded offline as LeRobot loads any policy,
+and it reaches fresh problems it has never seen (closed loop through the evaluation runner)."""
+
+import subprocess
+import sys
+
+from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT, cpu_checkpoint
+
+
+def test_the_command_prints_a_loadable_checkpoint():
+    r = subprocess.run([sys.executable, "-m", "lerobot_avoid_everything.checkpoints"], capture_output=True,
+                       text=True, timeout=120)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == str(CPU_CHECKPOINT)
+    assert {"config.json", "model.safetensors", "README.md"} <= {p.name for p in cpu_checkpoint().iterdir()}
+    assert (cpu_checkpoint() / "model.safetensors").stat().st_size < 8 * 2**20  # a few MB, fit for a wheel
+
+
+def test_shipped_checkpoint_solves_fresh_tabletop_problems(tmp_path):
+    from lerobot_avoid_everything.evaluation.runner import EvalSettings, evaluate
+
+    results = evaluate(
+        EvalSettings(methods=("policy",), policy_path=str(cpu_checkpoint()), family="tabletop", num_problems=20,
+                     seed=31_337, batch_size=20, render_episodes=0, output_dir=str(tmp_path)),
+        progress=lambda m: None,
+    )  # fmt: skip
+    summary = results["methods"]["policy"]["summary"]
+    # Measured on 200 fresh problems: see benchmarks/RESULTS.md ("shipped"); 20 problems leave room for chance.
+    assert summary["success_pct"] >= MIN_SUCCESS_PCT, summary
