@@ -56,14 +56,17 @@ def main() -> None:
             rows.append(f"| {family} | {name} | {100 * m[0]:.0f} % | {100 * m[1]:.1f} % | {100 * m[2]:.0f} % |")
     table = "\n".join(rows)
     print(table)
-    write_section("clouds", f"""## Obstacle clouds: training against evaluation
+    write_section(
+        "clouds",
+        f"""## Obstacle clouds: training against evaluation
 
 Machine: {machine()}. Command: `python benchmarks/bench_clouds.py --scenes {args.scenes}`. Same scenes, 4,096
 points each. The floor is the reference's 2 × 2 × 0.0045 m slab; faces that face down at or below the ground
 (the floor's underside, the bottoms of boxes standing on it) get no training points, as no camera sees them.
 
 {table}
-""")
+""",
+    )
 
 
 if __name__ == "__main__":

@@ -1,4 +1,9 @@
-"""Run every benchmark in this folder; each rewrites its own section of benchmarks/RESULTS.md."""
+"""Run every self-contained benchmark in this folder; each rewrites its own section of benchmarks/RESULTS.md.
+
+The three that measure a trained run take its data and run folder as arguments and run on their own (the
+README's CPU recipe makes both): `bench_learning.py --root <tabletop dataset>`, `bench_curve.py --run <run>
+--dataset <dataset>` and `bench_shipped.py --run <run>`.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +15,8 @@ HERE = Path(__file__).resolve().parent
 BENCHMARKS = [
     "bench_foundation.py",
     "bench_data.py",
+    "bench_timing.py",
+    "bench_clouds.py",
     "bench_policy.py",
     "bench_eval.py",
     "bench_finetune.py",

@@ -263,6 +263,7 @@ def build(cfg: GenerationConfig, root: Path, repo_id: str, workers: int = 1, use
 
 def main(argv: list[str] | None = None) -> None:
     from lerobot_avoid_everything.expert import PLANNERS, ExpertConfig
+    from lerobot_avoid_everything.expert.trajectory import TIMINGS
 
     d = ExpertConfig()
     p = argparse.ArgumentParser(prog="python -m dataset_builders.generate", description=__doc__.split("\n\n")[0])
@@ -286,13 +287,20 @@ def main(argv: list[str] | None = None) -> None:
     g.add_argument("--max-steps", type=int, default=d.max_steps)
     g.add_argument("--fps", type=int, default=d.fps)
     g.add_argument("--shortcut-iterations", type=int, default=d.shortcut_iterations)
+    g.add_argument(
+        "--timing",
+        choices=sorted(TIMINGS),
+        default=d.timing,
+        help="which ends of each trajectory are at rest (see benchmarks/RESULTS.md, 'timing')",
+    )
     p.add_argument("--ray", action="store_true", help="run shards as Ray tasks (local Ray unless --ray-address)")
     p.add_argument("--ray-address", default=None)
     p.add_argument("--push-to-hub", action="store_true", help="publish the dataset and its card to --repo-id")
     p.add_argument("--private", action="store_true")
     args = p.parse_args(argv)
     expert = {"planner": args.planner, "time_limit": args.time_limit, "margin": args.margin,
-              "max_steps": args.max_steps, "fps": args.fps, "shortcut_iterations": args.shortcut_iterations}  # fmt: skip
+              "max_steps": args.max_steps, "fps": args.fps, "shortcut_iterations": args.shortcut_iterations,
+              "timing": args.timing}  # fmt: skip
     try:
         GenerationConfig(family=args.family)
     except ValueError as exc:

@@ -27,3 +27,15 @@ def test_shipped_checkpoint_solves_fresh_tabletop_problems(tmp_path):
     summary = results["methods"]["policy"]["summary"]
     # Measured on 200 fresh problems: see benchmarks/RESULTS.md ("shipped"); 20 problems leave room for chance.
     assert summary["success_pct"] >= MIN_SUCCESS_PCT, summary
+
+
+def test_lerobot_eval_runs_the_shipped_checkpoint_and_it_reaches(lerobot_cli, tmp_path):
+    import json
+
+    out = tmp_path / "eval"
+    r = lerobot_cli("lerobot-eval", [f"--policy.path={cpu_checkpoint()}", "--env.type=avoid_everything",
+                    "--env.task=tabletop", "--eval.n_episodes=10", "--eval.batch_size=10", "--policy.device=cpu",
+                    f"--output_dir={out}"])  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    overall = json.loads((out / "eval_info.json").read_text())["overall"]
+    assert overall["n_episodes"] == 10 and overall["pc_success"] >= MIN_SUCCESS_PCT, overall

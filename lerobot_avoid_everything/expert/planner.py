@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from lerobot_avoid_everything.expert.trajectory import shortcut, time_parameterize
+from lerobot_avoid_everything.expert.trajectory import TIMINGS, shortcut, time_parameterize
 from lerobot_avoid_everything.robot import constants as C
 
 PLANNERS = ("aorrtc", "bitstar", "rrtconnect")
@@ -38,12 +38,15 @@ class ExpertConfig:
     shortcut_iterations: int = 300
     fps: int = 18  # dataset frames per second: timestep 1/18 s ≈ the reference's 0.055 s
     max_steps: int = 60
-    # False: sampled at near-constant speed from the first step (the appendix's "similar velocities"); True:
-    # start and end at rest (benchmarks/RESULTS.md compares the two).
-    rest_at_ends: bool = False
+    # Which ends of a trajectory are at rest (`trajectory.TIMINGS`). "cruise_stop" by the figures of
+    # benchmarks/RESULTS.md ("timing"): a first step well above the policy's input noise (no creeping start,
+    # unlike "rest") and the solve rate of "rest" in tight cubbies (a goal reached at speed overshoots it).
+    timing: str = "cruise_stop"
     seed: int = 0
 
     def __post_init__(self) -> None:
+        if self.timing not in TIMINGS:
+            raise ValueError(f"`timing` must be one of {sorted(TIMINGS)}, got {self.timing!r}")
         if self.planner not in PLANNERS:
             raise ValueError(f"`planner` must be one of {PLANNERS}, got {self.planner!r}")
         for name in ("time_limit", "edge_resolution"):
@@ -151,7 +154,7 @@ def solve(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig, rng:
         checker,
         cfg.max_steps,
         cfg.edge_resolution,
-        rest_at_ends=cfg.rest_at_ends,
+        timing=cfg.timing,
     )
     t2 = time.perf_counter()
     return ExpertResult(traj is not None, reason, traj, t1 - t0, t2 - t1)

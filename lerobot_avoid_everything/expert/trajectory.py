@@ -9,6 +9,11 @@ import numpy as np
 
 from lerobot_avoid_everything.robot import constants as C
 
+# Which ends of a trajectory are at rest: (start, end). "cruise" samples the path at near-constant speed from
+# the first step to the last (appendix B: "paths with similar velocities"); "cruise_stop" starts at speed and
+# decelerates into the goal; "rest" starts and ends at rest.
+TIMINGS = {"rest": (True, True), "cruise": (False, False), "cruise_stop": (False, True)}
+
 
 def path_length(path: np.ndarray) -> float:
     """Joint-space length (sum of L2 segment lengths, rad)."""
@@ -42,10 +47,16 @@ def shortcut(path: np.ndarray, checker, iterations: int, resolution: float, rng:
 
 @numba.njit(cache=True)
 def _phase_plane(
-    d1: np.ndarray, d2: np.ndarray, vmax: np.ndarray, amax: np.ndarray, ds: float, rest_at_ends: bool
+    d1: np.ndarray,
+    d2: np.ndarray,
+    vmax: np.ndarray,
+    amax: np.ndarray,
+    ds: float,
+    start_at_rest: bool,
+    end_at_rest: bool,
 ) -> np.ndarray:
-    """x = ṡ² on the grid: velocity limit curve, then backward and forward acceleration passes (from and into
-    rest when `rest_at_ends`, else from and into the velocity limit curve)."""
+    """x = ṡ² on the grid: velocity limit curve, then backward and forward acceleration passes (into and from
+    rest at the ends that ask for it, else from the velocity limit curve)."""
     grid, dof = d1.shape
     x = np.empty(grid)
     for i in range(grid):
@@ -64,11 +75,11 @@ def _phase_plane(
                 best = min(best, (amax[j] - d2[i, j] * xi) / d1[i, j])
         return max(best, 0.0)
 
-    if rest_at_ends:
+    if end_at_rest:
         x[grid - 1] = 0.0
     for i in range(grid - 2, -1, -1):  # backward: decelerate into the end at rest
         x[i] = min(x[i], x[i + 1] + 2.0 * ds * max_accel(i + 1, x[i + 1]))
-    if rest_at_ends:
+    if start_at_rest:
         x[0] = 0.0
     for i in range(grid - 1):  # forward: accelerate from rest
         x[i + 1] = min(x[i + 1], x[i] + 2.0 * ds * max_accel(i, x[i]))
@@ -81,20 +92,19 @@ def time_profile(
     velocity_limits: np.ndarray,
     acceleration_limits: np.ndarray,
     grid: int = 600,
-    rest_at_ends: bool = False,
+    timing: str = "cruise_stop",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Near time-optimal timing `t(s)` of a path `q(s)` within joint velocity and acceleration limits.
 
     Classic phase-plane passes on a grid of s with x = ṡ²: the velocity limit curve
     x ≤ min_j (v_j / |q'_j|)², a_j / |q''_j|; then a backward pass (able to stop at the end) and a forward pass
-    (starting at rest; with `rest_at_ends=False` both passes start from the velocity limit curve, so the path
-    is sampled at near-constant speed, "paths with similar velocities", appendix B) with the conservative bound |s̈| ≤ min_j (a_j − |q''_j| x) / |q'_j|, since
+    (starting at rest), each end at rest or at speed as `timing` says (`TIMINGS`), with the conservative bound |s̈| ≤ min_j (a_j − |q''_j| x) / |q'_j|, since
     q̈_j = q'_j s̈ + q''_j ṡ². Returns the grid `s (G,)` and the times `t (G,)` to reach it.
     """
     s = np.linspace(0.0, length, grid)
     ds = s[1] - s[0]
     x = _phase_plane(np.abs(spline(s, 1)), np.abs(spline(s, 2)), velocity_limits.astype(np.float64),
-                     acceleration_limits.astype(np.float64), ds, rest_at_ends)  # fmt: skip
+                     acceleration_limits.astype(np.float64), ds, *TIMINGS[timing])  # fmt: skip
     v = np.sqrt(np.maximum(x, 0.0))
     dt = 2 * ds / np.maximum(v[:-1] + v[1:], 1e-12)
     return s, np.concatenate([[0.0], np.cumsum(dt)])
@@ -110,13 +120,13 @@ def time_parameterize(
     resolution: float,
     attempts: int = 5,
     safety: float = 0.95,
-    rest_at_ends: bool = False,
+    timing: str = "cruise_stop",
 ) -> tuple[np.ndarray | None, str]:
     """A cubic spline through the path, timed near-optimally within the limits, sampled every `dt`.
 
-    With `rest_at_ends` the spline starts and ends at rest (zero end derivatives); by default it runs at
-    the speed limit from the first step to the last (natural end conditions): a policy's first step from the
-    start state then stands out of the input noise instead of creeping (benchmarks/RESULTS.md). `time_profile` times it against `safety` × the limits (the margin
+    `timing` (`TIMINGS`) says which ends are at rest (zero derivative there; a free end has a natural end
+    condition and starts at the speed limit): a policy's first step from a start at speed stands out of its
+    input noise instead of creeping (benchmarks/RESULTS.md, "timing"). `time_profile` times it against `safety` × the limits (the margin
     absorbs the grid's discretisation). Every sample and every segment between samples is checked; where the
     spline leaves the free space, the path is densified so the spline hugs it more tightly, and fitting is
     retried. Returns `(trajectory (T, 7), "ok")` or `(None, reason)`.
@@ -131,9 +141,12 @@ def time_parameterize(
         s = np.concatenate([[0.0], np.cumsum(np.sqrt(np.linalg.norm(np.diff(waypoints, axis=0), axis=1)))])
         if s[-1] < 1e-9:
             return waypoints[[0, -1]], "ok"
-        spline = CubicSpline(s, waypoints, bc_type="clamped" if rest_at_ends else "natural", axis=0)
+        start_rest, end_rest = TIMINGS[timing]
+        bc = tuple((1, np.zeros(waypoints.shape[1])) if rest else (2, np.zeros(waypoints.shape[1]))
+                   for rest in (start_rest, end_rest))  # fmt: skip
+        spline = CubicSpline(s, waypoints, bc_type=bc, axis=0)
         grid_s, grid_t = time_profile(
-            spline, s[-1], safety * velocity_limits, safety * acceleration_limits, rest_at_ends=rest_at_ends
+            spline, s[-1], safety * velocity_limits, safety * acceleration_limits, timing=timing
         )
         steps = math.ceil(grid_t[-1] / dt) + 1
         if steps > max_steps:

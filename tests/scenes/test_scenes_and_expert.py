@@ -64,3 +64,31 @@ def test_expert_reports_failures_with_a_reason():
     assert not r.success and r.reason == "start_in_collision" and r.trajectory is None
     with pytest.raises(ValueError, match="planner"):
         ExpertConfig(planner="ait*")
+
+
+def test_trajectory_timing_sets_which_ends_are_at_rest():
+    """`rest` starts and ends with steps inside the policy's input noise, `cruise` with full-speed steps,
+    `cruise_stop` leaves at speed and arrives at rest; all within the velocity limits."""
+    from lerobot_avoid_everything.expert.trajectory import time_parameterize
+    from lerobot_avoid_everything.robot import constants as C
+
+    class Free:
+        def valid_batch(self, qs):
+            return np.ones(len(qs), dtype=bool)
+
+        def motion_valid(self, a, b, resolution):
+            return True
+
+    path = np.array([C.NEUTRAL_CONFIG, C.NEUTRAL_CONFIG + 0.6, C.NEUTRAL_CONFIG + np.array([1.2, 0.6, 0, 0, 0, 0, 0])])
+    v_step = C.VELOCITY_LIMITS / 18
+    steps = {}
+    for timing in ("rest", "cruise", "cruise_stop"):
+        traj, reason = time_parameterize(path, 1 / 18, C.VELOCITY_LIMITS, C.ACCELERATION_LIMITS, Free(), 60, 0.01,
+                                         timing=timing)  # fmt: skip
+        assert reason == "ok"
+        d = np.abs(np.diff(traj, axis=0))
+        assert (d <= v_step * 1.001).all()  # within the velocity limits at every step
+        steps[timing] = d.max(axis=1)
+    assert steps["rest"][0] < 0.03 and steps["rest"][-1] < 0.03
+    assert steps["cruise"][0] > 0.06 and steps["cruise"][-1] > 0.06
+    assert steps["cruise_stop"][0] > 0.06 and steps["cruise_stop"][-1] < 0.03
