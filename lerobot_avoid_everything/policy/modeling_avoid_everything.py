@@ -42,6 +42,16 @@ OBS_CYLINDERS = "observation.scene.cylinders"
 ROBOT, OBSTACLE, TARGET = 0, 1, 2
 
 
+def rigid_inverse(T: Tensor) -> Tensor:
+    """Inverse of rigid transforms `(B, 4, 4)`: `[R t] -> [Rᵀ -Rᵀt]`."""
+    R_t = T[:, :3, :3].transpose(1, 2)
+    out = torch.zeros_like(T)
+    out[:, :3, :3] = R_t
+    out[:, :3, 3] = -(R_t @ T[:, :3, 3:])[..., 0]
+    out[:, 3, 3] = 1.0
+    return out
+
+
 def _check_key(batch: dict, key: str, shape_tail: tuple) -> Tensor:
     """`batch[key]` with shape `(B, *shape_tail)`; the error names the key that is missing or wrong."""
     if key not in batch:
@@ -120,11 +130,12 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
     def _next_configuration(self, q: Tensor, batch: dict[str, Tensor]) -> Tensor:
         T_base_target = pose_to_matrix(_check_key(batch, OBS_TARGET, (7,)).to(q.dtype))
         xyz, feats = self._point_cloud(q, T_base_target, batch)
+        T_gripper_target = rigid_inverse(frame_pose(q, EEF_FRAME)) @ T_base_target
         q_n = normalize_joints(q)
         low_precision = not self.training and self.config.inference_precision == "bfloat16"
         with torch.autocast(q.device.type, dtype=torch.bfloat16, enabled=low_precision):
             random_start = not self.config.deterministic and self.training
-            delta = self.model(xyz, feats, q_n, T_base_target, random_start=random_start)
+            delta = self.model(xyz, feats, q_n, T_base_target, T_gripper_target, random_start=random_start)
         delta = delta.to(q.dtype)
         return unnormalize_joints((q_n + delta).clamp(-1.0, 1.0))
 

@@ -116,20 +116,27 @@ def sinusoidal_position_encoding(xyz: torch.Tensor, dim: int, max_octaves: float
     return nn.functional.pad(enc, (0, dim - enc.shape[-1]))
 
 
+def _pose_features(T: torch.Tensor) -> torch.Tensor:
+    """`(B, 4, 4)` -> `(B, 9)`: position and the first two rotation columns (continuous in the rotation)."""
+    return torch.cat([T[:, :3, 3], T[:, :3, 0], T[:, :3, 1]], dim=-1)
+
+
 class MPiFormer(nn.Module):
     """PointNet++ (three set-abstraction layers) → point tokens with a 3-D position encoding, plus a joint token
     (linear map of the normalised joints) and a learned action token → pre-norm transformer encoder → the action
     token's output → one linear layer → Δq (appendix A).
 
-    `forward(xyz (B, P, 3), features (B, P, F), q_normalized (B, 7), T_base_target (B, 4, 4))` returns the
-    normalised step `(B, 7)`.
+    `forward(xyz (B, P, 3), features (B, P, F), q_normalized (B, 7), T_base_target (B, 4, 4),
+    T_gripper_target (B, 4, 4))` returns the normalised step `(B, 7)`.
 
     One deviation from the appendix, on by default (`cfg.target_token`; off gives the appendix's model): a
-    target token, a linear map of the target pose (position + the first two rotation columns, a continuous
-    encoding), beside the joint token. The target's gripper points stay in the cloud. Measured reason
-    (benchmarks/RESULTS.md, "Learning"): with only the cloud, the target's pose must survive three rounds of
-    farthest-point sampling and max-pooling into a handful of tokens, and the CPU preset learns the step's
-    direction several times slower per sample than with the token.
+    target token, a linear map of the target pose in the base frame and in the current gripper's frame (each
+    as position + the first two rotation columns, a continuous encoding), beside the joint token. The target's
+    gripper points stay in the cloud. Measured reason (benchmarks/RESULTS.md, "learning"): with only the
+    cloud, the target's pose must survive three rounds of farthest-point sampling and max-pooling into a
+    handful of tokens, and the CPU preset learns the step's direction several times slower per sample than
+    with the token. The gripper-frame pose is zero error at the goal: a policy that must stop within 1 cm reads
+    how far it still is without re-deriving the forward kinematics from the joints.
 
     Two choices of scale, measured in benchmarks/RESULTS.md ("Learning"), make it learn as fast per sample as an
     MLP on the joints and target pose; the layers are the appendix's:
@@ -155,7 +162,7 @@ class MPiFormer(nn.Module):
             in_features = widths[-1]
         self.point_proj = nn.Linear(in_features, d) if in_features != d else nn.Identity()
         self.joint_token = nn.Linear(7, d)
-        self.target_token = nn.Linear(9, d) if cfg.target_token else None
+        self.target_token = nn.Linear(18, d) if cfg.target_token else None
         self.action_token = nn.Parameter(torch.zeros(1, 1, d))
         self.token_type = nn.Embedding(4, d)  # point tokens, joint token, action token, target token
         layer = nn.TransformerEncoderLayer(
@@ -177,6 +184,7 @@ class MPiFormer(nn.Module):
         features: torch.Tensor,
         q_normalized: torch.Tensor,
         T_base_target: torch.Tensor,
+        T_gripper_target: torch.Tensor,
         random_start: bool = False,
     ) -> torch.Tensor:
         for sa in self.sa:
@@ -186,7 +194,7 @@ class MPiFormer(nn.Module):
         types = self.token_type.weight
         seq = [tokens + types[0], self.joint_token(q_normalized)[:, None] + types[1]]
         if self.target_token is not None:
-            pose = torch.cat([T_base_target[:, :3, 3], T_base_target[:, :3, 0], T_base_target[:, :3, 1]], dim=-1)
+            pose = torch.cat([_pose_features(T_base_target), _pose_features(T_gripper_target)], dim=-1)
             seq.append(self.target_token(pose)[:, None] + types[3])
         seq = torch.cat([*seq, self.action_token.expand(B, -1, -1) + types[2]], dim=1)  # action token last
         out = self.transformer(seq)
