@@ -6,12 +6,14 @@ Results land under `<run>/eval/<family>_<obs>/` (the model card reads them), a s
 ("shipped"). With `--ship`, the run's last checkpoint is copied into the package
 (`lerobot_avoid_everything/checkpoints/cpu_tabletop_cubby`) with its model card.
 
-Run: `python benchmarks/bench_shipped.py --run outputs/train/cpu_mix --problems 200 [--ship]`.
+Run: `python benchmarks/bench_shipped.py --run outputs/train/cpu_mix --problems 200 --baseline-problems 50
+[--ship]` (a rerun keeps the evaluations already written).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 import sys
 import time
@@ -82,6 +84,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--run", type=Path, required=True, help="the lerobot-train output_dir of the CPU recipe")
     ap.add_argument("--problems", type=int, default=200)
+    ap.add_argument("--baseline-problems", type=int, default=50)
     ap.add_argument("--families", nargs="+", default=["tabletop", "cubby"])
     ap.add_argument("--ship", action="store_true", help="copy the checkpoint and its card into the package")
     args = ap.parse_args()
@@ -89,23 +92,31 @@ def main() -> None:
     sections = []
     for family in args.families:
         for obs_type, baseline in (("scene", "expert"), ("depth", "octomap_rrtconnect")):
-            out = args.run / "eval" / f"{family}_{obs_type}"
-            t0 = time.perf_counter()
-            settings = EvalSettings(methods=("policy", baseline), policy_path=str(ckpt), family=family,
-                                    num_problems=args.problems, seed=90_000, obs_type=obs_type, batch_size=25,
-                                    render_episodes=2, output_dir=str(out))  # fmt: skip
-            results = evaluate(settings, progress=lambda m: print(m, flush=True))
-            minutes = (time.perf_counter() - t0) / 60
-            sections.append(f"### {args.problems} fresh {family} problems, {obs_type} observation "
-                            f"({minutes:.1f} min)\n\n{markdown_table(results)}\n\n{intervals(results)}")  # fmt: skip
-            print(sections[-1], flush=True)
+            # The baselines plan per problem (OctoMap + RRTConnect ~8 s each on 2 cores): they get the first
+            # `--baseline-problems` of the same problem set, in their own folder.
+            runs = (("policy", args.problems, f"{family}_{obs_type}"),
+                    (baseline, min(args.baseline_problems, args.problems), f"{family}_{obs_type}_{baseline}"))  # fmt: skip
+            for method, n, name in runs:
+                out = args.run / "eval" / name
+                t0 = time.perf_counter()
+                if (out / "results.json").exists():  # finished earlier: keep it (a rerun resumes)
+                    results = json.loads((out / "results.json").read_text())
+                else:
+                    settings = EvalSettings(methods=(method,), policy_path=str(ckpt), family=family, num_problems=n,
+                                            seed=90_000, obs_type=obs_type, batch_size=25, render_episodes=2,
+                                            output_dir=str(out))  # fmt: skip
+                    results = evaluate(settings, progress=lambda m: print(m, flush=True))
+                minutes = (time.perf_counter() - t0) / 60
+                sections.append(f"### {family}, {obs_type} observation: {method} on {n} fresh problems "
+                                f"({minutes:.1f} min)\n\n{markdown_table(results)}\n\n{intervals(results)}")  # fmt: skip
+                print(sections[-1], flush=True)
     write_section(
         "shipped",
         f"""## The shipped CPU checkpoint on fresh problems
 
 Machine: {machine()}. Command: `python benchmarks/bench_shipped.py --run <run of the README's recipe> --problems
-{args.problems}`. Problems sampled fresh (seed 90000, never in the training data); 70 policy steps, the env's
-exact step; `success` is reached (1 cm, 15°) with no sphere-model collision up to that step. The expert is an
+{args.problems} --baseline-problems {args.baseline_problems}`. Problems sampled fresh (seed 90000, never in the
+training data); the baselines get the first {args.baseline_problems} of them. 70 policy steps, the env's exact step; `success` is reached (1 cm, 15°) with no sphere-model collision up to that step. The expert is an
 oracle (the true scene, ten times the data expert's planning budget); OctoMap + RRTConnect plans on the same
 depth frame the policy sees. Brackets: 95 % Wilson intervals.
 

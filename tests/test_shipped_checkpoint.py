@@ -6,6 +6,10 @@ import sys
 
 from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT, cpu_checkpoint
 
+# The shipped checkpoint solves about 30 % of fresh tabletop problems (benchmarks/RESULTS.md, "shipped"); an
+# untrained or broken one solves none. The problem sets below are fixed (seeded), so the figure is exact.
+MIN_SUCCESS_PCT = 10.0
+
 
 def test_the_command_prints_a_loadable_checkpoint():
     r = subprocess.run([sys.executable, "-m", "lerobot_avoid_everything.checkpoints"], capture_output=True,
@@ -25,7 +29,6 @@ def test_shipped_checkpoint_solves_fresh_tabletop_problems(tmp_path):
         progress=lambda m: None,
     )  # fmt: skip
     summary = results["methods"]["policy"]["summary"]
-    # Measured on 200 fresh problems: see benchmarks/RESULTS.md ("shipped"); 20 problems leave room for chance.
     assert summary["success_pct"] >= MIN_SUCCESS_PCT, summary
 
 
