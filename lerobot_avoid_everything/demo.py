@@ -137,7 +137,7 @@ def train(output_dir: Path, steps: int) -> dict:
     run_dir = output_dir / "train"
     cmd = [str(exe), f"--config_path={preset}", "--dataset.repo_id=local/avoid_everything_demo_cubby",
            f"--dataset.root={output_dir / 'dataset'}", f"--output_dir={run_dir}", f"--steps={steps}",
-           f"--save_freq={steps}", "--log_freq=10"]  # fmt: skip
+           f"--save_freq={steps}", f"--log_freq={max(1, min(10, steps))}"]  # fmt: skip
     print(" ".join(cmd), flush=True)
     bcs = []
     # The dataset is local: nothing is fetched from the Hub, so a machine without its network trains too.

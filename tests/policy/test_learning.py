@@ -14,7 +14,7 @@ from lerobot_avoid_everything.policy.configuration_avoid_everything import Avoid
 from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
 
 ROOT = Path(__file__).resolve().parents[2]
-STEPS = 500  # AdamW steps of batch 32 (about 2 minutes on 2 cores)
+STEPS = 600  # AdamW steps of batch 32 (about 2 minutes on 2 cores)
 KEYS = ("observation.state", "observation.target", "observation.scene.cuboids", "observation.scene.cylinders",
         "action")  # fmt: skip
 
@@ -22,8 +22,10 @@ KEYS = ("observation.state", "observation.target", "observation.scene.cuboids", 
 @pytest.fixture(scope="module")
 def tabletop_frames(tmp_path_factory):
     root = tmp_path_factory.mktemp("learning") / "tabletop"
-    build(GenerationConfig(family="tabletop", num_scenes=100, problems_per_scene=4, seed=3), root,
-          "local/learning_tabletop", workers=2, progress=False)  # fmt: skip
+    # The shipped recipe's timing (README): near-constant speed, every step well above the input noise.
+    build(GenerationConfig(family="tabletop", num_scenes=150, problems_per_scene=4, seed=3,
+                           expert={"timing": "cruise"}), root, "local/learning_tabletop", workers=2,
+          progress=False)  # fmt: skip
     frames = read_frames(root)
     return {k: torch.from_numpy(frames[k].astype(np.float32)) for k in KEYS}, torch.from_numpy(frames["episode_index"])
 
