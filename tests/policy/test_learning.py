@@ -14,7 +14,7 @@ from lerobot_avoid_everything.policy.configuration_avoid_everything import Avoid
 from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
 
 ROOT = Path(__file__).resolve().parents[2]
-STEPS = 600  # AdamW steps of batch 32 (about 2 minutes on 2 cores)
+STEPS = 700  # AdamW steps of batch 32 (about 2.5 minutes on 2 cores; 600 steps gave 0.83)
 KEYS = ("observation.state", "observation.target", "observation.scene.cuboids", "observation.scene.cylinders",
         "action")  # fmt: skip
 
