@@ -171,11 +171,10 @@ def closed_loop(policy: AvoidEverythingPolicy, problems: list, horizon: int = 70
 
 
 def cpu_preset(**extra) -> dict:
-    preset = json.loads((Path(__file__).resolve().parents[1] / "configs" / "train_cpu.json").read_text())["policy"]
-    kw = {k: v for k, v in preset.items() if k not in ("type", "device", "push_to_hub")}
-    kw["sa_widths"] = tuple(tuple(w) for w in kw["sa_widths"])
-    kw.update(extra)
-    return kw
+    """The CPU preset's policy fields (`configs/train_cpu.json`) with `extra` on top."""
+    from benchmarks._results import cpu_preset_overrides
+
+    return {**cpu_preset_overrides(), **extra}
 
 
 if __name__ == "__main__":

@@ -41,7 +41,7 @@ def primitive_areas(cuboids: torch.Tensor, cylinders: torch.Tensor) -> torch.Ten
     box = box_face_areas(cuboids).sum(-1)
     r, h = cylinders[..., 7], cylinders[..., 8]
     cyl = 2.0 * math.pi * r * (r + h)
-    return torch.cat([box * cuboid_mask(cuboids), cyl * cylinder_mask(cylinders)], dim=-1)
+    return torch.cat([box, cyl * cylinder_mask(cylinders)], dim=-1)
 
 
 def sample_scene_surface(
@@ -76,7 +76,9 @@ def sample_scene_surface(
 
     # Box: pick one of the six faces with probability proportional to its visible area, then a uniform point.
     half = 0.5 * p[..., 7:10]
-    face_areas = box_face_areas(p[..., :10]).flatten(0, 1)  # (B N, 6): -x, +x, -y, +y, -z, +z
+    # Face areas once per primitive row (unused for cylinder rows), gathered per point.
+    faces = box_face_areas(params)  # (B, K + M, 6): -x, +x, -y, +y, -z, +z
+    face_areas = faces.gather(1, prim[..., None].expand(-1, -1, 6)).flatten(0, 1)  # (B N, 6)
     face = torch.multinomial(face_areas.clamp_min(1e-30), 1, generator=generator).view(B, num_points)
     axis, sign = face // 2, (2 * (face % 2) - 1).to(dtype)
     box_local = (2.0 * u - 1.0) * half
