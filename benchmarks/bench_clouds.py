@@ -23,8 +23,11 @@ REACH = 1.2  # m from the base: beyond the Panda's reach
 
 
 def shares(points: np.ndarray) -> tuple[float, float, float]:
-    return (float((np.abs(points[:, 2]) < FLOOR_Z).mean()), float((points[:, 2] < -FLOOR_Z).mean()),
-            float((np.linalg.norm(points, axis=1) > REACH).mean()))  # fmt: skip
+    return (
+        float((np.abs(points[:, 2]) < FLOOR_Z).mean()),
+        float((points[:, 2] < -FLOOR_Z).mean()),
+        float((np.linalg.norm(points, axis=1) > REACH).mean()),
+    )
 
 
 def main() -> None:
@@ -46,9 +49,12 @@ def main() -> None:
                 continue
             p = env.unwrapped.problem if hasattr(env, "unwrapped") else env.problem
             depth.append(shares(obs["environment_state"]))
-            cloud = sample_scene_surface(torch.as_tensor(p.cuboids)[None].float(),
-                                         torch.as_tensor(p.cylinders)[None].float(), 4096,
-                                         torch.Generator().manual_seed(seed))[0].numpy()  # fmt: skip
+            cloud = sample_scene_surface(
+                torch.as_tensor(p.cuboids)[None].float(),
+                torch.as_tensor(p.cylinders)[None].float(),
+                4096,
+                torch.Generator().manual_seed(seed),
+            )[0].numpy()
             train.append(shares(cloud))
             env.close()
         for name, values in (("training (primitives)", train), ("evaluation (depth camera)", depth)):

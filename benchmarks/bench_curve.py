@@ -51,14 +51,22 @@ def main() -> None:
         rows.append(row)
         print(json.dumps(row), flush=True)
     (Path(args.run) / "curve.json").write_text(json.dumps(rows, indent=2))
-    head = "| step | samples | held-out cosine | step ratio | " + " | ".join(
-        f"{f}: success / reached / collided" for f in args.families) + " |"  # fmt: skip
+    head = (
+        "| step | samples | held-out cosine | step ratio | "
+        + " | ".join(f"{f}: success / reached / collided" for f in args.families)
+        + " |"
+    )
     lines = [head, "|---" * (4 + len(args.families)) + "|"]
     for r in rows:
-        cells = [f"{100 * r[f]['success']:.0f} % / {100 * r[f]['reached']:.0f} % / {100 * r[f]['collided']:.0f} %"
-                 for f in args.families]  # fmt: skip
-        lines.append(f"| {r['step']:,} | {r['samples']:,} | {r['cosine']:.3f} | {r['step_ratio']:.2f} | "
-                     + " | ".join(cells) + " |")  # fmt: skip
+        cells = [
+            f"{100 * r[f]['success']:.0f} % / {100 * r[f]['reached']:.0f} % / {100 * r[f]['collided']:.0f} %"
+            for f in args.families
+        ]
+        lines.append(
+            f"| {r['step']:,} | {r['samples']:,} | {r['cosine']:.3f} | {r['step_ratio']:.2f} | "
+            + " | ".join(cells)
+            + " |"
+        )
     write_section(
         "curve",
         f"""## Learning curve of the shipped CPU run

@@ -29,9 +29,16 @@ from lerobot_avoid_everything.evaluation.runner import EvalSettings, evaluate  #
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = {
-    "num_robot_points": 64, "num_obstacle_points": 128, "num_target_points": 16, "sa_max_neighbors": 8,
-    "sa_widths": [[8, 8], [16, 16], [32, 32]], "dim_model": 32, "n_heads": 2, "n_layers": 1, "dim_feedforward": 64,
-}  # fmt: skip
+    "num_robot_points": 64,
+    "num_obstacle_points": 128,
+    "num_target_points": 16,
+    "sa_max_neighbors": 8,
+    "sa_widths": [[8, 8], [16, 16], [32, 32]],
+    "dim_model": 32,
+    "n_heads": 2,
+    "n_layers": 1,
+    "dim_feedforward": 64,
+}
 
 
 def _env() -> dict:
@@ -41,8 +48,15 @@ def _env() -> dict:
 def train(dataset: tuple[Path, str], out: Path, steps: int, overrides: dict | None = None, preset: bool = True) -> Path:
     root, repo_id = dataset
     exe = Path(sys.executable).with_name("lerobot-train")
-    args = [f"--dataset.repo_id={repo_id}", f"--dataset.root={root}", f"--output_dir={out}", f"--steps={steps}",
-            f"--save_freq={steps}", "--policy.device=cpu", "--policy.push_to_hub=false"]  # fmt: skip
+    args = [
+        f"--dataset.repo_id={repo_id}",
+        f"--dataset.root={root}",
+        f"--output_dir={out}",
+        f"--steps={steps}",
+        f"--save_freq={steps}",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+    ]
     args = (
         [f"--config_path={ROOT / 'configs' / 'train_cpu.json'}"] if preset else ["--policy.type=avoid_everything"]
     ) + args
@@ -75,8 +89,15 @@ def untrained_copy(ckpt: Path, out: Path, seed: int = 0) -> Path:
 
 
 def throughput(ckpt: Path, n: int, out: Path) -> float:
-    s = EvalSettings(methods=("policy",), policy_path=str(ckpt), num_problems=n, seed=1000, batch_size=n,
-                     render_episodes=0, output_dir=str(out))  # fmt: skip
+    s = EvalSettings(
+        methods=("policy",),
+        policy_path=str(ckpt),
+        num_problems=n,
+        seed=1000,
+        batch_size=n,
+        render_episodes=0,
+        output_dir=str(out),
+    )
     return evaluate(s, progress=lambda m: None)["methods"]["policy"]["problems_per_minute"]
 
 
@@ -94,20 +115,33 @@ def main() -> None:
         n_frames = json.loads((tmp / "cubby" / "meta" / "info.json").read_text())["total_frames"]
         tiny = train(data, tmp / "tiny", 1, TINY, preset=False)
         full = train(data, tmp / "full", 1, preset=False)
-        rates = {"tiny": throughput(tiny, args.throughput_problems, tmp / "t1"),
-                 "full size": throughput(full, args.throughput_problems, tmp / "t2")}  # fmt: skip
+        rates = {
+            "tiny": throughput(tiny, args.throughput_problems, tmp / "t1"),
+            "full size": throughput(full, args.throughput_problems, tmp / "t2"),
+        }
         t0 = time.perf_counter()
         cpu = train(data, tmp / "cpu", args.steps)
         train_min = (time.perf_counter() - t0) / 60
         s = EvalSettings(
-            methods=("policy", "expert", "octomap_rrtconnect"), policy_path=str(cpu), family="cubby",
-            num_problems=args.eval_problems, seed=2000, obs_type="depth", render_episodes=0, output_dir=str(tmp / "ev"),
-        )  # fmt: skip
+            methods=("policy", "expert", "octomap_rrtconnect"),
+            policy_path=str(cpu),
+            family="cubby",
+            num_problems=args.eval_problems,
+            seed=2000,
+            obs_type="depth",
+            render_episodes=0,
+            output_dir=str(tmp / "ev"),
+        )
         results = evaluate(s, progress=lambda m: print(m, flush=True))
         untrained = evaluate(
-            replace(s, methods=("policy",), policy_path=str(untrained_copy(cpu, tmp / "untrained")),
-                    output_dir=str(tmp / "ev_untrained")), progress=lambda m: None,
-        )  # fmt: skip
+            replace(
+                s,
+                methods=("policy",),
+                policy_path=str(untrained_copy(cpu, tmp / "untrained")),
+                output_dir=str(tmp / "ev_untrained"),
+            ),
+            progress=lambda m: None,
+        )
     methods = results["methods"]
     results["methods"] = {
         "policy": methods.pop("policy"),

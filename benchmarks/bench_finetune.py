@@ -29,9 +29,19 @@ HERE = Path(__file__).resolve().parent
 
 def finetune(pretrained: Path, data: tuple[Path, str], out: Path, args: list[str]) -> tuple[Path, float]:
     root, repo_id = data
-    cmd = [sys.executable, "-m", "lerobot_avoid_everything.finetune", f"--policy.path={pretrained}",
-           f"--dataset.repo_id={repo_id}", f"--dataset.root={root}", f"--output_dir={out}", "--policy.device=cpu",
-           "--wandb.enable=false", "--policy.push_to_hub=false", *args]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "lerobot_avoid_everything.finetune",
+        f"--policy.path={pretrained}",
+        f"--dataset.repo_id={repo_id}",
+        f"--dataset.root={root}",
+        f"--output_dir={out}",
+        "--policy.device=cpu",
+        "--wandb.enable=false",
+        "--policy.push_to_hub=false",
+        *args,
+    ]
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "MUJOCO_GL": "egl"}
     t0 = time.perf_counter()
     subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
@@ -59,16 +69,36 @@ def main() -> None:
         common = [f"--steps={args.finetune_steps}", "--batch_size=32", f"--save_freq={args.finetune_steps}"]
         variants = {"pretrained (no fine-tuning)": (pretrained, 0.0)}
         for r in (0.0, 0.2, 0.5):
-            variants[f"ROPE r = {r}"] = finetune(pretrained, data, tmp / f"rope_{r}",
-                                                 [*common, "--method=rope", f"--rope.ratio={r}", "--rope.rollout_batch_size=128"])  # fmt: skip
+            variants[f"ROPE r = {r}"] = finetune(
+                pretrained,
+                data,
+                tmp / f"rope_{r}",
+                [*common, "--method=rope", f"--rope.ratio={r}", "--rope.rollout_batch_size=128"],
+            )
         variants["conservative DAgger"] = finetune(
-            pretrained, data, tmp / "dagger",
-            [*common, "--method=dagger", "--dagger.expert=conservative", "--dagger.rollouts_per_round=64",
-             f"--dagger.steps_per_round={args.finetune_steps}", "--dagger.workers=2"],
-        )  # fmt: skip
+            pretrained,
+            data,
+            tmp / "dagger",
+            [
+                *common,
+                "--method=dagger",
+                "--dagger.expert=conservative",
+                "--dagger.rollouts_per_round=64",
+                f"--dagger.steps_per_round={args.finetune_steps}",
+                "--dagger.workers=2",
+            ],
+        )
         for name, (ckpt, seconds) in variants.items():
-            s = EvalSettings(methods=("policy",), policy_path=str(ckpt), family="cubby", num_problems=args.eval_problems,
-                             seed=5000, obs_type="scene", render_episodes=0, output_dir=str(tmp / "ev" / name))  # fmt: skip
+            s = EvalSettings(
+                methods=("policy",),
+                policy_path=str(ckpt),
+                family="cubby",
+                num_problems=args.eval_problems,
+                seed=5000,
+                obs_type="scene",
+                render_episodes=0,
+                output_dir=str(tmp / "ev" / name),
+            )
             summary = evaluate(s, progress=lambda m: None)["methods"]["policy"]["summary"]
             points.append((name, summary["sphere_collision_pct"], summary["position_error_cm"]))
             rows.append(
@@ -85,8 +115,11 @@ def main() -> None:
     for name, coll, err in points:
         ax.scatter(err, coll, s=40)
         ax.annotate(name, (err, coll), textcoords="offset points", xytext=(5, 3), fontsize=8)
-    ax.set(xlabel="final position error, cm", ylabel="collision rate %, sphere model",
-           title="CPU-scale fine-tuning (cubby, held-out problems)")  # fmt: skip
+    ax.set(
+        xlabel="final position error, cm",
+        ylabel="collision rate %, sphere model",
+        title="CPU-scale fine-tuning (cubby, held-out problems)",
+    )
     fig.tight_layout()
     fig.savefig(HERE / "finetune_figure.png", dpi=100)
     md = f"""## Fine-tuning: ROPE and DAgger at CPU scale

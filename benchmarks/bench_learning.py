@@ -63,16 +63,21 @@ def main() -> None:
         if name.startswith("appendix, unit"):
             unit_scale_init(policy)
         print(f"== {name}", flush=True)
-        curves[name] = L.train(policy, train_frames, held, args.steps, 32, args.eval_every,
-                               on_eval=lambda p: L.closed_loop(p, problems))  # fmt: skip
+        curves[name] = L.train(
+            policy, train_frames, held, args.steps, 32, args.eval_every, on_eval=lambda p: L.closed_loop(p, problems)
+        )
     Path("outputs").mkdir(exist_ok=True)
     Path("outputs/bench_learning.json").write_text(json.dumps(curves, indent=2))
-    rows = ["| variant | samples | held-out cosine | step ratio | closed-loop success | reached | collided |",
-            "|---|---|---|---|---|---|---|"]  # fmt: skip
+    rows = [
+        "| variant | samples | held-out cosine | step ratio | closed-loop success | reached | collided |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for name, curve in curves.items():
         for r in curve:
-            rows.append(f"| {name} | {r['samples']:,} | {r['cosine']:.2f} | {r['step_ratio']:.2f} | "
-                        f"{100 * r['success']:.0f} % | {100 * r['reached']:.0f} % | {100 * r['collided']:.0f} % |")  # fmt: skip
+            rows.append(
+                f"| {name} | {r['samples']:,} | {r['cosine']:.2f} | {r['step_ratio']:.2f} | "
+                f"{100 * r['success']:.0f} % | {100 * r['reached']:.0f} % | {100 * r['collided']:.0f} % |"
+            )
     n_train, n_held = len(train_frames["action"]), len(held["action"])
     write_section(
         "learning",

@@ -70,11 +70,14 @@ def run_variant(policy_dir: Path, files, seconds: float) -> dict:
 
     depth_file, calib_file, target = files
     robot = FrankaPandaConfig(
-        id="bench", fci_ip=HOST, realtime=False, calibration_file=calib_file,
+        id="bench",
+        fci_ip=HOST,
+        realtime=False,
+        calibration_file=calib_file,
         cameras={"front": ReplayDepthCameraConfig(depth_file=depth_file, fps=30)},
         # The watchdog would stop a too-slow variant on its first tick; here every tick is to be measured.
         max_input_age_s=10.0,
-    )  # fmt: skip
+    )
     cfg = ReachConfig(policy_path=str(policy_dir), target=list(map(float, target)), timeout_s=seconds, robot=robot)
     return run(cfg)["summary"]
 

@@ -94,21 +94,33 @@ def main() -> None:
         for obs_type, baseline in (("scene", "expert"), ("depth", "octomap_rrtconnect")):
             # The baselines plan per problem (OctoMap + RRTConnect ~8 s each on 2 cores): they get the first
             # `--baseline-problems` of the same problem set, in their own folder.
-            runs = (("policy", args.problems, f"{family}_{obs_type}"),
-                    (baseline, min(args.baseline_problems, args.problems), f"{family}_{obs_type}_{baseline}"))  # fmt: skip
+            runs = (
+                ("policy", args.problems, f"{family}_{obs_type}"),
+                (baseline, min(args.baseline_problems, args.problems), f"{family}_{obs_type}_{baseline}"),
+            )
             for method, n, name in runs:
                 out = args.run / "eval" / name
                 t0 = time.perf_counter()
                 if (out / "results.json").exists():  # finished earlier: keep it (a rerun resumes)
                     results = json.loads((out / "results.json").read_text())
                 else:
-                    settings = EvalSettings(methods=(method,), policy_path=str(ckpt), family=family, num_problems=n,
-                                            seed=90_000, obs_type=obs_type, batch_size=25, render_episodes=2,
-                                            output_dir=str(out))  # fmt: skip
+                    settings = EvalSettings(
+                        methods=(method,),
+                        policy_path=str(ckpt),
+                        family=family,
+                        num_problems=n,
+                        seed=90_000,
+                        obs_type=obs_type,
+                        batch_size=25,
+                        render_episodes=2,
+                        output_dir=str(out),
+                    )
                     results = evaluate(settings, progress=lambda m: print(m, flush=True))
                 minutes = (time.perf_counter() - t0) / 60
-                sections.append(f"### {family}, {obs_type} observation: {method} on {n} fresh problems "
-                                f"({minutes:.1f} min)\n\n{markdown_table(results)}\n\n{intervals(results)}")  # fmt: skip
+                sections.append(
+                    f"### {family}, {obs_type} observation: {method} on {n} fresh problems "
+                    f"({minutes:.1f} min)\n\n{markdown_table(results)}\n\n{intervals(results)}"
+                )
                 print(sections[-1], flush=True)
     write_section(
         "shipped",

@@ -29,8 +29,10 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--problems", type=int, default=24)
     args = ap.parse_args(argv)
-    rows = ["| family | timing | solved | steps (mean) | first step (rad) | last step (rad) | steps < noise |",
-            "|---|---|---|---|---|---|---|"]  # fmt: skip
+    rows = [
+        "| family | timing | solved | steps (mean) | first step (rad) | last step (rad) | steps < noise |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for family in ("tabletop", "cubby"):
         problems = fresh_problems(family, args.problems, seed=123)
         for timing in TIMINGS:
@@ -40,8 +42,10 @@ def main(argv=None) -> None:
             first = np.mean([s[0] for s in steps])
             small = np.mean(np.concatenate(steps) < NOISE_MAX_JOINT)
             last = np.mean([s[-1] for s in steps])
-            rows.append(f"| {family} | `{timing}` | {len(ok)}/{len(trajs)} | {np.mean([len(t) for t in ok]):.1f} | "
-                  f"{first:.3f} | {last:.3f} | {100 * small:.0f} % |")  # fmt: skip
+            rows.append(
+                f"| {family} | `{timing}` | {len(ok)}/{len(trajs)} | {np.mean([len(t) for t in ok]):.1f} | "
+                f"{first:.3f} | {last:.3f} | {100 * small:.0f} % |"
+            )
     table = "\n".join(rows)
     print(table)
     write_section(

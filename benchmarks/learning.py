@@ -54,7 +54,7 @@ class MLPControl(AvoidEverythingPolicy):
         super().__init__(config)
         self.model = nn.Sequential(
             nn.Linear(14, width), nn.ReLU(), nn.Linear(width, width), nn.ReLU(), nn.Linear(width, 7)
-        )  # fmt: skip
+        )
 
     def _next_configuration(self, q, batch):
         q_n = normalize_joints(q)
@@ -91,8 +91,10 @@ def teacher_forced(policy: AvoidEverythingPolicy, held: dict, max_frames: int = 
     moving = (a - q).norm(dim=-1) > 1e-4
     idx = moving.nonzero()[:, 0][:max_frames]
     batch = {k: v[idx] for k, v in held.items()}
-    preds = [policy._next_configuration(batch["observation.state"][i : i + 64], {k: v[i : i + 64] for k, v in batch.items()})
-             for i in range(0, len(idx), 64)]  # fmt: skip
+    preds = [
+        policy._next_configuration(batch["observation.state"][i : i + 64], {k: v[i : i + 64] for k, v in batch.items()})
+        for i in range(0, len(idx), 64)
+    ]
     step_pred = torch.cat(preds) - batch["observation.state"]
     step_exp = batch["action"] - batch["observation.state"]
     cos = nn.functional.cosine_similarity(step_pred, step_exp, dim=-1)
@@ -102,8 +104,17 @@ def teacher_forced(policy: AvoidEverythingPolicy, held: dict, max_frames: int = 
     return {"cosine": float(cos.mean()), "step_ratio": float(ratio.mean())}
 
 
-def train(policy: AvoidEverythingPolicy, train_frames: dict, held: dict, steps: int, batch_size: int,
-          eval_every: int, seed: int = 0, log=print, on_eval=None) -> list[dict]:  # fmt: skip
+def train(
+    policy: AvoidEverythingPolicy,
+    train_frames: dict,
+    held: dict,
+    steps: int,
+    batch_size: int,
+    eval_every: int,
+    seed: int = 0,
+    log=print,
+    on_eval=None,
+) -> list[dict]:
     """AdamW with the config's preset and schedule; a curve of teacher-forced figures against samples."""
     cfg = policy.config
     opt = cfg.get_optimizer_preset().build(policy.get_optim_params())
@@ -121,8 +132,13 @@ def train(policy: AvoidEverythingPolicy, train_frames: dict, held: dict, steps: 
         opt.step()
         sched.step()
         if step % eval_every == 0 or step == steps:
-            row = {"step": step, "samples": step * batch_size, "loss": float(loss), **teacher_forced(policy, held),
-                   "seconds": time.perf_counter() - t0}  # fmt: skip
+            row = {
+                "step": step,
+                "samples": step * batch_size,
+                "loss": float(loss),
+                **teacher_forced(policy, held),
+                "seconds": time.perf_counter() - t0,
+            }
             if on_eval is not None:
                 row.update(on_eval(policy))
             curve.append(row)
@@ -145,8 +161,12 @@ def closed_loop(policy: AvoidEverythingPolicy, problems: list, horizon: int = 70
         o, _ = env.reset(seed=0, options={"problem": p})
         envs.append(env)
         obs.append(o)
-    keys = {"agent_pos": "observation.state", "target": OBS_TARGET, "scene.cuboids": OBS_CUBOIDS,
-            "scene.cylinders": OBS_CYLINDERS}  # fmt: skip
+    keys = {
+        "agent_pos": "observation.state",
+        "target": OBS_TARGET,
+        "scene.cuboids": OBS_CUBOIDS,
+        "scene.cylinders": OBS_CYLINDERS,
+    }
     active = list(range(len(envs)))
     reached, collided, solved = np.zeros(len(envs), bool), np.zeros(len(envs), bool), np.zeros(len(envs), bool)
     for _ in range(horizon):

@@ -21,9 +21,14 @@ import torch
 from dataset_builders.lerobot_writer import SPLITS, Episode, write_dataset
 
 OBSTACLE_KEYS = (
-    "cuboid_centers", "cuboid_dims", "cuboid_quaternions",
-    "cylinder_centers", "cylinder_radii", "cylinder_heights", "cylinder_quaternions",
-)  # fmt: skip
+    "cuboid_centers",
+    "cuboid_dims",
+    "cuboid_quaternions",
+    "cylinder_centers",
+    "cylinder_radii",
+    "cylinder_heights",
+    "cylinder_quaternions",
+)
 
 
 def detect_layout(f) -> tuple[str, str]:
@@ -65,16 +70,20 @@ def read_reference(path: Path, task: str, split: str) -> list[Episode]:
         for k in OBSTACLE_KEYS:
             if f[k].shape[0] != n:
                 raise ValueError(f"{path}: '{k}' has {f[k].shape[0]} rows but '{key}' has {n}")
-        lengths = (np.asarray(f["global_solutions_lengths"], dtype=np.int64).reshape(-1) if layout == "avoid_everything"
-                   else np.array([_trimmed_length(s) for s in sols]))  # fmt: skip
+        lengths = (
+            np.asarray(f["global_solutions_lengths"], dtype=np.int64).reshape(-1)
+            if layout == "avoid_everything"
+            else np.array([_trimmed_length(s) for s in sols])
+        )
         obs = {k: np.asarray(f[k], dtype=np.float32) for k in OBSTACLE_KEYS}
     if ((lengths < 1) | (lengths > sols.shape[1])).any():
         raise ValueError(f"{path}: 'global_solutions_lengths' must lie in [1, {sols.shape[1]}]")
     last = np.stack([s[length - 1] for s, length in zip(sols, lengths, strict=True)])
     targets = matrix_to_pose(frame_pose(torch.as_tensor(last))).numpy().astype(np.float32)
     cub = np.concatenate([obs["cuboid_centers"], obs["cuboid_quaternions"], obs["cuboid_dims"]], axis=-1)
-    cyl = np.concatenate([obs["cylinder_centers"], obs["cylinder_quaternions"], obs["cylinder_radii"],
-                          obs["cylinder_heights"]], axis=-1)  # fmt: skip
+    cyl = np.concatenate(
+        [obs["cylinder_centers"], obs["cylinder_quaternions"], obs["cylinder_radii"], obs["cylinder_heights"]], axis=-1
+    )
     # Zero-size rows are padding: make them all-zero rows, as the contract pads.
     cub[(obs["cuboid_dims"] <= 0).any(-1)] = 0.0
     cyl[((obs["cylinder_radii"] <= 0) | (obs["cylinder_heights"] <= 0))[..., 0]] = 0.0

@@ -84,8 +84,18 @@ def generate_shard(cfg: GenerationConfig, shard: int, shard_dir: str) -> dict:
             family = cfg.scene_family(scene_index)
             scene, problems = sample_scene_and_problems(family, rng, cfg.problems_per_scene, expert_cfg.margin)
         except RuntimeError as exc:  # no acceptable scene for this index: record it, never drop it silently
-            records.append({"scene_index": scene_index, "problem": -1, "type": "none", "success": False,
-                            "reason": f"no_scene: {exc}", "planning_time": 0.0, "smoothing_time": 0.0, "length": 0})  # fmt: skip
+            records.append(
+                {
+                    "scene_index": scene_index,
+                    "problem": -1,
+                    "type": "none",
+                    "success": False,
+                    "reason": f"no_scene: {exc}",
+                    "planning_time": 0.0,
+                    "smoothing_time": 0.0,
+                    "length": 0,
+                }
+            )
             continue
         cub, cyl = scene.arrays()
         checker = PlannerCollisionChecker(cub, cyl, margin=expert_cfg.margin)
@@ -97,12 +107,18 @@ def generate_shard(cfg: GenerationConfig, shard: int, shard_dir: str) -> dict:
             if result.success:
                 arrays[f"traj_{key}"] = result.trajectory.astype(np.float32)
             arrays[f"target_{key}"] = problem.target_pose.astype(np.float32)
-            records.append({
-                "scene_index": scene_index, "problem": k, "type": problem.problem_type, "success": result.success,
-                "reason": result.reason, "planning_time": result.planning_time,
-                "smoothing_time": result.smoothing_time,
-                "length": int(len(result.trajectory)) if result.success else 0,
-            })  # fmt: skip
+            records.append(
+                {
+                    "scene_index": scene_index,
+                    "problem": k,
+                    "type": problem.problem_type,
+                    "success": result.success,
+                    "reason": result.reason,
+                    "planning_time": result.planning_time,
+                    "smoothing_time": result.smoothing_time,
+                    "length": int(len(result.trajectory)) if result.success else 0,
+                }
+            )
     path = Path(shard_dir) / f"shard_{shard:05d}.npz"
     tmp = path.with_suffix(".tmp.npz")
     np.savez_compressed(tmp, records=np.array(json.dumps(records)), **arrays)
@@ -120,12 +136,17 @@ def load_shards(cfg: GenerationConfig, shard_dir: Path) -> tuple[list[Episode], 
                 if not r["success"]:  # failed problems and scenes stay in the records, with their reason
                     continue
                 key = f"{r['scene_index']}_{r['problem']}"
-                episodes.append(Episode(
-                    trajectory=data[f"traj_{key}"], target=data[f"target_{key}"],
-                    cuboids=data[f"cuboids_{r['scene_index']}"], cylinders=data[f"cylinders_{r['scene_index']}"],
-                    task=f"{cfg.scene_family(r['scene_index'])}/{r['type']}", split=scene_split(cfg.seed, r["scene_index"], cfg.split),
-                    scene_index=r["scene_index"],
-                ))  # fmt: skip
+                episodes.append(
+                    Episode(
+                        trajectory=data[f"traj_{key}"],
+                        target=data[f"target_{key}"],
+                        cuboids=data[f"cuboids_{r['scene_index']}"],
+                        cylinders=data[f"cylinders_{r['scene_index']}"],
+                        task=f"{cfg.scene_family(r['scene_index'])}/{r['type']}",
+                        split=scene_split(cfg.seed, r["scene_index"], cfg.split),
+                        scene_index=r["scene_index"],
+                    )
+                )
     return episodes, records
 
 
@@ -148,8 +169,13 @@ def _shard_task(args: tuple) -> dict:
 def _run_ray(cfg: GenerationConfig, todo: list[int], shard_dir: Path, workers: int, address: str | None, bar) -> None:
     import ray
 
-    ray.init(address=address, num_cpus=None if address else workers, include_dashboard=False,
-             ignore_reinit_error=True, log_to_driver=False)  # fmt: skip
+    ray.init(
+        address=address,
+        num_cpus=None if address else workers,
+        include_dashboard=False,
+        ignore_reinit_error=True,
+        log_to_driver=False,
+    )
     try:
         task = ray.remote(num_cpus=1)(generate_shard)
         pending = [task.remote(cfg, s, str(shard_dir)) for s in todo]
@@ -218,8 +244,15 @@ def render_card(cfg: GenerationConfig, repo_id: str, stats: dict, splits: dict, 
     )
 
 
-def build(cfg: GenerationConfig, root: Path, repo_id: str, workers: int = 1, use_ray: bool = False,
-          ray_address: str | None = None, progress: bool = True) -> dict:  # fmt: skip
+def build(
+    cfg: GenerationConfig,
+    root: Path,
+    repo_id: str,
+    workers: int = 1,
+    use_ray: bool = False,
+    ray_address: str | None = None,
+    progress: bool = True,
+) -> dict:
     """Generate (or resume) and write the dataset; returns the summary written to meta/avoid_everything.json."""
     from lerobot_avoid_everything.expert import ExpertConfig
 
@@ -246,8 +279,9 @@ def build(cfg: GenerationConfig, root: Path, repo_id: str, workers: int = 1, use
     episodes, records = load_shards(cfg, shard_dir)
     if not episodes:
         raise RuntimeError(f"no problem was solved ({summarize(records)['failures']}); nothing to write")
-    ordered, splits = write_dataset(root, repo_id, episodes, expert_cfg.fps, cfg.max_cuboids, cfg.max_cylinders,
-                                    progress)  # fmt: skip
+    ordered, splits = write_dataset(
+        root, repo_id, episodes, expert_cfg.fps, cfg.max_cuboids, cfg.max_cylinders, progress
+    )
     stats = summarize(records)
     summary = {
         "generation": params,
@@ -298,16 +332,30 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--push-to-hub", action="store_true", help="publish the dataset and its card to --repo-id")
     p.add_argument("--private", action="store_true")
     args = p.parse_args(argv)
-    expert = {"planner": args.planner, "time_limit": args.time_limit, "margin": args.margin,
-              "max_steps": args.max_steps, "fps": args.fps, "shortcut_iterations": args.shortcut_iterations,
-              "timing": args.timing}  # fmt: skip
+    expert = {
+        "planner": args.planner,
+        "time_limit": args.time_limit,
+        "margin": args.margin,
+        "max_steps": args.max_steps,
+        "fps": args.fps,
+        "shortcut_iterations": args.shortcut_iterations,
+        "timing": args.timing,
+    }
     try:
         GenerationConfig(family=args.family)
     except ValueError as exc:
         p.error(str(exc))
-    cfg = GenerationConfig(family=args.family, num_scenes=args.num_scenes, problems_per_scene=args.problems_per_scene,
-                           seed=args.seed, scenes_per_shard=args.scenes_per_shard, max_cuboids=args.max_cuboids,
-                           max_cylinders=args.max_cylinders, split=tuple(args.split), expert=expert)  # fmt: skip
+    cfg = GenerationConfig(
+        family=args.family,
+        num_scenes=args.num_scenes,
+        problems_per_scene=args.problems_per_scene,
+        seed=args.seed,
+        scenes_per_shard=args.scenes_per_shard,
+        max_cuboids=args.max_cuboids,
+        max_cylinders=args.max_cylinders,
+        split=tuple(args.split),
+        expert=expert,
+    )
     summary = build(cfg, args.root, args.repo_id, args.workers, args.ray, args.ray_address)
     s = summary["statistics"]
     print(f"{s['solved']}/{s['problems']} problems solved ({100 * s['solve_rate']:.1f} %), splits {summary['splits']}")
@@ -323,8 +371,9 @@ def push(root: Path, repo_id: str, private: bool = False) -> None:
 
     ds = LeRobotDataset(repo_id, root=root)
     ds.push_to_hub(private=private, tags=["avoid-everything", "motion-planning", "franka-panda"])
-    HfApi().upload_file(path_or_fileobj=str(Path(root) / "README.md"), path_in_repo="README.md", repo_id=repo_id,
-                        repo_type="dataset")  # fmt: skip
+    HfApi().upload_file(
+        path_or_fileobj=str(Path(root) / "README.md"), path_in_repo="README.md", repo_id=repo_id, repo_type="dataset"
+    )
 
 
 if __name__ == "__main__":

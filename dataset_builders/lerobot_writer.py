@@ -70,9 +70,13 @@ def write_dataset(
     if root.exists():
         shutil.rmtree(root)
     ds = LeRobotDataset.create(
-        repo_id, fps=fps, features=features(max_cuboids, max_cylinders), root=root, robot_type=ROBOT_TYPE,
+        repo_id,
+        fps=fps,
+        features=features(max_cuboids, max_cylinders),
+        root=root,
+        robot_type=ROBOT_TYPE,
         use_videos=False,
-    )  # fmt: skip
+    )
     ordered = [e for split in SPLITS for e in episodes if e.split == split]
     for ep in tqdm(ordered, desc="writing episodes", disable=not progress, unit="ep"):
         cub = _pad(ep.cuboids, max_cuboids, CUBOID_DIM, "cuboids")
@@ -80,14 +84,16 @@ def write_dataset(
         traj = np.asarray(ep.trajectory, dtype=np.float32)
         target = np.asarray(ep.target, dtype=np.float32)
         for t in range(len(traj)):
-            ds.add_frame({
-                "observation.state": traj[t],
-                "observation.target": target,
-                "observation.scene.cuboids": cub,
-                "observation.scene.cylinders": cyl,
-                "action": traj[min(t + 1, len(traj) - 1)],
-                "task": ep.task,
-            })  # fmt: skip
+            ds.add_frame(
+                {
+                    "observation.state": traj[t],
+                    "observation.target": target,
+                    "observation.scene.cuboids": cub,
+                    "observation.scene.cylinders": cyl,
+                    "action": traj[min(t + 1, len(traj) - 1)],
+                    "task": ep.task,
+                }
+            )
         ds.save_episode()
     ds.finalize()
     splits, start = {}, 0

@@ -50,9 +50,10 @@ def run(output_dir: Path, seed: int = 0, train_steps: int = 300, eval_problems: 
     targets = frame_pose(torch.as_tensor(qs)).numpy()
     solutions = inverse_kinematics(targets)
     errors = [
-        float(np.abs(frame_pose(torch.as_tensor(s)).numpy() - t).max()) for s, t in zip(solutions, targets, strict=True)
+        float(np.abs(frame_pose(torch.as_tensor(s)).numpy() - t).max())
+        for s, t in zip(solutions, targets, strict=True)
         if len(s)
-    ]  # fmt: skip
+    ]
     report["ik"] = {"poses": len(qs), "solved": len(errors), "max_fk_error": max(errors)}
     print(f"IK solved {len(errors)}/{len(qs)} poses, FK round-trip error <= {max(errors):.1e}")
 
@@ -85,8 +86,10 @@ def run(output_dir: Path, seed: int = 0, train_steps: int = 300, eval_problems: 
     summary = build(gen, output_dir / "dataset", "local/avoid_everything_demo_cubby", workers=2)
     s = summary["statistics"]
     report["dataset"] = {"root": str(output_dir / "dataset"), **s, "splits": summary["splits"]}
-    print(f"{s['solved']}/{s['problems']} problems solved, {s['mean_time_per_problem_s']:.2f} s per problem,"
-          f" mean length {s['mean_length']:.0f} steps; dataset at {output_dir / 'dataset'}")  # fmt: skip
+    print(
+        f"{s['solved']}/{s['problems']} problems solved, {s['mean_time_per_problem_s']:.2f} s per problem,"
+        f" mean length {s['mean_length']:.0f} steps; dataset at {output_dir / 'dataset'}"
+    )
 
     _stage("lerobot-train --policy.type=avoid_everything (CPU preset, short run)")
     report["training"] = train(output_dir, steps=train_steps)
@@ -108,10 +111,15 @@ def run(output_dir: Path, seed: int = 0, train_steps: int = 300, eval_problems: 
             _stage(f"MuJoCo evaluation of the {name}, {title}")
             out = output_dir / f"eval_{obs_type}_{'shipped' if k == 0 else 'short_run'}"
             settings = EvalSettings(
-                methods=("policy", baseline) if k == 0 else ("policy",), policy_path=path, family="cubby",
-                num_problems=eval_problems, seed=seed + 1000, obs_type=obs_type, render_episodes=1,
+                methods=("policy", baseline) if k == 0 else ("policy",),
+                policy_path=path,
+                family="cubby",
+                num_problems=eval_problems,
+                seed=seed + 1000,
+                obs_type=obs_type,
+                render_episodes=1,
                 output_dir=str(out),
-            )  # fmt: skip
+            )
             results = evaluate(settings, progress=lambda m: print(m, flush=True))
             for m, e in results["methods"].items():
                 report["evaluation"][obs_type][name if m == "policy" else m] = e["summary"]
@@ -135,9 +143,16 @@ def train(output_dir: Path, steps: int) -> dict:
     preset = Path(__file__).resolve().parents[1] / "configs" / "train_cpu.json"
     exe = Path(sys.executable).with_name("lerobot-train")
     run_dir = output_dir / "train"
-    cmd = [str(exe), f"--config_path={preset}", "--dataset.repo_id=local/avoid_everything_demo_cubby",
-           f"--dataset.root={output_dir / 'dataset'}", f"--output_dir={run_dir}", f"--steps={steps}",
-           f"--save_freq={steps}", f"--log_freq={max(1, min(10, steps))}"]  # fmt: skip
+    cmd = [
+        str(exe),
+        f"--config_path={preset}",
+        "--dataset.repo_id=local/avoid_everything_demo_cubby",
+        f"--dataset.root={output_dir / 'dataset'}",
+        f"--output_dir={run_dir}",
+        f"--steps={steps}",
+        f"--save_freq={steps}",
+        f"--log_freq={max(1, min(10, steps))}",
+    ]
     print(" ".join(cmd), flush=True)
     bcs = []
     # The dataset is local: nothing is fetched from the Hub, so a machine without its network trains too.
@@ -149,8 +164,12 @@ def train(output_dir: Path, steps: int) -> dict:
                 print(f"  step {m.group(1)}: bc {m.group(2)}", flush=True)
     if proc.returncode != 0:
         raise RuntimeError(f"lerobot-train failed with exit code {proc.returncode}")
-    return {"steps": steps, "first_bc": bcs[0], "last_bc": bcs[-1],
-            "checkpoint": str(run_dir / "checkpoints" / "last" / "pretrained_model")}  # fmt: skip
+    return {
+        "steps": steps,
+        "first_bc": bcs[0],
+        "last_bc": bcs[-1],
+        "checkpoint": str(run_dir / "checkpoints" / "last" / "pretrained_model"),
+    }
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -33,10 +33,16 @@ def _seed_torch():
 def tiny_overrides() -> dict:
     """The smallest network that exercises every piece (3 SA layers, a transformer layer)."""
     return {
-        "num_robot_points": 64, "num_obstacle_points": 128, "num_target_points": 16, "sa_max_neighbors": 8,
-        "sa_widths": [[8, 8], [16, 16], [32, 32]], "dim_model": 32, "n_heads": 2, "n_layers": 1,
+        "num_robot_points": 64,
+        "num_obstacle_points": 128,
+        "num_target_points": 16,
+        "sa_max_neighbors": 8,
+        "sa_widths": [[8, 8], [16, 16], [32, 32]],
+        "dim_model": 32,
+        "n_heads": 2,
+        "n_layers": 1,
         "dim_feedforward": 64,
-    }  # fmt: skip
+    }
 
 
 @pytest.fixture(scope="session")
@@ -93,9 +99,22 @@ def tiny_checkpoint(cubby_dataset, tiny_overrides, tmp_path_factory):
     root, repo_id = cubby_dataset
     out = tmp_path_factory.mktemp("tiny_run") / "run"
     policy_args = [f"--policy.{k}={json.dumps(v).replace(' ', '')}" for k, v in tiny_overrides.items()]
-    r = _lerobot_cli("lerobot-train", ["--policy.type=avoid_everything", f"--dataset.repo_id={repo_id}",
-                    f"--dataset.root={root}", "--policy.push_to_hub=false", "--policy.device=cpu", "--batch_size=4",
-                    "--num_workers=0", "--steps=2", "--save_freq=2", "--wandb.enable=false", f"--output_dir={out}",
-                    *policy_args])  # fmt: skip
+    r = _lerobot_cli(
+        "lerobot-train",
+        [
+            "--policy.type=avoid_everything",
+            f"--dataset.repo_id={repo_id}",
+            f"--dataset.root={root}",
+            "--policy.push_to_hub=false",
+            "--policy.device=cpu",
+            "--batch_size=4",
+            "--num_workers=0",
+            "--steps=2",
+            "--save_freq=2",
+            "--wandb.enable=false",
+            f"--output_dir={out}",
+            *policy_args,
+        ],
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     return out / "checkpoints" / "last" / "pretrained_model"

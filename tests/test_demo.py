@@ -11,10 +11,23 @@ def test_demo_runs_end_to_end_in_a_clean_environment(tmp_path):
     env = {"HOME": os.environ.get("HOME", str(tmp_path)), "PATH": os.environ.get("PATH", "/usr/bin:/bin")}
     out = tmp_path / "demo"
     r = subprocess.run(
-        [sys.executable, "-m", "lerobot_avoid_everything.demo", "--output-dir", str(out), "--train-steps", "4",
-         "--eval-problems", "1"],
-        env=env, capture_output=True, text=True, timeout=1200, cwd=tmp_path,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "lerobot_avoid_everything.demo",
+            "--output-dir",
+            str(out),
+            "--train-steps",
+            "4",
+            "--eval-problems",
+            "1",
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=1200,
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, (r.stdout[-3000:], r.stderr[-3000:])
     report = json.loads((out / "report.json").read_text())
     for obs_type, baseline in (("scene", "expert"), ("depth", "octomap_rrtconnect")):

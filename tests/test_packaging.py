@@ -34,8 +34,18 @@ def test_distribution_metadata():
     assert meta["requires-python"] == ">=3.12"
     deps = meta["dependencies"]
     assert "lerobot[training]==0.6.1" in deps
-    for name in ("torch", "pytorch-kinematics", "mujoco", "ompl", "fpsample", "frankik", "safetensors", "datasets",
-                 "huggingface-hub", "tqdm"):  # fmt: skip
+    for name in (
+        "torch",
+        "pytorch-kinematics",
+        "mujoco",
+        "ompl",
+        "fpsample",
+        "frankik",
+        "safetensors",
+        "datasets",
+        "huggingface-hub",
+        "tqdm",
+    ):
         spec = next(d for d in deps if d.split("[")[0].split("<")[0].split(">")[0].split("=")[0] == name)
         assert "<" in spec and ">=" in spec, f"{name} needs a tested range, got {spec!r}"
 

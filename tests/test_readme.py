@@ -10,8 +10,12 @@ MODULES = sorted(set(re.findall(r"python -m ([a-z_][a-z_.]+)", README)) - {"pyte
 
 
 def test_the_readme_shows_the_main_commands():
-    assert {"lerobot_avoid_everything.demo", "lerobot_avoid_everything.evaluation",
-            "lerobot_avoid_everything.finetune", "dataset_builders.generate"} <= set(MODULES)  # fmt: skip
+    assert {
+        "lerobot_avoid_everything.demo",
+        "lerobot_avoid_everything.evaluation",
+        "lerobot_avoid_everything.finetune",
+        "dataset_builders.generate",
+    } <= set(MODULES)
 
 
 @pytest.mark.parametrize("module", MODULES)

@@ -12,8 +12,9 @@ MIN_SUCCESS_PCT = 10.0
 
 
 def test_the_command_prints_a_loadable_checkpoint():
-    r = subprocess.run([sys.executable, "-m", "lerobot_avoid_everything.checkpoints"], capture_output=True,
-                       text=True, timeout=120)  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, "-m", "lerobot_avoid_everything.checkpoints"], capture_output=True, text=True, timeout=120
+    )
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == str(CPU_CHECKPOINT)
     assert {"config.json", "model.safetensors", "README.md"} <= {p.name for p in cpu_checkpoint().iterdir()}
@@ -24,10 +25,18 @@ def test_shipped_checkpoint_solves_fresh_tabletop_problems(tmp_path):
     from lerobot_avoid_everything.evaluation.runner import EvalSettings, evaluate
 
     results = evaluate(
-        EvalSettings(methods=("policy",), policy_path=str(cpu_checkpoint()), family="tabletop", num_problems=20,
-                     seed=31_337, batch_size=20, render_episodes=0, output_dir=str(tmp_path)),
+        EvalSettings(
+            methods=("policy",),
+            policy_path=str(cpu_checkpoint()),
+            family="tabletop",
+            num_problems=20,
+            seed=31_337,
+            batch_size=20,
+            render_episodes=0,
+            output_dir=str(tmp_path),
+        ),
         progress=lambda m: None,
-    )  # fmt: skip
+    )
     summary = results["methods"]["policy"]["summary"]
     assert summary["success_pct"] >= MIN_SUCCESS_PCT, summary
 
@@ -36,9 +45,18 @@ def test_lerobot_eval_runs_the_shipped_checkpoint_and_it_reaches(lerobot_cli, tm
     import json
 
     out = tmp_path / "eval"
-    r = lerobot_cli("lerobot-eval", [f"--policy.path={cpu_checkpoint()}", "--env.type=avoid_everything",
-                    "--env.task=tabletop", "--eval.n_episodes=10", "--eval.batch_size=10", "--policy.device=cpu",
-                    f"--output_dir={out}"])  # fmt: skip
+    r = lerobot_cli(
+        "lerobot-eval",
+        [
+            f"--policy.path={cpu_checkpoint()}",
+            "--env.type=avoid_everything",
+            "--env.task=tabletop",
+            "--eval.n_episodes=10",
+            "--eval.batch_size=10",
+            "--policy.device=cpu",
+            f"--output_dir={out}",
+        ],
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     overall = json.loads((out / "eval_info.json").read_text())["overall"]
     assert overall["n_episodes"] == 10 and overall["pc_success"] >= MIN_SUCCESS_PCT, overall

@@ -135,8 +135,24 @@ def _prim_sdf(prims, i, kind, x, y, z):
 
 
 @_inline
-def _config_valid(q, kin_parent, kin_origin, kin_joint, frame_of_link, spheres, link_start, link_bounds,
-                  check_order, prims, kind, margin, pair_groups, pair_list, T, world):  # fmt: skip
+def _config_valid(
+    q,
+    kin_parent,
+    kin_origin,
+    kin_joint,
+    frame_of_link,
+    spheres,
+    link_start,
+    link_bounds,
+    check_order,
+    prims,
+    kind,
+    margin,
+    pair_groups,
+    pair_list,
+    T,
+    world,
+):
     """1 valid, 0 collision; `T` (F, 3, 4) and `world` (S, 4) are workspaces."""
     for j in range(q.shape[0]):
         if not math.isfinite(q[j]):
@@ -190,18 +206,65 @@ def _config_valid(q, kin_parent, kin_origin, kin_joint, frame_of_link, spheres, 
 
 
 @_jit
-def _batch_valid(qs, kin_parent, kin_origin, kin_joint, frame_of_link, spheres, link_start, link_bounds,
-                 check_order, prims, kind, margin, pair_groups, pair_list, out):  # fmt: skip
+def _batch_valid(
+    qs,
+    kin_parent,
+    kin_origin,
+    kin_joint,
+    frame_of_link,
+    spheres,
+    link_start,
+    link_bounds,
+    check_order,
+    prims,
+    kind,
+    margin,
+    pair_groups,
+    pair_list,
+    out,
+):
     T = np.empty((kin_parent.shape[0], 3, 4))
     world = np.empty((spheres.shape[0], 3))
     for n in range(qs.shape[0]):
-        out[n] = _config_valid(qs[n], kin_parent, kin_origin, kin_joint, frame_of_link, spheres, link_start,
-                               link_bounds, check_order, prims, kind, margin, pair_groups, pair_list, T, world)  # fmt: skip
+        out[n] = _config_valid(
+            qs[n],
+            kin_parent,
+            kin_origin,
+            kin_joint,
+            frame_of_link,
+            spheres,
+            link_start,
+            link_bounds,
+            check_order,
+            prims,
+            kind,
+            margin,
+            pair_groups,
+            pair_list,
+            T,
+            world,
+        )
 
 
 @_jit
-def _motion_valid(q0, q1, resolution, kin_parent, kin_origin, kin_joint, frame_of_link, spheres, link_start,
-                  link_bounds, check_order, prims, kind, margin, pair_groups, pair_list):  # fmt: skip
+def _motion_valid(
+    q0,
+    q1,
+    resolution,
+    kin_parent,
+    kin_origin,
+    kin_joint,
+    frame_of_link,
+    spheres,
+    link_start,
+    link_bounds,
+    check_order,
+    prims,
+    kind,
+    margin,
+    pair_groups,
+    pair_list,
+):
     """Check the straight joint-space segment q0 -> q1 at `resolution` (rad, max-norm), q0 excluded.
 
     Intermediate states go in van der Corput order (midpoint first, then quarters, ...) so that a collision
@@ -214,8 +277,24 @@ def _motion_valid(q0, q1, resolution, kin_parent, kin_origin, kin_joint, frame_o
     for j in range(q0.shape[0]):
         span = max(span, abs(q1[j] - q0[j]))
     n = max(1, int(math.ceil(span / resolution)))
-    r = _config_valid(q1, kin_parent, kin_origin, kin_joint, frame_of_link, spheres, link_start, link_bounds,
-                      check_order, prims, kind, margin, pair_groups, pair_list, T, world)  # fmt: skip
+    r = _config_valid(
+        q1,
+        kin_parent,
+        kin_origin,
+        kin_joint,
+        frame_of_link,
+        spheres,
+        link_start,
+        link_bounds,
+        check_order,
+        prims,
+        kind,
+        margin,
+        pair_groups,
+        pair_list,
+        T,
+        world,
+    )
     if r != 1:
         return r
     bits = 0
@@ -235,8 +314,24 @@ def _motion_valid(q0, q1, resolution, kin_parent, kin_origin, kin_joint, frame_o
         alpha = step / n
         for j in range(q0.shape[0]):
             q[j] = q0[j] + alpha * (q1[j] - q0[j])
-        r = _config_valid(q, kin_parent, kin_origin, kin_joint, frame_of_link, spheres, link_start, link_bounds,
-                          check_order, prims, kind, margin, pair_groups, pair_list, T, world)  # fmt: skip
+        r = _config_valid(
+            q,
+            kin_parent,
+            kin_origin,
+            kin_joint,
+            frame_of_link,
+            spheres,
+            link_start,
+            link_bounds,
+            check_order,
+            prims,
+            kind,
+            margin,
+            pair_groups,
+            pair_list,
+            T,
+            world,
+        )
         if r != 1:
             return r
     return 1
@@ -246,11 +341,19 @@ def _rotation_rows(quats: np.ndarray) -> np.ndarray:
     q = quats / np.linalg.norm(quats, axis=-1, keepdims=True)
     w, x, y, z = q.T
     R = np.stack(
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-         2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-         2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        [
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - w * z),
+            2 * (x * z + w * y),
+            2 * (x * y + w * z),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - w * x),
+            2 * (x * z - w * y),
+            2 * (y * z + w * x),
+            1 - 2 * (x * x + y * y),
+        ],
         axis=-1,
-    )  # fmt: skip
+    )
     return R.reshape(-1, 9)
 
 
@@ -338,8 +441,21 @@ class PlannerCollisionChecker:
         self._prims, self._kind = pack_primitives(cuboids, cylinders)
         r = self._robot
         pair_groups = r.pair_groups if self_collision else r.pair_groups[:0]
-        self._args = (r.kin_parent, r.kin_origin, r.kin_joint, r.frame_of_link, r.spheres, r.link_start,
-                      r.link_bounds, r.check_order, self._prims, self._kind, self.margin, pair_groups, r.pair_list)  # fmt: skip
+        self._args = (
+            r.kin_parent,
+            r.kin_origin,
+            r.kin_joint,
+            r.frame_of_link,
+            r.spheres,
+            r.link_start,
+            r.link_bounds,
+            r.check_order,
+            self._prims,
+            self._kind,
+            self.margin,
+            pair_groups,
+            r.pair_list,
+        )
         self._T = np.empty((len(r.kin_parent), 3, 4))
         self._world = np.empty((len(r.spheres), 3))
 

@@ -42,12 +42,22 @@ def parse_args(argv: list[str] | None = None) -> EvalSettings:
     a = ap.parse_args(argv)
     try:
         return EvalSettings(
-            methods=tuple(a.methods), policy_path=a.policy_path, dataset_root=a.dataset_root, split=a.split,
-            family=a.family, num_problems=a.num_problems, seed=a.seed, obs_type=a.obs_type,
-            batch_size=a.batch_size, episode_length=a.episode_length, camera_size=tuple(a.camera_size),
-            rrtconnect_time_limit=a.rrtconnect_time_limit, render_episodes=a.render_episodes, device=a.device,
+            methods=tuple(a.methods),
+            policy_path=a.policy_path,
+            dataset_root=a.dataset_root,
+            split=a.split,
+            family=a.family,
+            num_problems=a.num_problems,
+            seed=a.seed,
+            obs_type=a.obs_type,
+            batch_size=a.batch_size,
+            episode_length=a.episode_length,
+            camera_size=tuple(a.camera_size),
+            rrtconnect_time_limit=a.rrtconnect_time_limit,
+            render_episodes=a.render_episodes,
+            device=a.device,
             output_dir=a.output_dir,
-        )  # fmt: skip
+        )
     except ValueError as exc:
         ap.error(str(exc))
 

@@ -68,8 +68,9 @@ def octomap_voxels(points: np.ndarray, sensor_origin: np.ndarray, resolution: fl
     import pyoctomap
 
     tree = pyoctomap.OcTree(resolution)
-    tree.insertPointCloud(np.asarray(points, dtype=np.float64), np.asarray(sensor_origin, dtype=np.float64),
-                          discretize=True)  # fmt: skip
+    tree.insertPointCloud(
+        np.asarray(points, dtype=np.float64), np.asarray(sensor_origin, dtype=np.float64), discretize=True
+    )
     occupied = [leaf.getCoordinate() for leaf in tree.begin_leafs() if tree.isNodeOccupied(leaf)]
     return np.asarray(occupied, dtype=np.float64).reshape(-1, 3)
 

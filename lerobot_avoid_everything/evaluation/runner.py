@@ -98,9 +98,12 @@ def fresh_problems(family: str, n: int, seed: int) -> list[EpisodeProblem]:
 # -- rollouts ------------------------------------------------------------------------------------------------
 def _env(s: EvalSettings, problem: EpisodeProblem, seed: int) -> tuple[AvoidEverythingEnv, dict]:
     env = AvoidEverythingEnv(
-        task=problem.family or s.family, obs_type=s.obs_type, episode_length=s.episode_length, fps=s.fps,
+        task=problem.family or s.family,
+        obs_type=s.obs_type,
+        episode_length=s.episode_length,
+        fps=s.fps,
         camera_size=s.camera_size,
-    )  # fmt: skip
+    )
     obs, _ = env.reset(seed=seed, options={"problem": problem})
     return env, obs
 
@@ -198,8 +201,16 @@ def rollout_baseline(s: EvalSettings, method: str, problems: list[EpisodeProblem
             )
         elapsed = time.perf_counter() - t0
         qs = execute_plan(s, p, result.trajectory, s.seed + i)
-        out.append({"qs": qs, "seconds_per_step": None, "frames": [], "found": result.success,
-                    "reason": result.reason, "planning_s": elapsed})  # fmt: skip
+        out.append(
+            {
+                "qs": qs,
+                "seconds_per_step": None,
+                "frames": [],
+                "found": result.success,
+                "reason": result.reason,
+                "planning_s": elapsed,
+            }
+        )
         progress(f"  {method}: {i + 1}/{len(problems)} problems")
     return out
 

@@ -103,8 +103,14 @@ def time_profile(
     """
     s = np.linspace(0.0, length, grid)
     ds = s[1] - s[0]
-    x = _phase_plane(np.abs(spline(s, 1)), np.abs(spline(s, 2)), velocity_limits.astype(np.float64),
-                     acceleration_limits.astype(np.float64), ds, *TIMINGS[timing])  # fmt: skip
+    x = _phase_plane(
+        np.abs(spline(s, 1)),
+        np.abs(spline(s, 2)),
+        velocity_limits.astype(np.float64),
+        acceleration_limits.astype(np.float64),
+        ds,
+        *TIMINGS[timing],
+    )
     v = np.sqrt(np.maximum(x, 0.0))
     dt = 2 * ds / np.maximum(v[:-1] + v[1:], 1e-12)
     return s, np.concatenate([[0.0], np.cumsum(dt)])
@@ -142,8 +148,10 @@ def time_parameterize(
         if s[-1] < 1e-9:
             return waypoints[[0, -1]], "ok"
         start_rest, end_rest = TIMINGS[timing]
-        bc = tuple((1, np.zeros(waypoints.shape[1])) if rest else (2, np.zeros(waypoints.shape[1]))
-                   for rest in (start_rest, end_rest))  # fmt: skip
+        bc = tuple(
+            (1, np.zeros(waypoints.shape[1])) if rest else (2, np.zeros(waypoints.shape[1]))
+            for rest in (start_rest, end_rest)
+        )
         spline = CubicSpline(s, waypoints, bc_type=bc, axis=0)
         grid_s, grid_t = time_profile(
             spline, s[-1], safety * velocity_limits, safety * acceleration_limits, timing=timing

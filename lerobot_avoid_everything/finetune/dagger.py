@@ -67,11 +67,16 @@ def relabel_jobs(policy, batch: dict[str, torch.Tensor], cfg: DaggerConfig, seed
         k = int(out["steps"][b])  # states 0..k-1 lead up to the colliding configuration k
         first = 0 if cfg.states_per_collision == 0 else max(0, k - cfg.states_per_collision)
         for j in range(first, k):
-            jobs.append((
-                out["states"][b, j].double().cpu().numpy(), batch[OBS_TARGET][b].double().cpu().numpy(),
-                batch[OBS_CUBOIDS][b].double().cpu().numpy(), batch[OBS_CYLINDERS][b].double().cpu().numpy(),
-                expert_kw, seed + len(jobs),
-            ))  # fmt: skip
+            jobs.append(
+                (
+                    out["states"][b, j].double().cpu().numpy(),
+                    batch[OBS_TARGET][b].double().cpu().numpy(),
+                    batch[OBS_CUBOIDS][b].double().cpu().numpy(),
+                    batch[OBS_CYLINDERS][b].double().cpu().numpy(),
+                    expert_kw,
+                    seed + len(jobs),
+                )
+            )
     stats = {"rollouts": len(out["steps"]), "collided": len(hit), "reached": int(out["reached"].sum())}
     return jobs, stats
 
@@ -97,8 +102,15 @@ def write_relabelled(root: Path, repo_id: str, jobs: list[tuple], results: list,
         if traj is None:
             continue
         _, target, cub, cyl, _, _ = job
-        episodes.append(Episode(trajectory=traj, target=target, cuboids=cub[np.abs(cub).sum(1) > 0],
-                                cylinders=cyl[np.abs(cyl).sum(1) > 0], task=f"{family}/dagger"))  # fmt: skip
+        episodes.append(
+            Episode(
+                trajectory=traj,
+                target=target,
+                cuboids=cub[np.abs(cub).sum(1) > 0],
+                cylinders=cyl[np.abs(cyl).sum(1) > 0],
+                task=f"{family}/dagger",
+            )
+        )
     if episodes:
         write_dataset(root, repo_id, episodes, fps, jobs[0][2].shape[0], jobs[0][3].shape[0], progress=False)
     return len(episodes)

@@ -146,8 +146,9 @@ class RopeBuffers:
             rows = hit.to(out["states"].device)
             prev = out["states"][rows, steps - 1].cpu()
             bad = out["states"][rows, steps].cpu()
-            fixed, ok = correct_configurations(bad.double(), cpu[OBS_CUBOIDS][hit].double(),
-                                               cpu[OBS_CYLINDERS][hit].double(), self.cfg)  # fmt: skip
+            fixed, ok = correct_configurations(
+                bad.double(), cpu[OBS_CUBOIDS][hit].double(), cpu[OBS_CYLINDERS][hit].double(), self.cfg
+            )
             self.stats["corrected"] += int(ok.sum())
             self.stats["gave_up"] += int((~ok).sum())
             keep = hit[ok]

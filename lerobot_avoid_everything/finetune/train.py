@@ -73,9 +73,10 @@ class Finetuner:
         self.dataset = make_dataset(cfg)
         self.policy = make_policy(cfg=cfg.policy, ds_meta=self.dataset.meta)
         self.pre, self.post = make_pre_post_processors(
-            cfg.policy, pretrained_path=cfg.policy.pretrained_path,
+            cfg.policy,
+            pretrained_path=cfg.policy.pretrained_path,
             preprocessor_overrides={"device_processor": {"device": self.device.type}},
-        )  # fmt: skip
+        )
         self.optimizer, self.scheduler = make_optimizer_and_scheduler(cfg, self.policy)
         self.step = 0
         self.out = Path(cfg.output_dir)
@@ -94,8 +95,11 @@ class Finetuner:
     # -- shared pieces -----------------------------------------------------------------------------------
     def loader(self, datasets: list, batch_size: int):
         data = datasets[0] if len(datasets) == 1 else torch.utils.data.ConcatDataset(datasets)
-        return _infinite(torch.utils.data.DataLoader(data, batch_size=batch_size, shuffle=True, drop_last=True,
-                                                     num_workers=self.cfg.num_workers))  # fmt: skip
+        return _infinite(
+            torch.utils.data.DataLoader(
+                data, batch_size=batch_size, shuffle=True, drop_last=True, num_workers=self.cfg.num_workers
+            )
+        )
 
     def to_device(self, batch: dict) -> dict:
         return {k: v.to(self.device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
@@ -104,11 +108,22 @@ class Finetuner:
         from lerobot.scripts.lerobot_train import update_policy
         from lerobot.utils.logging_utils import AverageMeter, MetricsTracker
 
-        meters = {"loss": AverageMeter("loss", ":.3f"), "grad_norm": AverageMeter("grdn", ":.3f"),
-                  "lr": AverageMeter("lr", ":0.1e"), "update_s": AverageMeter("updt_s", ":.3f")}  # fmt: skip
+        meters = {
+            "loss": AverageMeter("loss", ":.3f"),
+            "grad_norm": AverageMeter("grdn", ":.3f"),
+            "lr": AverageMeter("lr", ":0.1e"),
+            "update_s": AverageMeter("updt_s", ":.3f"),
+        }
         tracker = MetricsTracker(self.cfg.batch_size, len(self.dataset), self.dataset.num_episodes, meters)
-        _, info = update_policy(tracker, self.policy, self.pre(batch), self.optimizer,
-                                self.cfg.optimizer.grad_clip_norm, self.accelerator, self.scheduler)  # fmt: skip
+        _, info = update_policy(
+            tracker,
+            self.policy,
+            self.pre(batch),
+            self.optimizer,
+            self.cfg.optimizer.grad_clip_norm,
+            self.accelerator,
+            self.scheduler,
+        )
         self.step += 1
         if self.cfg.save_freq and self.step % self.cfg.save_freq == 0:
             self.save()
@@ -131,8 +146,10 @@ class Finetuner:
         """Collision and reaching rates (%) of policy rollouts from dataset states (sphere model)."""
         batch = next(self.loader([self.dataset], min(self.cfg.validation_rollouts, len(self.dataset))))
         out = rollout(self.policy, self.to_device(states_of(batch)), self.cfg.rope.horizon)
-        return {"collision_pct": 100.0 * out["collided"].float().mean().item(),
-                "reached_pct": 100.0 * out["reached"].float().mean().item()}  # fmt: skip
+        return {
+            "collision_pct": 100.0 * out["collided"].float().mean().item(),
+            "reached_pct": 100.0 * out["reached"].float().mean().item(),
+        }
 
     def record(self, entry: dict) -> None:
         entry = {"step": self.step, "elapsed_s": time.perf_counter() - self.t0, **entry}
@@ -161,9 +178,18 @@ class Finetuner:
             self.state["expert_s"] += expert_s
             self.state["dagger_wall_s"] += time.perf_counter() - t0
             reasons = Counter(reason for _, reason, _ in results)
-            self.record({"phase": "dagger", "round": r, **stats, "expert_queries": len(jobs), "relabelled_episodes": n,
-                         "expert_outcomes": dict(reasons), "expert_s": expert_s,
-                         "round_wall_s": time.perf_counter() - t0})  # fmt: skip
+            self.record(
+                {
+                    "phase": "dagger",
+                    "round": r,
+                    **stats,
+                    "expert_queries": len(jobs),
+                    "relabelled_episodes": n,
+                    "expert_outcomes": dict(reasons),
+                    "expert_s": expert_s,
+                    "round_wall_s": time.perf_counter() - t0,
+                }
+            )
             extra = [LeRobotDataset(rid, root=rt) for rt, rid in self.state["dagger_datasets"]]
             data = self.loader([self.dataset, *extra], self.cfg.batch_size)
             info = {"loss": float("nan")}
@@ -189,9 +215,15 @@ class Finetuner:
             while buffers.ready(self.cfg.batch_size) and not self.out_of_budget():
                 batch = buffers.pop_batch(self.cfg.batch_size)
                 info = self.update(batch)
-                self.record({"phase": "rope", "loss": info["loss"], "corrections_in_batch":
-                             int(batch["is_correction"].sum()), "batch_size": len(batch["is_correction"]),
-                             **buffers.stats})  # fmt: skip
+                self.record(
+                    {
+                        "phase": "rope",
+                        "loss": info["loss"],
+                        "corrections_in_batch": int(batch["is_correction"].sum()),
+                        "batch_size": len(batch["is_correction"]),
+                        **buffers.stats,
+                    }
+                )
                 if self.cfg.validate_every and self.step % self.cfg.validate_every == 0 and self.stop_on_validation():
                     return
 

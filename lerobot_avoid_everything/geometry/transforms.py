@@ -18,12 +18,18 @@ def quaternion_to_matrix(quaternion_wxyz: torch.Tensor) -> torch.Tensor:
     w, x, y, z = q.unbind(-1)
     return torch.stack(
         [
-            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - w * z),
+            2 * (x * z + w * y),
+            2 * (x * y + w * z),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - w * x),
+            2 * (x * z - w * y),
+            2 * (y * z + w * x),
+            1 - 2 * (x * x + y * y),
         ],
         dim=-1,
-    ).reshape(*q.shape[:-1], 3, 3)  # fmt: skip
+    ).reshape(*q.shape[:-1], 3, 3)
 
 
 def matrix_to_quaternion(R: torch.Tensor) -> torch.Tensor:
@@ -43,14 +49,42 @@ def matrix_to_quaternion(R: torch.Tensor) -> torch.Tensor:
     )
     best = cands.argmax(dim=-1, keepdim=True)
     s = 2 * cands.gather(-1, best).clamp_min(1e-12).sqrt()[..., 0]  # = 4 * the largest component
-    w_b = torch.stack([s / 4, (m[..., 2, 1] - m[..., 1, 2]) / s, (m[..., 0, 2] - m[..., 2, 0]) / s,
-                       (m[..., 1, 0] - m[..., 0, 1]) / s], -1)  # fmt: skip
-    x_b = torch.stack([(m[..., 2, 1] - m[..., 1, 2]) / s, s / 4, (m[..., 0, 1] + m[..., 1, 0]) / s,
-                       (m[..., 0, 2] + m[..., 2, 0]) / s], -1)  # fmt: skip
-    y_b = torch.stack([(m[..., 0, 2] - m[..., 2, 0]) / s, (m[..., 0, 1] + m[..., 1, 0]) / s, s / 4,
-                       (m[..., 1, 2] + m[..., 2, 1]) / s], -1)  # fmt: skip
-    z_b = torch.stack([(m[..., 1, 0] - m[..., 0, 1]) / s, (m[..., 0, 2] + m[..., 2, 0]) / s,
-                       (m[..., 1, 2] + m[..., 2, 1]) / s, s / 4], -1)  # fmt: skip
+    w_b = torch.stack(
+        [
+            s / 4,
+            (m[..., 2, 1] - m[..., 1, 2]) / s,
+            (m[..., 0, 2] - m[..., 2, 0]) / s,
+            (m[..., 1, 0] - m[..., 0, 1]) / s,
+        ],
+        -1,
+    )
+    x_b = torch.stack(
+        [
+            (m[..., 2, 1] - m[..., 1, 2]) / s,
+            s / 4,
+            (m[..., 0, 1] + m[..., 1, 0]) / s,
+            (m[..., 0, 2] + m[..., 2, 0]) / s,
+        ],
+        -1,
+    )
+    y_b = torch.stack(
+        [
+            (m[..., 0, 2] - m[..., 2, 0]) / s,
+            (m[..., 0, 1] + m[..., 1, 0]) / s,
+            s / 4,
+            (m[..., 1, 2] + m[..., 2, 1]) / s,
+        ],
+        -1,
+    )
+    z_b = torch.stack(
+        [
+            (m[..., 1, 0] - m[..., 0, 1]) / s,
+            (m[..., 0, 2] + m[..., 2, 0]) / s,
+            (m[..., 1, 2] + m[..., 2, 1]) / s,
+            s / 4,
+        ],
+        -1,
+    )
     q = torch.stack([w_b, x_b, y_b, z_b], dim=-2).gather(-2, best[..., None].expand(*best.shape[:-1], 1, 4))[..., 0, :]
     q = q / q.norm(dim=-1, keepdim=True)
     return torch.where(q[..., :1] < 0, -q, q)

@@ -9,10 +9,21 @@ from dataclasses import asdict, is_dataclass
 from pathlib import Path
 
 NETWORK_FIELDS = (
-    "num_robot_points", "num_obstacle_points", "num_target_points", "sa_widths", "sa_radii", "sa_max_neighbors",
-    "dim_model", "n_heads", "n_layers", "dim_feedforward", "target_token", "delta_scale", "collision_loss_weight",
+    "num_robot_points",
+    "num_obstacle_points",
+    "num_target_points",
+    "sa_widths",
+    "sa_radii",
+    "sa_max_neighbors",
+    "dim_model",
+    "n_heads",
+    "n_layers",
+    "dim_feedforward",
+    "target_token",
+    "delta_scale",
+    "collision_loss_weight",
     "inference_precision",
-)  # fmt: skip
+)
 
 DEVIATIONS = {
     True: "Deviation from the paper's appendix A: a **target-pose token** (a linear map of the target position and"
@@ -41,8 +52,11 @@ def evaluation_tables(eval_dir: Path) -> str:
     for path in sorted(eval_dir.glob("**/results.json")):
         results = json.loads(path.read_text())
         s = results.get("settings", {})
-        where = f"{s.get('num_problems')} fresh {s.get('family')} problems" if not s.get("dataset_root") else (
-            f"the {s.get('split')} split of {s.get('dataset_root')}")  # fmt: skip
+        where = (
+            f"{s.get('num_problems')} fresh {s.get('family')} problems"
+            if not s.get("dataset_root")
+            else (f"the {s.get('split')} split of {s.get('dataset_root')}")
+        )
         parts.append(f"### {where}, {s.get('obs_type', 'scene')} observation\n\n{markdown_table(results)}")
     return "\n\n".join(parts)
 
@@ -64,13 +78,17 @@ def render_model_card(policy, cfg=None, dataset_meta=None, license: str | None =
     dataset_id = cfg.dataset.repo_id if cfg is not None and cfg.dataset is not None else None
     training, finetune, evaluation, generation = "Not recorded (card rendered without a training config).", "", "", ""
     if cfg is not None:
-        training = _table([
-            ("steps", cfg.steps), ("batch_size", cfg.batch_size), ("seed", cfg.seed),
-            ("optimizer", _json(cfg.optimizer)), ("scheduler", _json(cfg.scheduler)),
-        ])  # fmt: skip
+        training = _table(
+            [
+                ("steps", cfg.steps),
+                ("batch_size", cfg.batch_size),
+                ("seed", cfg.seed),
+                ("optimizer", _json(cfg.optimizer)),
+                ("scheduler", _json(cfg.scheduler)),
+            ]
+        )
         if hasattr(cfg, "method"):  # the ROPE/DAgger fine-tuning config
-            finetune = _table([("method", cfg.method), ("rope", _json(cfg.rope)),
-                               ("dagger", _json(cfg.dagger))])  # fmt: skip
+            finetune = _table([("method", cfg.method), ("rope", _json(cfg.rope)), ("dagger", _json(cfg.dagger))])
         evaluation = evaluation_tables(Path(cfg.output_dir) / "eval") if cfg.output_dir else ""
     if not evaluation:
         evaluation = (
@@ -86,12 +104,22 @@ def render_model_card(policy, cfg=None, dataset_meta=None, license: str | None =
             f", {dataset_meta.total_episodes} episodes, {dataset_meta.total_frames} frames at {dataset_meta.fps} fps"
         )
     card_data = ModelCardData(
-        license=license or "apache-2.0", library_name="lerobot", pipeline_tag="robotics",
+        license=license or "apache-2.0",
+        library_name="lerobot",
+        pipeline_tag="robotics",
         tags=sorted({*(tags or []), "robotics", "lerobot", "avoid_everything", "motion-planning", "franka-panda"}),
-        model_name="avoid_everything", datasets=dataset_id,
-    )  # fmt: skip
+        model_name="avoid_everything",
+        datasets=dataset_id,
+    )
     template = (Path(hub_cards.__file__).resolve().parent / "model_card.md").read_text()
     return ModelCard.from_template(
-        card_data, template_str=template, repo_id=getattr(pc, "repo_id", None) or "<repo_id>", network=network,
-        training=training, dataset_line=dataset_line, generation=generation, finetune=finetune, evaluation=evaluation,
-    )  # fmt: skip
+        card_data,
+        template_str=template,
+        repo_id=getattr(pc, "repo_id", None) or "<repo_id>",
+        network=network,
+        training=training,
+        dataset_line=dataset_line,
+        generation=generation,
+        finetune=finetune,
+        evaluation=evaluation,
+    )

@@ -157,9 +157,13 @@ class MujocoDepthRenderer:
         T[:3, 3] = data.cam_xpos[cam.id]
         f = 0.5 * self.height / np.tan(np.deg2rad(self.model.cam_fovy[cam.id]) / 2)
         return CameraCalibration(
-            fx=f, fy=f, cx=self.width / 2 - 0.5, cy=self.height / 2 - 0.5, T_base_camera=T.tolist(),
+            fx=f,
+            fy=f,
+            cx=self.width / 2 - 0.5,
+            cy=self.height / 2 - 0.5,
+            T_base_camera=T.tolist(),
             depth_scale=self.depth_scale,
-        )  # fmt: skip
+        )
 
     def close(self) -> None:
         self._renderer.close()

@@ -36,10 +36,14 @@ class DepthToCloudProcessorStep(ObservationProcessorStep):
         if not self.calibration_file:
             raise ValueError("DepthToCloudProcessorStep needs `calibration_file` (see real.cloud.save_calibrations)")
         self.builder = CloudBuilder(
-            load_calibrations(self.calibration_file), num_points=self.num_points,
-            workspace_min=tuple(self.workspace_min), workspace_max=tuple(self.workspace_max),
-            robot_margin=self.robot_margin, pixel_stride=self.pixel_stride, seed=self.seed,
-        )  # fmt: skip
+            load_calibrations(self.calibration_file),
+            num_points=self.num_points,
+            workspace_min=tuple(self.workspace_min),
+            workspace_max=tuple(self.workspace_max),
+            robot_margin=self.robot_margin,
+            pixel_stride=self.pixel_stride,
+            seed=self.seed,
+        )
 
     def observation(self, observation: dict) -> dict:
         missing = [k for k in JOINT_KEYS if k not in observation]
@@ -65,7 +69,11 @@ class DepthToCloudProcessorStep(ObservationProcessorStep):
 
     def get_config(self) -> dict:
         return {
-            "calibration_file": self.calibration_file, "num_points": self.num_points,
-            "workspace_min": list(self.workspace_min), "workspace_max": list(self.workspace_max),
-            "robot_margin": self.robot_margin, "pixel_stride": self.pixel_stride, "seed": self.seed,
-        }  # fmt: skip
+            "calibration_file": self.calibration_file,
+            "num_points": self.num_points,
+            "workspace_min": list(self.workspace_min),
+            "workspace_max": list(self.workspace_max),
+            "robot_margin": self.robot_margin,
+            "pixel_stride": self.pixel_stride,
+            "seed": self.seed,
+        }

@@ -103,9 +103,11 @@ class ArmSession:
         self.keys = JOINT_KEYS
         self.robot = FrankaPanda(cfg.robot)
         self.to_cloud = DepthToCloudProcessorStep(
-            calibration_file=str(cfg.robot.calibration_file), workspace_min=cfg.workspace_min,
-            workspace_max=cfg.workspace_max, robot_margin=cfg.robot_margin,
-        )  # fmt: skip
+            calibration_file=str(cfg.robot.calibration_file),
+            workspace_min=cfg.workspace_min,
+            workspace_max=cfg.workspace_max,
+            robot_margin=cfg.robot_margin,
+        )
         self.robot.connect()
         try:
             if cfg.go_home:
@@ -148,9 +150,12 @@ class DryRunSession:
         self.camera = MujocoDepthRenderer(self.env.model, DEPTH_CAMERA)
         calib = self.camera.calibration(self.env.data)
         self.to_cloud = CloudBuilder(
-            {"depth": calib}, workspace_min=cfg.workspace_min, workspace_max=cfg.workspace_max,
-            robot_margin=cfg.robot_margin, seed=cfg.seed,
-        )  # fmt: skip
+            {"depth": calib},
+            workspace_min=cfg.workspace_min,
+            workspace_max=cfg.workspace_max,
+            robot_margin=cfg.robot_margin,
+            seed=cfg.seed,
+        )
         limits = StepLimits(dt=1.0 / cfg.rate_hz, speed_fraction=cfg.robot.speed_fraction)
         self.limiter = StepLimiter(limits, self.env.data.qpos[:7])
 
@@ -191,12 +196,21 @@ def control_loop(session, policy: PolicyStep, rate_hz: float, timeout_s: float, 
             return f"refused: {e}"
         t3 = time.perf_counter()
         pos, ori = pose_errors(q[None], session.target)
-        ticks.append({
-            "t": t0 - start, "camera_ms": camera_s * 1e3, "cloud_ms": (t1 - t0 - camera_s) * 1e3,
-            "model_ms": (t2 - t1) * 1e3, "send_ms": (t3 - t2) * 1e3, "tick_ms": (t3 - t0) * 1e3,
-            "q": q.tolist(), "policy_q": q_next.tolist(), "sent_q": sent.tolist(),
-            "position_error_m": float(pos[0]), "orientation_error_deg": float(ori[0]),
-        })  # fmt: skip
+        ticks.append(
+            {
+                "t": t0 - start,
+                "camera_ms": camera_s * 1e3,
+                "cloud_ms": (t1 - t0 - camera_s) * 1e3,
+                "model_ms": (t2 - t1) * 1e3,
+                "send_ms": (t3 - t2) * 1e3,
+                "tick_ms": (t3 - t0) * 1e3,
+                "q": q.tolist(),
+                "policy_q": q_next.tolist(),
+                "sent_q": sent.tolist(),
+                "position_error_m": float(pos[0]),
+                "orientation_error_deg": float(ori[0]),
+            }
+        )
         if pos[0] < REACH_POSITION_M and ori[0] < REACH_ORIENTATION_DEG:
             return "reached"
         next_tick += period
@@ -221,11 +235,13 @@ def summarize(ticks: list[dict], rate_hz: float, stop_reason: str) -> dict:
         "target_rate_hz": rate_hz,
         "achieved_rate_hz": len(ticks) / duration if duration > 0 else float("nan"),
         "overruns": int((lat["tick"] > 1e3 / rate_hz).sum()),
-        "latency_ms": {s: {"mean": float(v.mean()), "p50": float(np.median(v)), "p95": float(np.percentile(v, 95))}
-                       for s, v in lat.items()},
+        "latency_ms": {
+            s: {"mean": float(v.mean()), "p50": float(np.median(v)), "p95": float(np.percentile(v, 95))}
+            for s, v in lat.items()
+        },
         "final_position_error_m": ticks[-1]["position_error_m"],
         "final_orientation_error_deg": ticks[-1]["orientation_error_deg"],
-    }  # fmt: skip
+    }
 
 
 def format_summary(summary: dict) -> str:

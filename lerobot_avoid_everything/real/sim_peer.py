@@ -49,10 +49,17 @@ class FrankaSimPeer:
         ready, self.log_path = work / "ready", work / "server.log"
         limits = [[float(lo), float(hi)] for lo, hi in zip(C.JOINT_LIMITS_LOWER, C.JOINT_LIMITS_UPPER, strict=True)]
         cmd = [
-            str(franka_sim_python()), str(SERVER_SCRIPT), "--host", self.host,
-            "--joint-limits", json.dumps(limits), "--initial-q", json.dumps(self.initial_q),
-            "--ready-file", str(ready),
-        ]  # fmt: skip
+            str(franka_sim_python()),
+            str(SERVER_SCRIPT),
+            "--host",
+            self.host,
+            "--joint-limits",
+            json.dumps(limits),
+            "--initial-q",
+            json.dumps(self.initial_q),
+            "--ready-file",
+            str(ready),
+        ]
         env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV"))}
         with open(self.log_path, "w") as log:
             self.process = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=work)

@@ -117,18 +117,31 @@ def add_obstacles(spec, cuboids: np.ndarray, cylinders: np.ndarray, prefix: str 
             continue
         name = f"{prefix}_cuboid{i}"
         spec.worldbody.add_geom(
-            name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=row[:3], quat=row[3:7], size=0.5 * row[7:10],
-            group=OBSTACLE_GROUP, contype=_OBSTACLE_BIT, conaffinity=_ROBOT_BIT, rgba=[0.6, 0.6, 0.7, 1],
-        )  # fmt: skip
+            name=name,
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            pos=row[:3],
+            quat=row[3:7],
+            size=0.5 * row[7:10],
+            group=OBSTACLE_GROUP,
+            contype=_OBSTACLE_BIT,
+            conaffinity=_ROBOT_BIT,
+            rgba=[0.6, 0.6, 0.7, 1],
+        )
         names.append(name)
     for i, row in enumerate(np.asarray(cylinders, dtype=np.float64)):
         if not row.any():
             continue
         name = f"{prefix}_cylinder{i}"
         spec.worldbody.add_geom(
-            name=name, type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=row[:3], quat=row[3:7],
+            name=name,
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            pos=row[:3],
+            quat=row[3:7],
             size=[row[7], 0.5 * row[8], 0.0],
-            group=OBSTACLE_GROUP, contype=_OBSTACLE_BIT, conaffinity=_ROBOT_BIT, rgba=[0.6, 0.7, 0.6, 1],
-        )  # fmt: skip
+            group=OBSTACLE_GROUP,
+            contype=_OBSTACLE_BIT,
+            conaffinity=_ROBOT_BIT,
+            rgba=[0.6, 0.7, 0.6, 1],
+        )
         names.append(name)
     return names

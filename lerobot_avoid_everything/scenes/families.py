@@ -64,8 +64,11 @@ def _cubby(p: dict, shelf: bool, wall: bool) -> Scene:
     cuboids = [Cuboid(tuple(rotate_z(np.array(c), p["yaw"], pivot)), size, q) for c, size in boards]
     # Underneath the cubby, down to the floor, is solid: a plinth (it also keeps the expert out from under it).
     if z0 - t / 2 > 0.0:
-        cuboids.append(Cuboid(tuple(rotate_z(np.array([cx, cy, (z0 - t / 2) / 2]), p["yaw"], pivot)),
-                              (depth, width, z0 - t / 2), q))  # fmt: skip
+        cuboids.append(
+            Cuboid(
+                tuple(rotate_z(np.array([cx, cy, (z0 - t / 2) / 2]), p["yaw"], pivot)), (depth, width, z0 - t / 2), q
+            )
+        )
     cuboids.append(floor_slab())
     return Scene("cubby", cuboids, [], dict(p, shelf=shelf, wall=wall))
 
@@ -91,11 +94,13 @@ def _cubby_targets(scene: Scene, rng: np.random.Generator, per_group: int) -> li
         targets = []
         for _ in range(per_group):
             # The gripper's reach into the pocket: its tip up to ~12 cm deep, clear of the boards by ~4 cm.
-            local = np.array([
-                rng.uniform(lo[0] + 0.02, min(lo[0] + 0.14, hi[0] - 0.04)),
-                rng.uniform(lo[1] + 0.05, hi[1] - 0.05),
-                rng.uniform(lo[2] + 0.04, hi[2] - 0.04),
-            ])  # fmt: skip
+            local = np.array(
+                [
+                    rng.uniform(lo[0] + 0.02, min(lo[0] + 0.14, hi[0] - 0.04)),
+                    rng.uniform(lo[1] + 0.05, hi[1] - 0.05),
+                    rng.uniform(lo[2] + 0.04, hi[2] - 0.04),
+                ]
+            )
             position = rotate_z(local, p["yaw"], pivot)
             approach_yaw = p["yaw"] + rng.uniform(-math.pi / 4, math.pi / 4)
             approach = np.array([math.cos(approach_yaw), math.sin(approach_yaw), 0.0])
@@ -150,8 +155,12 @@ def sample_tabletop(rng: np.random.Generator) -> Scene:
             yaw = float(rng.uniform(-math.pi, math.pi))
             cuboids.append(Cuboid((x, y, height + h / 2), (w, d, h), yaw_quaternion(yaw)))
         objects.append((x, y, height + h))
-    return Scene("tabletop", cuboids, cylinders, {"table_height": height, "table_x": table_x, "table_y": table_y,
-                                                  "object_tops": objects})  # fmt: skip
+    return Scene(
+        "tabletop",
+        cuboids,
+        cylinders,
+        {"table_height": height, "table_x": table_x, "table_y": table_y, "object_tops": objects},
+    )
 
 
 def _tabletop_targets(scene: Scene, rng: np.random.Generator, per_group: int) -> list[list[np.ndarray]]:
@@ -162,9 +171,13 @@ def _tabletop_targets(scene: Scene, rng: np.random.Generator, per_group: int) ->
             x, y, top = p["object_tops"][int(rng.integers(len(p["object_tops"])))]
             position = np.array([x, y, top + rng.uniform(0.03, 0.1)])
         else:
-            position = np.array([rng.uniform(p["table_x"][0] + 0.05, p["table_x"][1] - 0.05),
-                                 rng.uniform(p["table_y"][0] + 0.05, p["table_y"][1] - 0.05),
-                                 p["table_height"] + rng.uniform(0.03, 0.15)])  # fmt: skip
+            position = np.array(
+                [
+                    rng.uniform(p["table_x"][0] + 0.05, p["table_x"][1] - 0.05),
+                    rng.uniform(p["table_y"][0] + 0.05, p["table_y"][1] - 0.05),
+                    p["table_height"] + rng.uniform(0.03, 0.15),
+                ]
+            )
         # Approach into the lower hemisphere: within 60° of straight down.
         tilt, heading = rng.uniform(0, math.pi / 3), rng.uniform(-math.pi, math.pi)
         approach = np.array([math.sin(tilt) * math.cos(heading), math.sin(tilt) * math.sin(heading), -math.cos(tilt)])
@@ -223,8 +236,15 @@ def sample_dresser(rng: np.random.Generator) -> Scene:
                 ((cx - w / 2 + t / 2, yc, cz), (t, dd, h)),
                 ((cx + w / 2 - t / 2, yc, cz), (t, dd, h)),
             ]
-            drawers.append({"x": (cx - w / 2 + t, cx + w / 2 - t), "y": (y_front - dd + t, y_front - t),
-                            "z": bottom_z + t / 2, "top": cz + h / 2, "outside_y": depth / 2})  # fmt: skip
+            drawers.append(
+                {
+                    "x": (cx - w / 2 + t, cx + w / 2 - t),
+                    "y": (y_front - dd + t, y_front - t),
+                    "z": bottom_z + t / 2,
+                    "top": cz + h / 2,
+                    "outside_y": depth / 2,
+                }
+            )
         else:
             parts.append(((cx, depth / 2 - t / 2, cz), (w, t, h)))
     q = yaw_quaternion(yaw)
@@ -232,8 +252,12 @@ def sample_dresser(rng: np.random.Generator) -> Scene:
     R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
     cuboids = [Cuboid(tuple(R @ np.array(pos) + centre), size, q) for pos, size in parts]
     cuboids.append(floor_slab())
-    return Scene("dresser", cuboids, [], {"centre": centre.tolist(), "yaw": yaw, "size": (width, depth, height),
-                                          "drawers": drawers})  # fmt: skip
+    return Scene(
+        "dresser",
+        cuboids,
+        [],
+        {"centre": centre.tolist(), "yaw": yaw, "size": (width, depth, height), "drawers": drawers},
+    )
 
 
 def _dresser_targets(scene: Scene, rng: np.random.Generator, per_group: int) -> list[list[np.ndarray]]:
@@ -249,8 +273,13 @@ def _dresser_targets(scene: Scene, rng: np.random.Generator, per_group: int) -> 
             y_lo = max(d["y"][0], d["outside_y"] + 0.07)  # the hand (and its spheres) clear of the front
             if y_lo >= d["y"][1] - 0.02:
                 break
-            local = np.array([rng.uniform(d["x"][0] + 0.03, d["x"][1] - 0.03), rng.uniform(y_lo, d["y"][1] - 0.02),
-                              d["z"] + rng.uniform(0.06, 0.14)])  # fmt: skip
+            local = np.array(
+                [
+                    rng.uniform(d["x"][0] + 0.03, d["x"][1] - 0.03),
+                    rng.uniform(y_lo, d["y"][1] - 0.02),
+                    d["z"] + rng.uniform(0.06, 0.14),
+                ]
+            )
             # The fingers open along the gripper's y axis: line it up with the drawer's longer side.
             wide_along_width = (d["x"][1] - d["x"][0]) >= (d["y"][1] - d["y"][0])
             spin = p["yaw"] + (math.pi / 2 if wide_along_width else 0.0) + rng.uniform(-0.3, 0.3)

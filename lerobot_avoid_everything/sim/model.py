@@ -27,9 +27,15 @@ def scene_model(cuboids: np.ndarray, cylinders: np.ndarray, visual: bool = True,
     spec = panda_spec(visual=visual)
     if target is not None:
         spec.worldbody.add_geom(
-            name="target_marker", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.015, 0, 0], pos=list(target[:3]),
-            contype=0, conaffinity=0, group=VISUAL_MARKER_GROUP, rgba=[0.1, 0.8, 0.2, 0.9],
-        )  # fmt: skip
+            name="target_marker",
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[0.015, 0, 0],
+            pos=list(target[:3]),
+            contype=0,
+            conaffinity=0,
+            group=VISUAL_MARKER_GROUP,
+            rgba=[0.1, 0.8, 0.2, 0.9],
+        )
     names = add_obstacles(spec, cuboids, cylinders)
     spec.worldbody.add_camera(name=DEPTH_CAMERA, pos=[2.0, 0.0, 0.8], fovy=58.0)
     spec.worldbody.add_camera(name=VIEW_CAMERA, pos=[-0.4, -1.7, 1.4], fovy=50.0)  # behind and beside the robot

@@ -34,22 +34,31 @@ def _episodes(ds):
     for e in range(ds.num_episodes):
         rows = np.nonzero(idx == e)[0]
         first = ds[int(rows[0])]
-        out.append({
-            "states": np.stack([np.asarray(v) for v in hf[rows]["observation.state"]]),
-            "actions": np.stack([np.asarray(v) for v in hf[rows]["action"]]),
-            "target": first["observation.target"].numpy(),
-            "cuboids": first["observation.scene.cuboids"].numpy(),
-            "cylinders": first["observation.scene.cylinders"].numpy(),
-            "task": first["task"],
-        })  # fmt: skip
+        out.append(
+            {
+                "states": np.stack([np.asarray(v) for v in hf[rows]["observation.state"]]),
+                "actions": np.stack([np.asarray(v) for v in hf[rows]["action"]]),
+                "target": first["observation.target"].numpy(),
+                "cuboids": first["observation.scene.cuboids"].numpy(),
+                "cylinders": first["observation.scene.cylinders"].numpy(),
+                "task": first["task"],
+            }
+        )
     return out
 
 
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory):
     root = tmp_path_factory.mktemp("gen") / "cubby"
-    cfg = GenerationConfig(family="cubby", num_scenes=4, problems_per_scene=3, seed=0, scenes_per_shard=2,
-                           split=(0.5, 0.25, 0.25), expert=FAST_EXPERT)  # fmt: skip
+    cfg = GenerationConfig(
+        family="cubby",
+        num_scenes=4,
+        problems_per_scene=3,
+        seed=0,
+        scenes_per_shard=2,
+        split=(0.5, 0.25, 0.25),
+        expert=FAST_EXPERT,
+    )
     summary = build(cfg, root, "local/test_cubby", workers=1, progress=False)
     return root, summary
 
@@ -97,16 +106,33 @@ def test_split_by_scene_and_card(generated):
 
 
 def _generate_cmd(root: Path, extra: list[str]) -> list[str]:
-    return [sys.executable, "-m", "dataset_builders.generate", "--family", "tabletop", "--problems-per-scene", "2",
-            "--time-limit", "0.3", "--scenes-per-shard", "1", "--root", str(root), "--repo-id", "local/t", *extra]  # fmt: skip
+    return [
+        sys.executable,
+        "-m",
+        "dataset_builders.generate",
+        "--family",
+        "tabletop",
+        "--problems-per-scene",
+        "2",
+        "--time-limit",
+        "0.3",
+        "--scenes-per-shard",
+        "1",
+        "--root",
+        str(root),
+        "--repo-id",
+        "local/t",
+        *extra,
+    ]
 
 
 def test_kill_and_resume_loses_and_duplicates_nothing(tmp_path):
     root = tmp_path / "tab"
     shards = tmp_path / "tab.shards"
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
-    proc = subprocess.Popen(_generate_cmd(root, ["--num-scenes", "6"]), env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)  # fmt: skip
+    proc = subprocess.Popen(
+        _generate_cmd(root, ["--num-scenes", "6"]), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     deadline = time.time() + 240
     while time.time() < deadline and len(list(shards.glob("shard_*.npz"))) < 2:
         time.sleep(0.2)
@@ -130,8 +156,13 @@ def test_kill_and_resume_loses_and_duplicates_nothing(tmp_path):
 def test_ray_on_two_local_cpus(tmp_path):
     root = tmp_path / "ray"
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "RAY_USAGE_STATS_ENABLED": "0"}
-    out = subprocess.run(_generate_cmd(root, ["--num-scenes", "2", "--ray", "--workers", "2"]), env=env,
-                         capture_output=True, text=True, timeout=600)  # fmt: skip
+    out = subprocess.run(
+        _generate_cmd(root, ["--num-scenes", "2", "--ray", "--workers", "2"]),
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 

@@ -7,9 +7,18 @@ EVAL = "lerobot_avoid_everything.evaluation"
 
 def test_lerobot_eval_runs_a_tiny_checkpoint(tiny_checkpoint, lerobot_cli, tmp_path):
     out = tmp_path / "eval"
-    r = lerobot_cli("lerobot-eval", [f"--policy.path={tiny_checkpoint}", "--env.type=avoid_everything",
-                    "--env.task=cubby", "--eval.n_episodes=2", "--eval.batch_size=2", "--policy.device=cpu",
-                    f"--output_dir={out}"])  # fmt: skip
+    r = lerobot_cli(
+        "lerobot-eval",
+        [
+            f"--policy.path={tiny_checkpoint}",
+            "--env.type=avoid_everything",
+            "--env.task=cubby",
+            "--eval.n_episodes=2",
+            "--eval.batch_size=2",
+            "--policy.device=cpu",
+            f"--output_dir={out}",
+        ],
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     info = json.loads((out / "eval_info.json").read_text())
     overall = info["overall"]
@@ -22,10 +31,35 @@ def test_runner_evaluates_policy_and_baselines_from_a_dataset_split(
 ):
     root, _ = cubby_dataset
     out = tmp_path / "runner"
-    r = run_module(EVAL, ["--policy-path", str(tiny_checkpoint), "--dataset-root", str(root), "--split", "train",
-              "--num-problems", "2", "--methods", "policy", "expert", "octomap_rrtconnect", "--obs-type", "depth",
-              "--camera-size", "120", "160", "--rrtconnect-time-limit", "1", "--render-episodes", "1",
-              "--output-dir", str(out)], cwd=tmp_path)  # fmt: skip
+    r = run_module(
+        EVAL,
+        [
+            "--policy-path",
+            str(tiny_checkpoint),
+            "--dataset-root",
+            str(root),
+            "--split",
+            "train",
+            "--num-problems",
+            "2",
+            "--methods",
+            "policy",
+            "expert",
+            "octomap_rrtconnect",
+            "--obs-type",
+            "depth",
+            "--camera-size",
+            "120",
+            "160",
+            "--rrtconnect-time-limit",
+            "1",
+            "--render-episodes",
+            "1",
+            "--output-dir",
+            str(out),
+        ],
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     results = json.loads((out / "results.json").read_text())
     for method in ("policy", "expert", "octomap_rrtconnect"):

@@ -45,8 +45,13 @@ def test_correction_clears_a_shallow_collision_and_gives_up_on_a_deep_one():
 
 
 def _sample(n: int, value: float) -> dict:
-    return {OBS_STATE: torch.full((n, 7), value), ACTION: torch.full((n, 7), value), OBS_TARGET: torch.zeros(n, 7),
-            OBS_CUBOIDS: torch.zeros(n, 40, 10), OBS_CYLINDERS: torch.zeros(n, 16, 9)}  # fmt: skip
+    return {
+        OBS_STATE: torch.full((n, 7), value),
+        ACTION: torch.full((n, 7), value),
+        OBS_TARGET: torch.zeros(n, 7),
+        OBS_CUBOIDS: torch.zeros(n, 40, 10),
+        OBS_CYLINDERS: torch.zeros(n, 16, 9),
+    }
 
 
 @pytest.mark.parametrize("ratio", [0.0, 0.2, 0.5])
@@ -73,10 +78,20 @@ def test_rope_finetunes_resumes_and_loads_in_lerobot_eval(
 ):
     root, repo_id = cubby_dataset
     out = tmp_path / "rope"
-    common = [f"--dataset.repo_id={repo_id}", f"--dataset.root={root}", f"--output_dir={out}", "--batch_size=8",
-              "--save_freq=2", "--method=rope", "--rope.ratio=0.25", "--rope.horizon=20",
-              "--rope.rollout_batch_size=32", "--policy.device=cpu", "--wandb.enable=false",
-              "--policy.push_to_hub=false"]  # fmt: skip
+    common = [
+        f"--dataset.repo_id={repo_id}",
+        f"--dataset.root={root}",
+        f"--output_dir={out}",
+        "--batch_size=8",
+        "--save_freq=2",
+        "--method=rope",
+        "--rope.ratio=0.25",
+        "--rope.horizon=20",
+        "--rope.rollout_batch_size=32",
+        "--policy.device=cpu",
+        "--wandb.enable=false",
+        "--policy.push_to_hub=false",
+    ]
     r = run_module(FINETUNE, [f"--policy.path={tiny_checkpoint}", "--steps=3", *common], tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     steps = [e for e in _log(out) if e["phase"] == "rope"]
@@ -92,9 +107,18 @@ def test_rope_finetunes_resumes_and_loads_in_lerobot_eval(
     assert [e["step"] for e in _log(out) if e["phase"] == "rope"] == [4, 5]
 
     ev = tmp_path / "eval"
-    r = lerobot_cli("lerobot-eval", [f"--policy.path={out / 'checkpoints' / 'last' / 'pretrained_model'}",
-                    "--env.type=avoid_everything", "--env.task=cubby", "--eval.n_episodes=1", "--eval.batch_size=1",
-                    "--policy.device=cpu", f"--output_dir={ev}"])  # fmt: skip
+    r = lerobot_cli(
+        "lerobot-eval",
+        [
+            f"--policy.path={out / 'checkpoints' / 'last' / 'pretrained_model'}",
+            "--env.type=avoid_everything",
+            "--env.task=cubby",
+            "--eval.n_episodes=1",
+            "--eval.batch_size=1",
+            "--policy.device=cpu",
+            f"--output_dir={ev}",
+        ],
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     assert json.loads((ev / "eval_info.json").read_text())["overall"]["n_episodes"] == 1
 
@@ -106,11 +130,28 @@ def test_dagger_relabels_collisions_into_a_reusable_dataset(tiny_checkpoint, cub
 
     root, repo_id = cubby_dataset
     out = tmp_path / "dagger"
-    r = run_module(FINETUNE, [f"--policy.path={tiny_checkpoint}", f"--dataset.repo_id={repo_id}", f"--dataset.root={root}",
-                   f"--output_dir={out}", "--batch_size=8", "--steps=2", "--method=dagger", "--dagger.expert=default",
-                   "--dagger.rollouts_per_round=32", "--dagger.horizon=20", "--dagger.steps_per_round=2",
-                   "--dagger.expert_time_limit=0.2", "--dagger.workers=2", "--policy.device=cpu",
-                   "--wandb.enable=false", "--policy.push_to_hub=false"], tmp_path)  # fmt: skip
+    r = run_module(
+        FINETUNE,
+        [
+            f"--policy.path={tiny_checkpoint}",
+            f"--dataset.repo_id={repo_id}",
+            f"--dataset.root={root}",
+            f"--output_dir={out}",
+            "--batch_size=8",
+            "--steps=2",
+            "--method=dagger",
+            "--dagger.expert=default",
+            "--dagger.rollouts_per_round=32",
+            "--dagger.horizon=20",
+            "--dagger.steps_per_round=2",
+            "--dagger.expert_time_limit=0.2",
+            "--dagger.workers=2",
+            "--policy.device=cpu",
+            "--wandb.enable=false",
+            "--policy.push_to_hub=false",
+        ],
+        tmp_path,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     (round_log,) = [e for e in _log(out) if e["phase"] == "dagger"]
     assert round_log["collided"] > 0 and round_log["expert_queries"] >= round_log["collided"]
@@ -131,6 +172,15 @@ def test_dagger_relabels_collisions_into_a_reusable_dataset(tiny_checkpoint, cub
 
 def test_finetune_needs_a_checkpoint(cubby_dataset, run_module, tmp_path):
     root, repo_id = cubby_dataset
-    r = run_module(FINETUNE, ["--policy.type=avoid_everything", f"--dataset.repo_id={repo_id}", f"--dataset.root={root}",
-                   f"--output_dir={tmp_path / 'x'}", "--policy.push_to_hub=false"], tmp_path)  # fmt: skip
+    r = run_module(
+        FINETUNE,
+        [
+            "--policy.type=avoid_everything",
+            f"--dataset.repo_id={repo_id}",
+            f"--dataset.root={root}",
+            f"--output_dir={tmp_path / 'x'}",
+            "--policy.push_to_hub=false",
+        ],
+        tmp_path,
+    )
     assert r.returncode != 0 and "policy.path" in r.stderr

@@ -77,8 +77,9 @@ def test_faces_on_or_under_the_ground_get_no_points():
     box = Cuboid((0.5, 0.0, 0.1), (0.2, 0.2, 0.2))  # stands on the floor (bottom face at z = 0)
     yawed = Cuboid((-0.5, 0.3, 0.15), (0.1, 0.3, 0.3), (np.cos(0.3), 0.0, 0.0, np.sin(0.3)))  # also on the floor
     cub, cyl = pack_scene([floor, box, yawed], [])
-    p = sample_scene_surface(torch.as_tensor(cub)[None], torch.as_tensor(cyl)[None], 60000,
-                             torch.Generator().manual_seed(3))[0]  # fmt: skip
+    p = sample_scene_surface(
+        torch.as_tensor(cub)[None], torch.as_tensor(cyl)[None], 60000, torch.Generator().manual_seed(3)
+    )[0]
     below = p[:, 2] < -1e-6
     assert bool((p[below, :2].abs().max(dim=-1).values > 1.0 - 1e-5).all())  # only the floor's thin sides
     # The boxes' bottom faces (at z = 0) are not sampled: the share at z <= 0 is the floor's top and sides.

@@ -45,8 +45,12 @@ def _mesh_of(prim) -> trimesh.Trimesh:
 
 def test_sdf_matches_brute_force(rng):
     cubs = [Cuboid(rng.uniform(-0.3, 0.3, 3), rng.uniform(0.05, 0.3, 3), _random_quat(rng)) for _ in range(3)]
-    cyls = [Cylinder(rng.uniform(-0.3, 0.3, 3), float(rng.uniform(0.03, 0.15)), float(rng.uniform(0.05, 0.3)),
-                     _random_quat(rng)) for _ in range(2)]  # fmt: skip
+    cyls = [
+        Cylinder(
+            rng.uniform(-0.3, 0.3, 3), float(rng.uniform(0.03, 0.15)), float(rng.uniform(0.05, 0.3)), _random_quat(rng)
+        )
+        for _ in range(2)
+    ]
     cub, cyl = pack_scene(cubs, cyls, max_cuboids=5, max_cylinders=4)  # with padding rows
     points = rng.uniform(-0.6, 0.6, (3000, 3))
     ref = _brute_force_sdf(points, [_mesh_of(p) for p in cubs + cyls])

@@ -15,17 +15,20 @@ from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEvery
 
 ROOT = Path(__file__).resolve().parents[2]
 STEPS = 700  # AdamW steps of batch 32 (about 2.5 minutes on 2 cores; 600 steps gave 0.83)
-KEYS = ("observation.state", "observation.target", "observation.scene.cuboids", "observation.scene.cylinders",
-        "action")  # fmt: skip
+KEYS = ("observation.state", "observation.target", "observation.scene.cuboids", "observation.scene.cylinders", "action")
 
 
 @pytest.fixture(scope="module")
 def tabletop_frames(tmp_path_factory):
     root = tmp_path_factory.mktemp("learning") / "tabletop"
     # The shipped recipe's timing (README): near-constant speed, every step well above the input noise.
-    build(GenerationConfig(family="tabletop", num_scenes=150, problems_per_scene=4, seed=3,
-                           expert={"timing": "cruise"}), root, "local/learning_tabletop", workers=2,
-          progress=False)  # fmt: skip
+    build(
+        GenerationConfig(family="tabletop", num_scenes=150, problems_per_scene=4, seed=3, expert={"timing": "cruise"}),
+        root,
+        "local/learning_tabletop",
+        workers=2,
+        progress=False,
+    )
     frames = read_frames(root)
     return {k: torch.from_numpy(frames[k].astype(np.float32)) for k in KEYS}, torch.from_numpy(frames["episode_index"])
 
@@ -41,8 +44,12 @@ def test_cpu_preset_step_generalises_to_held_out_episodes(tabletop_frames):
         preset.pop(key)
     from lerobot.configs.types import FeatureType, PolicyFeature
 
-    shapes = {"observation.state": (7,), "observation.target": (7,), "observation.scene.cuboids": (40, 10),
-              "observation.scene.cylinders": (16, 9)}  # fmt: skip
+    shapes = {
+        "observation.state": (7,),
+        "observation.target": (7,),
+        "observation.scene.cuboids": (40, 10),
+        "observation.scene.cylinders": (16, 9),
+    }
     cfg = AvoidEverythingConfig(
         input_features={k: PolicyFeature(FeatureType.STATE, s) for k, s in shapes.items()},
         output_features={"action": PolicyFeature(FeatureType.ACTION, (7,))},

@@ -18,8 +18,17 @@ def run_parts(tiny_checkpoint, cubby_dataset, tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
     cfg = TrainPipelineConfig.from_pretrained(tiny_checkpoint)
     cfg.output_dir = out
-    evaluate(EvalSettings(methods=("policy",), policy_path=str(tiny_checkpoint), num_problems=2, seed=5,
-                          render_episodes=0, output_dir=str(out / "eval")), progress=lambda m: None)  # fmt: skip
+    evaluate(
+        EvalSettings(
+            methods=("policy",),
+            policy_path=str(tiny_checkpoint),
+            num_problems=2,
+            seed=5,
+            render_episodes=0,
+            output_dir=str(out / "eval"),
+        ),
+        progress=lambda m: None,
+    )
     policy, _, _ = load_policy(str(tiny_checkpoint))
     root, repo_id = cubby_dataset
     return policy, cfg, LeRobotDatasetMetadata(repo_id, root=root)

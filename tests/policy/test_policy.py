@@ -82,14 +82,24 @@ def test_collision_term_is_the_hinge_against_the_scene(cubby_dataset, tiny_overr
 def test_point_cloud_input_path(cubby_dataset, tiny_overrides):
     features = {k: v for k, v in INPUTS.items() if "scene" not in k}
     features["observation.environment_state"] = PolicyFeature(FeatureType.ENV, (300, 3))
-    cfg = AvoidEverythingConfig(input_features=features, output_features=OUTPUTS, device="cpu", deterministic=True,
-                                **{k: v for k, v in tiny_overrides.items() if k != "sa_widths"})  # fmt: skip
+    cfg = AvoidEverythingConfig(
+        input_features=features,
+        output_features=OUTPUTS,
+        device="cpu",
+        deterministic=True,
+        **{k: v for k, v in tiny_overrides.items() if k != "sa_widths"},
+    )
     cfg.sa_widths = tuple(tuple(w) for w in tiny_overrides["sa_widths"])
     policy = AvoidEverythingPolicy(cfg)
     batch = _batch(cubby_dataset, 2)
     cloud = torch.rand(2, 300, 3)
-    out = policy.select_action({"observation.state": batch["observation.state"], "observation.target": batch["observation.target"],
-                                "observation.environment_state": cloud})  # fmt: skip
+    out = policy.select_action(
+        {
+            "observation.state": batch["observation.state"],
+            "observation.target": batch["observation.target"],
+            "observation.environment_state": cloud,
+        }
+    )
     assert out.shape == (2, 7)
 
 
@@ -159,9 +169,19 @@ def test_lerobot_train_checkpoints_resume_and_reload(cubby_dataset, tiny_overrid
     root, repo_id = cubby_dataset
     out = tmp_path / "run"
     policy_args = [f"--policy.{k}={json.dumps(v).replace(' ', '')}" for k, v in tiny_overrides.items()]
-    common = ["--policy.type=avoid_everything", f"--dataset.repo_id={repo_id}", f"--dataset.root={root}",
-              "--policy.push_to_hub=false", "--policy.device=cpu", "--batch_size=4", "--num_workers=0",
-              "--save_freq=2", "--log_freq=1", "--wandb.enable=false", *policy_args]  # fmt: skip
+    common = [
+        "--policy.type=avoid_everything",
+        f"--dataset.repo_id={repo_id}",
+        f"--dataset.root={root}",
+        "--policy.push_to_hub=false",
+        "--policy.device=cpu",
+        "--batch_size=4",
+        "--num_workers=0",
+        "--save_freq=2",
+        "--log_freq=1",
+        "--wandb.enable=false",
+        *policy_args,
+    ]
     r = lerobot_cli("lerobot-train", [*common, "--steps=4", f"--output_dir={out}"])
     assert r.returncode == 0, r.stderr[-3000:]
     ckpts = out / "checkpoints"

@@ -58,11 +58,14 @@ def _settled(robot: FrankaPanda, wait_s: float = 0.6, window_s: float = 0.4) -> 
 def test_control_loop_moves_the_arm_within_the_step_limits(peer, camera_files, tiny_checkpoint):
     _, _, problem = camera_files
     cfg = ReachConfig(
-        policy_path=str(tiny_checkpoint), target=list(problem.target), rate_hz=10.0, timeout_s=3.0,
+        policy_path=str(tiny_checkpoint),
+        target=list(problem.target),
+        rate_hz=10.0,
+        timeout_s=3.0,
         # This test is about motion and step limits; a loaded CI machine can stall one tick past the default
         # 0.2 s watchdog (which then rightly stops the loop: tested below).
         robot=_config(camera_files, control_rate_hz=10.0, max_input_age_s=1.0),
-    )  # fmt: skip
+    )
     result = run(cfg)
     ticks = result["ticks"]
     assert len(ticks) >= 10, result["summary"]
@@ -81,11 +84,15 @@ def test_control_loop_stops_and_holds_when_the_camera_hangs(peer, camera_files, 
     _, _, problem = camera_files
     log = tmp_path / "reach.json"
     cfg = ReachConfig(
-        policy_path=str(tiny_checkpoint), target=list(problem.target), rate_hz=10.0, timeout_s=10.0, log_file=log,
+        policy_path=str(tiny_checkpoint),
+        target=list(problem.target),
+        rate_hz=10.0,
+        timeout_s=10.0,
+        log_file=log,
         go_home=False,  # the peer starts at home; the stall clock starts at connect
         # A bound above a loaded machine's slowest tick, so that it is the hung camera that trips the watchdog.
         robot=_config(camera_files, stall_after_s=1.5, control_rate_hz=10.0, max_input_age_s=0.5),
-    )  # fmt: skip
+    )
     result = run(cfg)
     reason = result["summary"]["stop_reason"]
     assert reason.startswith("refused") and "camera 'front'" in reason, reason

@@ -121,13 +121,16 @@ def test_processor_step_is_registered_and_round_trips(tmp_path, rendered):
     assert ProcessorStepRegistry.get("avoid_everything_depth_to_cloud") is DepthToCloudProcessorStep
     pipeline = RobotProcessorPipeline(
         steps=[DepthToCloudProcessorStep(calibration_file=str(tmp_path / "c.json"))],
-        to_transition=observation_to_transition, to_output=transition_to_observation,
-    )  # fmt: skip
+        to_transition=observation_to_transition,
+        to_output=transition_to_observation,
+    )
     pipeline.save_pretrained(tmp_path / "pipe")
     loaded = RobotProcessorPipeline.from_pretrained(
-        tmp_path / "pipe", config_filename=next(p.name for p in (tmp_path / "pipe").glob("*.json")),
-        to_transition=observation_to_transition, to_output=transition_to_observation,
-    )  # fmt: skip
+        tmp_path / "pipe",
+        config_filename=next(p.name for p in (tmp_path / "pipe").glob("*.json")),
+        to_transition=observation_to_transition,
+        to_output=transition_to_observation,
+    )
     raw = {**dict(zip(JOINT_KEYS, q.tolist(), strict=True)), "front": depth}
     out = loaded(raw)
     assert out[OBS_ENV_STATE].shape == (4096, 3) and np.allclose(out[OBS_STATE], q)

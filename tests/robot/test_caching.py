@@ -8,8 +8,14 @@ from lerobot_avoid_everything.robot.constants import NEUTRAL_CONFIG
 
 
 def test_caches_filled_under_inference_mode_do_not_break_autograd():
-    for fn in (points._grouped, points._gripper_tensor, kinematics._chain, spheres.sphere_tensors,
-               batched._scene_sphere_mask, batched._pair_tensors):  # fmt: skip
+    for fn in (
+        points._grouped,
+        points._gripper_tensor,
+        kinematics._chain,
+        spheres.sphere_tensors,
+        batched._scene_sphere_mask,
+        batched._pair_tensors,
+    ):
         fn.cache_clear()
     q = torch.as_tensor(NEUTRAL_CONFIG, dtype=torch.float32)[None]
     with torch.inference_mode():  # e.g. an evaluation ran first in this process

@@ -9,10 +9,18 @@ from lerobot_avoid_everything.robot.surface_samples import POINTS_PATH, generate
 
 # Per-link counts of the reference 2,048-point sample (FACTS §2).
 REFERENCE_COUNTS = {
-    "panda_link0": 315, "panda_link1": 269, "panda_link2": 270, "panda_link3": 255, "panda_link4": 257,
-    "panda_link5": 302, "panda_link6": 164, "panda_link7": 79, "panda_hand": 118,
-    "panda_leftfinger": 10, "panda_rightfinger": 10,
-}  # fmt: skip
+    "panda_link0": 315,
+    "panda_link1": 269,
+    "panda_link2": 270,
+    "panda_link3": 255,
+    "panda_link4": 257,
+    "panda_link5": 302,
+    "panda_link6": 164,
+    "panda_link7": 79,
+    "panda_hand": 118,
+    "panda_leftfinger": 10,
+    "panda_rightfinger": 10,
+}
 
 
 def test_set_sizes_and_links():

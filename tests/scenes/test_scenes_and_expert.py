@@ -83,8 +83,9 @@ def test_trajectory_timing_sets_which_ends_are_at_rest():
     v_step = C.VELOCITY_LIMITS / 18
     steps = {}
     for timing in ("rest", "cruise", "cruise_stop"):
-        traj, reason = time_parameterize(path, 1 / 18, C.VELOCITY_LIMITS, C.ACCELERATION_LIMITS, Free(), 60, 0.01,
-                                         timing=timing)  # fmt: skip
+        traj, reason = time_parameterize(
+            path, 1 / 18, C.VELOCITY_LIMITS, C.ACCELERATION_LIMITS, Free(), 60, 0.01, timing=timing
+        )
         assert reason == "ok"
         d = np.abs(np.diff(traj, axis=0))
         assert (d <= v_step * 1.001).all()  # within the velocity limits at every step

@@ -76,8 +76,11 @@ def test_depth_cloud_lies_on_the_obstacles_and_the_camera_moves_per_episode():
         cloud = obs["environment_state"]
         assert cloud.shape == (4096, 3) and cloud.dtype == np.float32
         p = env.unwrapped.problem
-        sdf = scene_sdf(torch.as_tensor(cloud)[None].double(), torch.as_tensor(p.cuboids)[None].double(),
-                        torch.as_tensor(p.cylinders)[None].double())  # fmt: skip
+        sdf = scene_sdf(
+            torch.as_tensor(cloud)[None].double(),
+            torch.as_tensor(p.cuboids)[None].double(),
+            torch.as_tensor(p.cylinders)[None].double(),
+        )
         assert sdf.abs().max() < 0.01  # on the obstacles' surfaces (the robot and background are removed)
         points, origin = env.unwrapped.camera_points()
         assert len(points) > 1000
