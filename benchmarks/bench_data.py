@@ -58,7 +58,7 @@ def family_row(family: str, n_problems: int, n_reference: int, time_limit: float
 def loader_rows(tmp: Path) -> list[str]:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from dataset_builders.generate import GenerationConfig, build
+    from lerobot_avoid_everything.data.generation import GenerationConfig, build
 
     cfg = GenerationConfig(family="tabletop", num_scenes=4, problems_per_scene=4, expert={"time_limit": 0.3})
     build(cfg, tmp / "ds", "local/bench", progress=False)

@@ -24,21 +24,11 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import machine, write_section  # noqa: E402
 
-from lerobot_avoid_everything.evaluation.report import markdown_table  # noqa: E402
 from lerobot_avoid_everything.evaluation.runner import EvalSettings, evaluate  # noqa: E402
+from lerobot_avoid_everything.results_table import markdown_table  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = {
-    "num_robot_points": 64,
-    "num_obstacle_points": 128,
-    "num_target_points": 16,
-    "sa_max_neighbors": 8,
-    "sa_widths": [[8, 8], [16, 16], [32, 32]],
-    "dim_model": 32,
-    "n_heads": 2,
-    "n_layers": 1,
-    "dim_feedforward": 64,
-}
+TINY = json.loads((ROOT / "configs" / "policy_tiny.json").read_text())  # the tests' smallest network
 
 
 def _env() -> dict:
@@ -66,7 +56,7 @@ def train(dataset: tuple[Path, str], out: Path, steps: int, overrides: dict | No
 
 
 def dataset(root: Path, scenes: int, problems: int, seed: int) -> tuple[Path, str]:
-    from dataset_builders.generate import GenerationConfig, build
+    from lerobot_avoid_everything.data.generation import GenerationConfig, build
 
     cfg = GenerationConfig(family="cubby", num_scenes=scenes, problems_per_scene=problems, seed=seed)
     build(cfg, root, "local/bench_eval_cubby", progress=False)

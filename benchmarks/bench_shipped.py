@@ -33,8 +33,8 @@ def ship(run: Path) -> Path:
 
     import lerobot_avoid_everything.policy  # noqa: F401  (registers the policy type)
     from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT
-    from lerobot_avoid_everything.evaluation.runner import load_policy
     from lerobot_avoid_everything.policy.card import render_model_card
+    from lerobot_avoid_everything.policy.loading import load_policy
 
     src = run / "checkpoints" / "last" / "pretrained_model"
     if CPU_CHECKPOINT.exists():
@@ -78,8 +78,8 @@ def intervals(results: dict) -> str:
 
 
 def main() -> None:
-    from lerobot_avoid_everything.evaluation.report import markdown_table
     from lerobot_avoid_everything.evaluation.runner import EvalSettings, evaluate
+    from lerobot_avoid_everything.results_table import markdown_table
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--run", type=Path, required=True, help="the lerobot-train output_dir of the CPU recipe")

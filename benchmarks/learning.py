@@ -17,23 +17,20 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import nn
 
+from lerobot_avoid_everything.contract import OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
 from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
-from lerobot_avoid_everything.policy.modeling_avoid_everything import (
-    OBS_CUBOIDS,
-    OBS_CYLINDERS,
-    OBS_TARGET,
-    AvoidEverythingPolicy,
-)
+from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
 from lerobot_avoid_everything.robot.constants import normalize_joints, unnormalize_joints
 
-KEYS = ("observation.state", OBS_TARGET, OBS_CUBOIDS, OBS_CYLINDERS, "action")
+KEYS = (OBS_STATE, OBS_TARGET, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, ACTION)
 
 
 def load_frames(root: str | Path) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
     """Every frame of a dataset as float32 tensors keyed by the contract, and the episode index per frame."""
-    from lerobot_avoid_everything.frames import read_frames
+    from lerobot_avoid_everything.data.frames import read_frames
 
     frames = read_frames(root)
     return {k: torch.from_numpy(frames[k].astype(np.float32)) for k in KEYS}, torch.from_numpy(frames["episode_index"])
@@ -68,8 +65,8 @@ def features() -> tuple[dict, dict]:
     inputs = {
         "observation.state": PolicyFeature(FeatureType.STATE, (7,)),
         OBS_TARGET: PolicyFeature(FeatureType.STATE, (7,)),
-        OBS_CUBOIDS: PolicyFeature(FeatureType.ENV, (40, 10)),
-        OBS_CYLINDERS: PolicyFeature(FeatureType.ENV, (16, 9)),
+        OBS_SCENE_CUBOIDS: PolicyFeature(FeatureType.ENV, (40, 10)),
+        OBS_SCENE_CYLINDERS: PolicyFeature(FeatureType.ENV, (16, 9)),
     }
     return inputs, {"action": PolicyFeature(FeatureType.ACTION, (7,))}
 
@@ -164,8 +161,8 @@ def closed_loop(policy: AvoidEverythingPolicy, problems: list, horizon: int = 70
     keys = {
         "agent_pos": "observation.state",
         "target": OBS_TARGET,
-        "scene.cuboids": OBS_CUBOIDS,
-        "scene.cylinders": OBS_CYLINDERS,
+        "scene.cuboids": OBS_SCENE_CUBOIDS,
+        "scene.cylinders": OBS_SCENE_CYLINDERS,
     }
     active = list(range(len(envs)))
     reached, collided, solved = np.zeros(len(envs), bool), np.zeros(len(envs), bool), np.zeros(len(envs), bool)

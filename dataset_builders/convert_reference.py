@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dataset_builders.lerobot_writer import SPLITS, Episode, write_dataset
+from lerobot_avoid_everything.data.writer import SPLITS, Episode, write_dataset
+from lerobot_avoid_everything.task import DEFAULT_FPS
 
 OBSTACLE_KEYS = (
     "cuboid_centers",
@@ -99,7 +100,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--repo-id", default="local/avoid_everything_reference")
     p.add_argument("--family", default="cubby", help="scene family, used in the `task` string")
     p.add_argument("--split", choices=SPLITS, default="train")
-    p.add_argument("--fps", type=int, default=18, help="the reference's timestep is 0.055 s")
+    p.add_argument("--fps", type=int, default=DEFAULT_FPS, help="the reference's timestep is 0.055 s")
     p.add_argument("--push-to-hub", action="store_true")
     args = p.parse_args(argv)
     episodes = [ep for path in args.hdf5 for ep in read_reference(path, f"{args.family}/reference", args.split)]

@@ -1,8 +1,9 @@
 """Avoid Everything (Fishman et al., CoRL 2024) as LeRobot software.
 
-Layers (lower never import higher): `robot` and `geometry` (plain torch/numpy), `collision`, then the scenes,
-expert, policy, sim, evaluation, fine-tuning and real-robot packages. Importing this package is cheap and needs
-no optional dependency (LeRobot imports it in every CLI): subpackages are imported on first use.
+Layers (lower never import higher; README "Architecture", checked by tests/test_layers.py): `robot`, `geometry`
+and `contract` (plain torch/numpy); `collision` and `task`; `scenes` and `expert`; `policy`, `sim` and `data`;
+`evaluation`, `finetune` and `real`. Importing this package is cheap and needs no optional dependency (LeRobot
+imports it in every CLI): subpackages are imported on first use.
 """
 
 import os as _os

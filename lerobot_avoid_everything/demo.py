@@ -80,7 +80,7 @@ def run(output_dir: Path, seed: int = 0, train_steps: int = 300, eval_problems: 
     print(f"{rate:,.0f} configurations/s on one core against 12 random primitives; {100 * valid.mean():.1f} % valid")
 
     _stage("expert dataset (cubby, LeRobotDataset v3)")
-    from dataset_builders.generate import GenerationConfig, build
+    from lerobot_avoid_everything.data.generation import GenerationConfig, build
 
     gen = GenerationConfig(family="cubby", num_scenes=6, problems_per_scene=3, seed=seed)
     summary = build(gen, output_dir / "dataset", "local/avoid_everything_demo_cubby", workers=2)
@@ -97,8 +97,8 @@ def run(output_dir: Path, seed: int = 0, train_steps: int = 300, eval_problems: 
     print(f"BC loss {t['first_bc']:.3f} -> {t['last_bc']:.3f} in {t['steps']} steps; checkpoint {t['checkpoint']}")
 
     from lerobot_avoid_everything.checkpoints import cpu_checkpoint
-    from lerobot_avoid_everything.evaluation.report import markdown_table
     from lerobot_avoid_everything.evaluation.runner import EvalSettings, evaluate
+    from lerobot_avoid_everything.results_table import markdown_table
 
     report["evaluation"] = {}
     policies = (("shipped CPU checkpoint", str(cpu_checkpoint())), (f"{train_steps}-step run", t["checkpoint"]))

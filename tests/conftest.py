@@ -1,6 +1,8 @@
 """Test-wide settings: offline Hub, headless MuJoCo, deterministic torch."""
 
+import json
 import os
+from pathlib import Path
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -9,8 +11,10 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import torch  # noqa: E402
 
-from dataset_builders.generate import GenerationConfig, build  # noqa: E402
+from lerobot_avoid_everything.data.generation import GenerationConfig, build  # noqa: E402
 from lerobot_avoid_everything.robot.constants import JOINT_LIMITS_LOWER, JOINT_LIMITS_UPPER  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture
@@ -32,17 +36,7 @@ def _seed_torch():
 @pytest.fixture(scope="session")
 def tiny_overrides() -> dict:
     """The smallest network that exercises every piece (3 SA layers, a transformer layer)."""
-    return {
-        "num_robot_points": 64,
-        "num_obstacle_points": 128,
-        "num_target_points": 16,
-        "sa_max_neighbors": 8,
-        "sa_widths": [[8, 8], [16, 16], [32, 32]],
-        "dim_model": 32,
-        "n_heads": 2,
-        "n_layers": 1,
-        "dim_feedforward": 64,
-    }
+    return json.loads((ROOT / "configs" / "policy_tiny.json").read_text())
 
 
 @pytest.fixture(scope="session")
@@ -91,30 +85,33 @@ def lerobot_cli():
     return _lerobot_cli
 
 
-@pytest.fixture(scope="session")
-def tiny_checkpoint(cubby_dataset, tiny_overrides, tmp_path_factory):
-    """`pretrained_model` folder of a tiny policy trained by lerobot-train for two steps."""
-    import json
+def _tiny_train_args(dataset, tiny_overrides: dict) -> list[str]:
+    """lerobot-train's arguments for the tiny policy on `dataset`, offline, on the CPU, saving every 2 steps."""
+    root, repo_id = dataset
+    return [
+        "--policy.type=avoid_everything",
+        f"--dataset.repo_id={repo_id}",
+        f"--dataset.root={root}",
+        "--policy.push_to_hub=false",
+        "--policy.device=cpu",
+        "--batch_size=4",
+        "--num_workers=0",
+        "--save_freq=2",
+        "--wandb.enable=false",
+        *(f"--policy.{k}={json.dumps(v).replace(' ', '')}" for k, v in tiny_overrides.items()),
+    ]
 
-    root, repo_id = cubby_dataset
+
+@pytest.fixture(scope="session")
+def tiny_train_args(cubby_dataset, tiny_overrides) -> list[str]:
+    """`_tiny_train_args` on the cubby dataset (add `--steps` and `--output_dir`)."""
+    return _tiny_train_args(cubby_dataset, tiny_overrides)
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(tiny_train_args, tmp_path_factory):
+    """`pretrained_model` folder of a tiny policy trained by lerobot-train for two steps."""
     out = tmp_path_factory.mktemp("tiny_run") / "run"
-    policy_args = [f"--policy.{k}={json.dumps(v).replace(' ', '')}" for k, v in tiny_overrides.items()]
-    r = _lerobot_cli(
-        "lerobot-train",
-        [
-            "--policy.type=avoid_everything",
-            f"--dataset.repo_id={repo_id}",
-            f"--dataset.root={root}",
-            "--policy.push_to_hub=false",
-            "--policy.device=cpu",
-            "--batch_size=4",
-            "--num_workers=0",
-            "--steps=2",
-            "--save_freq=2",
-            "--wandb.enable=false",
-            f"--output_dir={out}",
-            *policy_args,
-        ],
-    )
+    r = _lerobot_cli("lerobot-train", [*tiny_train_args, "--steps=2", f"--output_dir={out}"])
     assert r.returncode == 0, r.stderr[-3000:]
     return out / "checkpoints" / "last" / "pretrained_model"

@@ -135,6 +135,66 @@ def _prim_sdf(prims, i, kind, x, y, z):
 
 
 @_inline
+def _sphere_world(T, frame_of_link, spheres, link_start, world):
+    """Every sphere centre in the base frame, into `world (S, 4)`."""
+    for link in range(frame_of_link.shape[0]):
+        f = frame_of_link[link]
+        for s in range(link_start[link], link_start[link + 1]):
+            x, y, z = _apply(T, f, spheres[s, 0], spheres[s, 1], spheres[s, 2])
+            world[s, 0] = x
+            world[s, 1] = y
+            world[s, 2] = z
+
+
+@_inline
+def _scene_hit(T, frame_of_link, spheres, link_start, link_bounds, check_order, prims, kind, margin, world):
+    """True when a sphere of a scene-checked link comes within `margin` of a primitive: per link, its bounding
+    sphere against each primitive's bounding radius, then its SDF, then the link's own spheres."""
+    for li in range(check_order.shape[0]):
+        link = check_order[li]
+        f = frame_of_link[link]
+        bx, by, bz = _apply(T, f, link_bounds[link, 0], link_bounds[link, 1], link_bounds[link, 2])
+        br = link_bounds[link, 3]
+        for i in range(prims.shape[0]):
+            # prims[i, 15] is the primitive's bounding radius
+            dx = bx - prims[i, 0]
+            dy = by - prims[i, 1]
+            dz = bz - prims[i, 2]
+            reach = br + prims[i, 15] + margin
+            if dx * dx + dy * dy + dz * dz > reach * reach:
+                continue
+            if _prim_sdf(prims, i, kind, bx, by, bz) > br + margin:
+                continue
+            for s in range(link_start[link], link_start[link + 1]):
+                if _prim_sdf(prims, i, kind, world[s, 0], world[s, 1], world[s, 2]) < spheres[s, 3] + margin:
+                    return True
+    return False
+
+
+@_inline
+def _self_hit(T, frame_of_link, spheres, link_bounds, pair_groups, pair_list, world):
+    """True when a listed sphere pair overlaps: link-pair bounding spheres first, then that pair's spheres."""
+    for g in range(pair_groups.shape[0]):
+        la = pair_groups[g, 0]
+        lb = pair_groups[g, 1]
+        fa = frame_of_link[la]
+        fb = frame_of_link[lb]
+        ax, ay, az = _apply(T, fa, link_bounds[la, 0], link_bounds[la, 1], link_bounds[la, 2])
+        cx, cy, cz = _apply(T, fb, link_bounds[lb, 0], link_bounds[lb, 1], link_bounds[lb, 2])
+        reach = link_bounds[la, 3] + link_bounds[lb, 3]
+        if (ax - cx) ** 2 + (ay - cy) ** 2 + (az - cz) ** 2 > reach * reach:
+            continue
+        for k in range(pair_groups[g, 2], pair_groups[g, 3]):
+            i = pair_list[k, 0]
+            j = pair_list[k, 1]
+            rr = spheres[i, 3] + spheres[j, 3]
+            d2 = (world[i, 0] - world[j, 0]) ** 2 + (world[i, 1] - world[j, 1]) ** 2 + (world[i, 2] - world[j, 2]) ** 2
+            if d2 < rr * rr:
+                return True
+    return False
+
+
+@_inline
 def _config_valid(
     q,
     kin_parent,
@@ -153,55 +213,16 @@ def _config_valid(
     T,
     world,
 ):
-    """1 valid, 0 collision; `T` (F, 3, 4) and `world` (S, 4) are workspaces."""
+    """1 valid, 0 collision, -1 non-finite `q`; `T` (F, 3, 4) and `world` (S, 4) are workspaces."""
     for j in range(q.shape[0]):
         if not math.isfinite(q[j]):
             return -1
     _fk(q, kin_parent, kin_origin, kin_joint, T)
-    for link in range(frame_of_link.shape[0]):
-        f = frame_of_link[link]
-        for s in range(link_start[link], link_start[link + 1]):
-            x, y, z = _apply(T, f, spheres[s, 0], spheres[s, 1], spheres[s, 2])
-            world[s, 0] = x
-            world[s, 1] = y
-            world[s, 2] = z
-    n_prims = prims.shape[0]
-    for li in range(check_order.shape[0]):
-        link = check_order[li]
-        f = frame_of_link[link]
-        bx, by, bz = _apply(T, f, link_bounds[link, 0], link_bounds[link, 1], link_bounds[link, 2])
-        br = link_bounds[link, 3]
-        for i in range(n_prims):
-            # prims[i, 15] is the primitive's bounding radius
-            dx = bx - prims[i, 0]
-            dy = by - prims[i, 1]
-            dz = bz - prims[i, 2]
-            reach = br + prims[i, 15] + margin
-            if dx * dx + dy * dy + dz * dz > reach * reach:
-                continue
-            if _prim_sdf(prims, i, kind, bx, by, bz) > br + margin:
-                continue
-            for s in range(link_start[link], link_start[link + 1]):
-                if _prim_sdf(prims, i, kind, world[s, 0], world[s, 1], world[s, 2]) < spheres[s, 3] + margin:
-                    return 0
-    # Self-collision: link-pair bounding spheres first, then the listed sphere pairs of that link pair.
-    for g in range(pair_groups.shape[0]):
-        la = pair_groups[g, 0]
-        lb = pair_groups[g, 1]
-        fa = frame_of_link[la]
-        fb = frame_of_link[lb]
-        ax, ay, az = _apply(T, fa, link_bounds[la, 0], link_bounds[la, 1], link_bounds[la, 2])
-        cx, cy, cz = _apply(T, fb, link_bounds[lb, 0], link_bounds[lb, 1], link_bounds[lb, 2])
-        reach = link_bounds[la, 3] + link_bounds[lb, 3]
-        if (ax - cx) ** 2 + (ay - cy) ** 2 + (az - cz) ** 2 > reach * reach:
-            continue
-        for k in range(pair_groups[g, 2], pair_groups[g, 3]):
-            i = pair_list[k, 0]
-            j = pair_list[k, 1]
-            rr = spheres[i, 3] + spheres[j, 3]
-            d2 = (world[i, 0] - world[j, 0]) ** 2 + (world[i, 1] - world[j, 1]) ** 2 + (world[i, 2] - world[j, 2]) ** 2
-            if d2 < rr * rr:
-                return 0
+    _sphere_world(T, frame_of_link, spheres, link_start, world)
+    if _scene_hit(T, frame_of_link, spheres, link_start, link_bounds, check_order, prims, kind, margin, world):
+        return 0
+    if _self_hit(T, frame_of_link, spheres, link_bounds, pair_groups, pair_list, world):
+        return 0
     return 1
 
 
@@ -338,23 +359,12 @@ def _motion_valid(
 
 
 def _rotation_rows(quats: np.ndarray) -> np.ndarray:
-    q = quats / np.linalg.norm(quats, axis=-1, keepdims=True)
-    w, x, y, z = q.T
-    R = np.stack(
-        [
-            1 - 2 * (y * y + z * z),
-            2 * (x * y - w * z),
-            2 * (x * z + w * y),
-            2 * (x * y + w * z),
-            1 - 2 * (x * x + z * z),
-            2 * (y * z - w * x),
-            2 * (x * z - w * y),
-            2 * (y * z + w * x),
-            1 - 2 * (x * x + y * y),
-        ],
-        axis=-1,
-    )
-    return R.reshape(-1, 9)
+    """Rotation matrices of wxyz quaternions `(N, 4)`, row-major `(N, 9)` float64 (once per scene)."""
+    import torch
+
+    from lerobot_avoid_everything.geometry.transforms import quaternion_to_matrix
+
+    return quaternion_to_matrix(torch.as_tensor(quats, dtype=torch.float64)).numpy().reshape(-1, 9)
 
 
 def pack_primitives(cuboids: np.ndarray, cylinders: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

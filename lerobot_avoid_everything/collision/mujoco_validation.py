@@ -6,6 +6,7 @@ configurations inside the joint limits are judged twice: by the sphere model (`c
 MuJoCo's contacts between the collision meshes and the obstacles (penetration, contact distance < 0). A false
 negative is a configuration MuJoCo finds penetrating that the spheres call free; its depth is the deepest
 MuJoCo contact. MuJoCo collides meshes by their convex hulls, so its verdict is itself slightly conservative.
+`MeshCollisions` is that mesh verdict for one scene, as the env and the metrics use it.
 """
 
 from __future__ import annotations
@@ -63,20 +64,31 @@ def mujoco_penetration(model, data, q: np.ndarray) -> float:
     return float(max(0.0, -dist.min())) if len(dist) else 0.0
 
 
+class MeshCollisions:
+    """MuJoCo contacts between the scene-checked links' collision meshes and the obstacles of one scene."""
+
+    def __init__(self, cuboids: np.ndarray, cylinders: np.ndarray):
+        import mujoco
+
+        from lerobot_avoid_everything.robot.mujoco_model import add_obstacles, panda_spec
+
+        spec = panda_spec(visual=False)
+        add_obstacles(spec, cuboids, cylinders)
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+
+    def penetration(self, q: np.ndarray) -> float:
+        """Deepest penetration (m, >= 0) at `q`; 0 when no link mesh touches an obstacle."""
+        return mujoco_penetration(self.model, self.data, q)
+
+
 def validate(num_scenes: int = 20, configs_per_scene: int = 250, seed: int = 0) -> dict:
     """Compare sphere and MuJoCo verdicts; returns counts, rates and the false negatives' depths (mm)."""
-    import mujoco
-
-    from lerobot_avoid_everything.robot.mujoco_model import add_obstacles, panda_spec
-
     rng = np.random.default_rng(seed)
     sphere_hit, mj_hit, mj_depth = [], [], []
     for _ in range(num_scenes):
         cub, cyl = random_clutter(rng)
-        spec = panda_spec(visual=False)
-        add_obstacles(spec, cub, cyl)
-        model = spec.compile()
-        data = mujoco.MjData(model)
+        mesh = MeshCollisions(cub, cyl)
         qs = rng.uniform(JOINT_LIMITS_LOWER, JOINT_LIMITS_UPPER, (configs_per_scene, 7))
         n = len(qs)
         clearance = scene_clearance(
@@ -85,7 +97,7 @@ def validate(num_scenes: int = 20, configs_per_scene: int = 250, seed: int = 0) 
             torch.as_tensor(cyl, dtype=torch.float64)[None].expand(n, -1, -1),
         )
         sphere_hit.append((clearance < 0).numpy())
-        depth = np.array([mujoco_penetration(model, data, q) for q in qs])
+        depth = np.array([mesh.penetration(q) for q in qs])
         mj_depth.append(depth)
         mj_hit.append(depth > 0)
     s = np.concatenate(sphere_hit)

@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
     settings = parse_args(argv)
     results = evaluate(settings, progress=lambda msg: print(msg, flush=True))
-    from lerobot_avoid_everything.evaluation.report import markdown_table
+    from lerobot_avoid_everything.results_table import markdown_table
 
     print(markdown_table(results))
     print(f"results, plots and rollouts: {os.path.abspath(settings.output_dir)}")

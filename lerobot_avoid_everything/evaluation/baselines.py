@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from lerobot_avoid_everything.expert.planner import ExpertConfig, ExpertResult, solve
+from lerobot_avoid_everything.scenes.base import target_goals
 from lerobot_avoid_everything.sim.env import EpisodeProblem
 
 
@@ -75,18 +76,8 @@ def octomap_voxels(points: np.ndarray, sensor_origin: np.ndarray, resolution: fl
     return np.asarray(occupied, dtype=np.float64).reshape(-1, 3)
 
 
-def _goals(problem: EpisodeProblem, checker) -> np.ndarray:
-    import torch
-
-    from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
-    from lerobot_avoid_everything.scenes.base import valid_ik
-
-    T = pose_to_matrix(torch.as_tensor(problem.target, dtype=torch.float64)).numpy()
-    return valid_ik(T, checker)
-
-
 def _plan(problem: EpisodeProblem, checker, cfg: ExpertConfig, seed: int) -> ExpertResult:
-    goals = _goals(problem, checker)
+    goals = target_goals(problem.target, checker)
     if len(goals) == 0:
         return ExpertResult(False, "no_collision_free_ik", None, 0.0, 0.0)
     return solve(checker, problem.start, goals, cfg, np.random.default_rng(seed))

@@ -2,7 +2,7 @@
 
 `judge_trajectory(problem, qs)` takes the configurations the arm actually went through (`(T+1, 7)`, start
 first) and the problem (true scene, target) and returns an `EpisodeMetrics`. Two success definitions:
-- Avoid Everything (70-step protocol): the gripper reaches the target (1 cm, 15°) at some step with no
+- Avoid Everything (70-step protocol): the gripper reaches the target (`task.is_reached`: 1 cm, 15°) at some step with no
   collision (sphere model) up to that step;
 - MπNets (strict): reached at the final step, and no mesh collision (MuJoCo contacts of the collision meshes),
   no self-collision and no joint-limit violation at any step.
@@ -16,10 +16,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
+from lerobot_avoid_everything.collision.mujoco_validation import MeshCollisions
 from lerobot_avoid_everything.robot import constants as C
+from lerobot_avoid_everything.task import is_reached, pose_errors
 
-REACH_POSITION_M = 0.01
-REACH_ORIENTATION_DEG = 15.0
 JOINT_LIMIT_TOLERANCE = 1e-3  # rad: position control overshoots the stops by a hair
 
 
@@ -46,47 +46,6 @@ class EpisodeMetrics:
         return asdict(self)
 
 
-def pose_errors_batched(q: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """`right_gripper` position error (m) and geodesic orientation error (deg) of `q (B, 7)` against
-    `target (B, 7)` (xyz + wxyz), on `q`'s device."""
-    from lerobot_avoid_everything.geometry.transforms import quaternion_to_matrix
-    from lerobot_avoid_everything.robot.kinematics import frame_pose
-
-    T = frame_pose(q, C.EEF_FRAME)
-    pos = (T[:, :3, 3] - target[:, :3]).norm(dim=-1)
-    R = quaternion_to_matrix(target[:, 3:])
-    cos = ((R.transpose(1, 2) @ T[:, :3, :3]).diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2
-    return pos, torch.rad2deg(torch.arccos(cos.clamp(-1.0, 1.0)))
-
-
-def pose_errors(qs: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Position error (m) and orientation error (deg) per configuration `(T, 7)` against one target `(7,)`."""
-    q = torch.as_tensor(np.asarray(qs), dtype=torch.float64)
-    tgt = torch.as_tensor(np.asarray(target), dtype=torch.float64)[None].expand(len(q), -1)
-    pos, ori = pose_errors_batched(q, tgt)
-    return pos.numpy(), ori.numpy()
-
-
-class MeshCollisions:
-    """MuJoCo contacts between the scene-checked links' collision meshes and the obstacles of one scene."""
-
-    def __init__(self, cuboids: np.ndarray, cylinders: np.ndarray):
-        import mujoco
-
-        from lerobot_avoid_everything.robot.mujoco_model import add_obstacles, panda_spec
-
-        spec = panda_spec(visual=False)
-        add_obstacles(spec, cuboids, cylinders)
-        self.model = spec.compile()
-        self.data = mujoco.MjData(self.model)
-
-    def penetration(self, q: np.ndarray) -> float:
-        """Deepest penetration (m, >= 0) at `q`; 0 when no link mesh touches an obstacle."""
-        from lerobot_avoid_everything.collision.mujoco_validation import mujoco_penetration
-
-        return mujoco_penetration(self.model, self.data, q)
-
-
 def judge_trajectory(
     cuboids: np.ndarray,
     cylinders: np.ndarray,
@@ -111,7 +70,7 @@ def judge_trajectory(
     self_hit = self_collision(q_t).numpy()
     limits = ~C.within_limits(q_t, JOINT_LIMIT_TOLERANCE).numpy()
     pos, ori = pose_errors(qs, np.asarray(target, dtype=np.float64))
-    reached = (pos < REACH_POSITION_M) & (ori < REACH_ORIENTATION_DEG)
+    reached = is_reached(pos, ori)
     reached[0] = False  # the start does not count as reaching
     reached_step = int(np.argmax(reached)) if reached.any() else None
     success = reached_step is not None and not sphere_hit[: reached_step + 1].any()

@@ -10,13 +10,16 @@ from __future__ import annotations
 
 import json
 import time
+from collections import Counter
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from lerobot_avoid_everything.evaluation.metrics import EpisodeMetrics, judge_trajectory, summarize
+from lerobot_avoid_everything.policy.loading import load_policy
 from lerobot_avoid_everything.sim.env import AvoidEverythingEnv, EpisodeProblem, sample_problem
+from lerobot_avoid_everything.task import DEFAULT_FPS, EPISODE_LENGTH, dataset_fps
 
 METHODS = ("policy", "expert", "octomap_rrtconnect")
 
@@ -32,8 +35,8 @@ class EvalSettings:
     seed: int = 0
     obs_type: str = "scene"  # "scene" (fully observed) or "depth"
     batch_size: int = 8
-    episode_length: int = 70
-    fps: int = 18
+    episode_length: int = EPISODE_LENGTH
+    fps: int | None = None  # None: the dataset's own (meta/info.json), or task.DEFAULT_FPS for fresh problems
     camera_size: tuple[int, int] = (480, 640)
     expert_time_limit: float = 1.0  # s: the oracle gets ten times the data expert's budget
     octomap_resolution: float = 0.005
@@ -54,6 +57,8 @@ class EvalSettings:
             raise ValueError(f"`obs_type` must be 'scene' or 'depth', got {self.obs_type!r}")
         if self.batch_size < 1 or self.num_problems < 1:
             raise ValueError("`batch_size` and `num_problems` must be >= 1")
+        if self.fps is None:
+            self.fps = dataset_fps(self.dataset_root) if self.dataset_root else DEFAULT_FPS
 
 
 # -- problems ------------------------------------------------------------------------------------------------
@@ -61,7 +66,7 @@ def dataset_problems(root: str | Path, split: str = "test", limit: int | None = 
     """The first frame of every episode of `split` (episode ranges in meta/info.json) as problems."""
     import pyarrow.parquet as pq
 
-    from lerobot_avoid_everything.frames import read_frames
+    from lerobot_avoid_everything.data.frames import read_frames
 
     root = Path(root)
     info = json.loads((root / "meta" / "info.json").read_text())
@@ -106,23 +111,6 @@ def _env(s: EvalSettings, problem: EpisodeProblem, seed: int) -> tuple[AvoidEver
     )
     obs, _ = env.reset(seed=seed, options={"problem": problem})
     return env, obs
-
-
-def load_policy(path: str, device: str = "cpu"):
-    """A checkpoint with its own LeRobot pre/post-processors: `(policy, preprocess, postprocess)`."""
-    from lerobot.policies.factory import make_pre_post_processors
-
-    from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
-    from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
-
-    cfg = AvoidEverythingConfig.from_pretrained(path)
-    cfg.device = device
-    policy = AvoidEverythingPolicy.from_pretrained(path, config=cfg).eval()
-    policy.config.deterministic = True
-    pre, post = make_pre_post_processors(
-        policy.config, pretrained_path=path, preprocessor_overrides={"device_processor": {"device": device}}
-    )
-    return policy, pre, post
 
 
 def rollout_policy(s: EvalSettings, problems: list[EpisodeProblem], progress=print) -> list[dict]:
@@ -255,7 +243,7 @@ def evaluate(s: EvalSettings, progress=print) -> dict:
                 if any(r["found"] for r in runs)
                 else float("nan")
             )
-            entry["failures"] = {r["reason"]: sum(x["reason"] == r["reason"] for x in runs) for r in runs}
+            entry["failures"] = dict(Counter(r["reason"] for r in runs))
         results["methods"][method] = entry
         rollouts[method] = runs
     write_report(results, rollouts, Path(s.output_dir), s.fps)

@@ -24,6 +24,7 @@ import numpy as np
 
 from lerobot_avoid_everything.expert.trajectory import TIMINGS, shortcut, time_parameterize
 from lerobot_avoid_everything.robot import constants as C
+from lerobot_avoid_everything.task import DEFAULT_FPS
 
 PLANNERS = ("aorrtc", "bitstar", "rrtconnect")
 
@@ -33,10 +34,10 @@ class ExpertConfig:
     planner: str = "bitstar"
     time_limit: float = 0.1  # s per problem
     margin: float = 0.005  # m; the conservative DAgger expert uses 0.02
-    joint_range_fraction: float = 0.95
+    joint_range_fraction: float = C.PLANNING_RANGE_FRACTION
     edge_resolution: float = 0.01  # rad (max over joints) between checked states along an edge
     shortcut_iterations: int = 300
-    fps: int = 18  # dataset frames per second: timestep 1/18 s ≈ the reference's 0.055 s
+    fps: int = DEFAULT_FPS  # dataset frames per second
     max_steps: int = 60
     # Which ends of a trajectory are at rest (`trajectory.TIMINGS`). "cruise_stop" by the figures of
     # benchmarks/RESULTS.md ("timing"): a first step well above the policy's input noise (no creeping start,
@@ -72,6 +73,34 @@ class ExpertResult:
     smoothing_time: float
 
 
+def _plannable(checker, start: np.ndarray, goals: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """The goals inside the planning range and the reason the problem cannot be planned (None if it can)."""
+    if not ((start >= lo) & (start <= hi)).all():
+        return goals, "start_outside_joint_range"
+    goals = goals[((goals >= lo) & (goals <= hi)).all(axis=1)]
+    if len(goals) == 0:
+        return goals, "goal_outside_joint_range"
+    if not checker.is_valid(start):
+        return goals, "start_in_collision"
+    return goals, None
+
+
+def _state(space, q: np.ndarray):
+    state = space.allocState()
+    for i in range(C.DOF):
+        state[i] = float(q[i])
+    return state
+
+
+def _path_array(path) -> np.ndarray:
+    # Copy each state as soon as it is read: the bindings hand out views that later reads may reuse.
+    out = np.empty((path.getStateCount(), C.DOF))
+    for k in range(len(out)):
+        st = path.getState(k)
+        out[k] = [st[i] for i in range(C.DOF)]
+    return out
+
+
 def plan_path(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig) -> tuple[np.ndarray | None, str]:
     """An OMPL path `(N, 7)` from `start` to any of `goals`, or (None, reason)."""
     import ompl.base as ob
@@ -82,13 +111,9 @@ def plan_path(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig) 
         ou.setLogLevel(ou.LogLevel.LOG_NONE)
     ou.RNG.setSeed(int(cfg.seed) % (2**31 - 1) + 1)
     lo, hi = C.joint_range(cfg.joint_range_fraction)
-    if not ((start >= lo) & (start <= hi)).all():
-        return None, "start_outside_joint_range"
-    goals = goals[((goals >= lo) & (goals <= hi)).all(axis=1)]
-    if len(goals) == 0:
-        return None, "goal_outside_joint_range"
-    if not checker.is_valid(start):
-        return None, "start_in_collision"
+    goals, reason = _plannable(checker, start, goals, lo, hi)
+    if reason:
+        return None, reason
     space = ob.RealVectorStateSpace(C.DOF)
     bounds = ob.RealVectorBounds(C.DOF)
     for i in range(C.DOF):
@@ -108,16 +133,10 @@ def plan_path(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig) 
     si.setStateValidityCheckingResolution(cfg.edge_resolution / space.getMaximumExtent())
     si.setup()
     pdef = ob.ProblemDefinition(si)
-    s = space.allocState()
-    for i in range(C.DOF):
-        s[i] = float(start[i])
-    pdef.addStartState(s)
+    pdef.addStartState(_state(space, start))
     goal = ob.GoalStates(si)
     for g in goals:
-        gs = space.allocState()
-        for i in range(C.DOF):
-            gs[i] = float(g[i])
-        goal.addState(gs)
+        goal.addState(_state(space, g))
     pdef.setGoal(goal)
     pdef.setOptimizationObjective(ob.PathLengthOptimizationObjective(si))
     planner = {"aorrtc": og.AORRTC, "bitstar": og.BITstar, "rrtconnect": og.RRTConnect}[cfg.planner](si)
@@ -126,12 +145,7 @@ def plan_path(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig) 
     status = planner.solve(cfg.time_limit)
     if not pdef.hasExactSolution():
         return None, f"no_plan ({status.asString() if hasattr(status, 'asString') else status})"
-    path = pdef.getSolutionPath()
-    # Copy each state as soon as it is read: the bindings hand out views that later reads may reuse.
-    out = np.empty((path.getStateCount(), C.DOF))
-    for k in range(len(out)):
-        st = path.getState(k)
-        out[k] = [st[i] for i in range(C.DOF)]
+    out = _path_array(pdef.getSolutionPath())
     # Guard against planner bugs (AORRTC in OMPL 2.0.1's Python build returns [goal, goal] with GoalStates).
     if np.abs(out[0] - start).max() > 1e-6 or np.abs(goals - out[-1]).max(axis=1).min() > 1e-6:
         return None, "planner_returned_invalid_path"

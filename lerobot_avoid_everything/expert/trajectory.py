@@ -46,6 +46,22 @@ def shortcut(path: np.ndarray, checker, iterations: int, resolution: float, rng:
 
 
 @numba.njit(cache=True)
+def _velocity_limit_curve(d1: np.ndarray, d2: np.ndarray, vmax: np.ndarray, amax: np.ndarray) -> np.ndarray:
+    """The largest x = ṡ² per grid point that keeps every joint inside its velocity and acceleration limit."""
+    grid, dof = d1.shape
+    x = np.empty(grid)
+    for i in range(grid):
+        best = np.inf
+        for j in range(dof):
+            if d1[i, j] > 0.0:
+                best = min(best, (vmax[j] / d1[i, j]) ** 2)
+            if d2[i, j] > 0.0:
+                best = min(best, amax[j] / d2[i, j])
+        x[i] = best
+    return x
+
+
+@numba.njit(cache=True)
 def _phase_plane(
     d1: np.ndarray,
     d2: np.ndarray,
@@ -58,15 +74,7 @@ def _phase_plane(
     """x = ṡ² on the grid: velocity limit curve, then backward and forward acceleration passes (into and from
     rest at the ends that ask for it, else from the velocity limit curve)."""
     grid, dof = d1.shape
-    x = np.empty(grid)
-    for i in range(grid):
-        best = np.inf
-        for j in range(dof):
-            if d1[i, j] > 0.0:
-                best = min(best, (vmax[j] / d1[i, j]) ** 2)
-            if d2[i, j] > 0.0:
-                best = min(best, amax[j] / d2[i, j])
-        x[i] = best
+    x = _velocity_limit_curve(d1, d2, vmax, amax)
 
     def max_accel(i: int, xi: float) -> float:
         best = np.inf

@@ -14,8 +14,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from lerobot.utils.constants import OBS_STATE
 
-from lerobot_avoid_everything.finetune.rope import OBS_CUBOIDS, OBS_CYLINDERS, OBS_STATE, OBS_TARGET, rollout
+from lerobot_avoid_everything.contract import OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
+from lerobot_avoid_everything.finetune.rope import rollout
 
 EXPERTS = {"default": 0.005, "conservative": 0.02}  # collision margin, m
 
@@ -42,15 +44,14 @@ class DaggerConfig:
 
 def _solve_one(job: tuple) -> tuple[np.ndarray | None, str, float]:
     from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
-    from lerobot_avoid_everything.evaluation.baselines import _goals
     from lerobot_avoid_everything.expert.planner import ExpertConfig, solve
-    from lerobot_avoid_everything.sim.env import EpisodeProblem
+    from lerobot_avoid_everything.scenes.base import target_goals
 
     start, target, cub, cyl, expert_kw, seed = job
     t0 = time.perf_counter()
     cfg = ExpertConfig(**expert_kw)
     checker = PlannerCollisionChecker(cub, cyl, margin=cfg.margin)
-    goals = _goals(EpisodeProblem(cub, cyl, start, target), checker)
+    goals = target_goals(target, checker)
     if len(goals) == 0:
         return None, "no_collision_free_ik", time.perf_counter() - t0
     r = solve(checker, start, goals, cfg, np.random.default_rng(seed))
@@ -71,8 +72,8 @@ def relabel_jobs(policy, batch: dict[str, torch.Tensor], cfg: DaggerConfig, seed
                 (
                     out["states"][b, j].double().cpu().numpy(),
                     batch[OBS_TARGET][b].double().cpu().numpy(),
-                    batch[OBS_CUBOIDS][b].double().cpu().numpy(),
-                    batch[OBS_CYLINDERS][b].double().cpu().numpy(),
+                    batch[OBS_SCENE_CUBOIDS][b].double().cpu().numpy(),
+                    batch[OBS_SCENE_CYLINDERS][b].double().cpu().numpy(),
                     expert_kw,
                     seed + len(jobs),
                 )
@@ -95,7 +96,7 @@ def run_expert(jobs: list[tuple], workers: int) -> tuple[list, float]:
 
 def write_relabelled(root: Path, repo_id: str, jobs: list[tuple], results: list, family: str, fps: int) -> int:
     """The expert's demonstrations as a LeRobotDataset at `root` (the builder's features); returns episodes."""
-    from dataset_builders.lerobot_writer import Episode, write_dataset
+    from lerobot_avoid_everything.data.writer import Episode, write_dataset
 
     episodes = []
     for job, (traj, _, _) in zip(jobs, results, strict=True):
@@ -117,4 +118,4 @@ def write_relabelled(root: Path, repo_id: str, jobs: list[tuple], results: list,
 
 
 def states_of(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    return {k: batch[k] for k in (OBS_STATE, OBS_TARGET, OBS_CUBOIDS, OBS_CYLINDERS)}
+    return {k: batch[k] for k in (OBS_STATE, OBS_TARGET, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS)}

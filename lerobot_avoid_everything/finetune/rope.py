@@ -12,15 +12,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor
 
 from lerobot_avoid_everything.collision.batched import sphere_clearances
-from lerobot_avoid_everything.evaluation.metrics import REACH_ORIENTATION_DEG, REACH_POSITION_M, pose_errors_batched
+from lerobot_avoid_everything.contract import OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
 from lerobot_avoid_everything.robot import constants as C
+from lerobot_avoid_everything.task import is_reached, pose_errors_batched
 
-OBS_STATE, OBS_TARGET, ACTION = "observation.state", "observation.target", "action"
-OBS_CUBOIDS, OBS_CYLINDERS = "observation.scene.cuboids", "observation.scene.cylinders"
-SAMPLE_KEYS = (OBS_STATE, ACTION, OBS_TARGET, OBS_CUBOIDS, OBS_CYLINDERS)
+SAMPLE_KEYS = (OBS_STATE, ACTION, OBS_TARGET, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS)
 
 
 @dataclass
@@ -55,8 +55,6 @@ def correct_configurations(q: Tensor, cuboids: Tensor, cylinders: Tensor, cfg: R
         depth = -sphere_clearances(q, cuboids, cylinders).amin(dim=-1)
     x = q.detach().clone().requires_grad_(True)
     opt = torch.optim.Adam([x], lr=cfg.correction_lr)
-    lo = torch.as_tensor(C.JOINT_LIMITS_LOWER, dtype=q.dtype, device=q.device)
-    hi = torch.as_tensor(C.JOINT_LIMITS_UPPER, dtype=q.dtype, device=q.device)
     for _ in range(cfg.correction_iterations):
         clear = sphere_clearances(x, cuboids, cylinders)
         done = clear.amin(dim=-1) >= cfg.clearance
@@ -67,16 +65,15 @@ def correct_configurations(q: Tensor, cuboids: Tensor, cylinders: Tensor, cfg: R
         (hinge * (~done)).sum().backward()
         opt.step()
         with torch.no_grad():
-            x.copy_(torch.maximum(torch.minimum(x, hi), lo))
+            x.copy_(C.clamp_to_limits(x))
     with torch.no_grad():
         cleared = sphere_clearances(x, cuboids, cylinders).amin(dim=-1) >= cfg.clearance
     return x.detach(), cleared & (depth <= cfg.max_penetration)
 
 
 def reached(q: Tensor, target: Tensor) -> Tensor:
-    """`(B,)` bool: the gripper at `q` is within 1 cm and 15° of `target` (xyz + wxyz)."""
-    pos, ori = pose_errors_batched(q, target)
-    return (pos < REACH_POSITION_M) & (ori < REACH_ORIENTATION_DEG)
+    """`(B,)` bool: the gripper at `q` reaches `target` (xyz + wxyz; `task.is_reached`)."""
+    return is_reached(*pose_errors_batched(q, target))
 
 
 @torch.no_grad()
@@ -96,12 +93,12 @@ def rollout(policy, batch: dict[str, Tensor], horizon: int) -> dict[str, Tensor]
     done_reached = torch.zeros_like(active)
     was_training = policy.training
     policy.eval()
-    cub, cyl, tgt = batch[OBS_CUBOIDS].float(), batch[OBS_CYLINDERS].float(), batch[OBS_TARGET].float()
+    cub, cyl, tgt = batch[OBS_SCENE_CUBOIDS].float(), batch[OBS_SCENE_CYLINDERS].float(), batch[OBS_TARGET].float()
     for j in range(1, horizon + 1):
         idx = active.nonzero()[:, 0]
         if len(idx) == 0:
             break
-        sub = {OBS_STATE: q[idx], OBS_TARGET: tgt[idx], OBS_CUBOIDS: cub[idx], OBS_CYLINDERS: cyl[idx]}
+        sub = {OBS_STATE: q[idx], OBS_TARGET: tgt[idx], OBS_SCENE_CUBOIDS: cub[idx], OBS_SCENE_CYLINDERS: cyl[idx]}
         nxt = policy.predict_action_chunk(sub)[:, 0].float()
         states[idx, j] = nxt
         steps[idx] = j
@@ -147,7 +144,7 @@ class RopeBuffers:
             prev = out["states"][rows, steps - 1].cpu()
             bad = out["states"][rows, steps].cpu()
             fixed, ok = correct_configurations(
-                bad.double(), cpu[OBS_CUBOIDS][hit].double(), cpu[OBS_CYLINDERS][hit].double(), self.cfg
+                bad.double(), cpu[OBS_SCENE_CUBOIDS][hit].double(), cpu[OBS_SCENE_CYLINDERS][hit].double(), self.cfg
             )
             self.stats["corrected"] += int(ok.sum())
             self.stats["gave_up"] += int((~ok).sum())
@@ -155,7 +152,7 @@ class RopeBuffers:
             if len(keep):
                 self.corrected[OBS_STATE].append(prev[ok])
                 self.corrected[ACTION].append(fixed[ok].float())
-                for k in (OBS_TARGET, OBS_CUBOIDS, OBS_CYLINDERS):
+                for k in (OBS_TARGET, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS):
                     self.corrected[k].append(cpu[k][keep])
         free = (~out["collided"]).nonzero()[:, 0].cpu()
         if len(free):

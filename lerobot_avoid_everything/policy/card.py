@@ -46,7 +46,7 @@ def _table(rows: list[tuple[str, object]]) -> str:
 def evaluation_tables(eval_dir: Path) -> str:
     """The metrics table of every evaluation stored under `eval_dir` (`results.json`, or one per subfolder,
     e.g. `eval/cubby_depth/results.json`), each under a heading that says its problems and observation."""
-    from lerobot_avoid_everything.evaluation.report import markdown_table
+    from lerobot_avoid_everything.results_table import markdown_table
 
     parts = []
     for path in sorted(eval_dir.glob("**/results.json")):

@@ -18,7 +18,9 @@ from dataclasses import dataclass, field
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig
 from lerobot.optim.schedulers import LRSchedulerConfig
+from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
 
+from lerobot_avoid_everything.contract import OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
 from lerobot_avoid_everything.policy.schedulers import LinearWarmupConstantSchedulerConfig
 
 
@@ -83,6 +85,16 @@ class AvoidEverythingConfig(PreTrainedConfig):
 
     def __post_init__(self):
         super().__post_init__()
+        self._validate_points()
+        self._validate_network()
+        if self.optimizer_final_lr is not None and not 0.0 < self.optimizer_final_lr <= self.optimizer_lr:
+            raise ValueError(
+                f"`optimizer_final_lr` must be in (0, optimizer_lr={self.optimizer_lr}], got {self.optimizer_final_lr}"
+            )
+        if self.inference_precision not in ("float32", "bfloat16"):
+            raise ValueError(f"`inference_precision` must be 'float32' or 'bfloat16', got {self.inference_precision!r}")
+
+    def _validate_points(self) -> None:
         if not 1 <= self.num_robot_points <= 2048:
             raise ValueError(f"`num_robot_points` must be in [1, 2048], got {self.num_robot_points}")
         for name in ("num_obstacle_points", "num_target_points", "point_feature_dim", "sa_max_neighbors"):
@@ -96,16 +108,12 @@ class AvoidEverythingConfig(PreTrainedConfig):
             raise ValueError(
                 f"`sa_radii` ({len(self.sa_radii)}) and `sa_widths` ({len(self.sa_widths)}) need one entry per SA layer"
             )
-        if self.optimizer_final_lr is not None and not 0.0 < self.optimizer_final_lr <= self.optimizer_lr:
-            raise ValueError(
-                f"`optimizer_final_lr` must be in (0, optimizer_lr={self.optimizer_lr}], got {self.optimizer_final_lr}"
-            )
+
+    def _validate_network(self) -> None:
         if self.dim_model % self.n_heads:
             raise ValueError(f"`dim_model` ({self.dim_model}) must be divisible by `n_heads` ({self.n_heads})")
         if self.dim_model < 6:
             raise ValueError(f"`dim_model` must be >= 6 for the 3-D position encoding, got {self.dim_model}")
-        if self.inference_precision not in ("float32", "bfloat16"):
-            raise ValueError(f"`inference_precision` must be 'float32' or 'bfloat16', got {self.inference_precision!r}")
         if not self.delta_scale > 0.0:
             raise ValueError(f"`delta_scale` must be positive, got {self.delta_scale}")
         if not 0.0 <= self.dropout < 1.0:
@@ -128,16 +136,13 @@ class AvoidEverythingConfig(PreTrainedConfig):
         )
 
     def validate_features(self) -> None:
-        missing = [k for k in ("observation.state", "observation.target") if k not in self.input_features]
+        missing = [k for k in (OBS_STATE, OBS_TARGET) if k not in self.input_features]
         if missing:
             raise ValueError(f"avoid_everything needs input feature(s) {missing}; got {sorted(self.input_features)}")
-        has_scene = (
-            "observation.scene.cuboids" in self.input_features and "observation.scene.cylinders" in self.input_features
-        )
-        if not has_scene and "observation.environment_state" not in self.input_features:
+        has_scene = OBS_SCENE_CUBOIDS in self.input_features and OBS_SCENE_CYLINDERS in self.input_features
+        if not has_scene and OBS_ENV_STATE not in self.input_features:
             raise ValueError(
-                "avoid_everything needs obstacles: `observation.scene.cuboids` + `observation.scene.cylinders`"
-                " or `observation.environment_state`"
+                f"avoid_everything needs obstacles: `{OBS_SCENE_CUBOIDS}` + `{OBS_SCENE_CYLINDERS}` or `{OBS_ENV_STATE}`"
             )
 
     @property

@@ -20,25 +20,17 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor, nn
 
 from lerobot_avoid_everything._validation import check_tensor
+from lerobot_avoid_everything.contract import OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
 from lerobot_avoid_everything.geometry.sampling import sample_scene_surface
 from lerobot_avoid_everything.geometry.sdf import scene_sdf
 from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
 from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
 from lerobot_avoid_everything.policy.network import MPiFormer
 from lerobot_avoid_everything.policy.point_ops import farthest_point_sample, gather_points
-from lerobot_avoid_everything.robot.constants import (
-    EEF_FRAME,
-    JOINT_LIMITS_LOWER,
-    JOINT_LIMITS_UPPER,
-    normalize_joints,
-    unnormalize_joints,
-)
+from lerobot_avoid_everything.robot.constants import EEF_FRAME, clamp_to_limits, normalize_joints, unnormalize_joints
 from lerobot_avoid_everything.robot.kinematics import frame_pose
 from lerobot_avoid_everything.robot.points import gripper_points, robot_points
 
-OBS_TARGET = "observation.target"
-OBS_CUBOIDS = "observation.scene.cuboids"
-OBS_CYLINDERS = "observation.scene.cylinders"
 ROBOT, OBSTACLE, TARGET = 0, 1, 2
 
 
@@ -103,8 +95,8 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
                 idx = torch.randint(0, cloud.shape[1], (B, n), device=cloud.device)
                 idx[:, : cloud.shape[1]] = torch.arange(cloud.shape[1], device=cloud.device)
             return gather_points(cloud, idx)
-        cub = _check_key(batch, OBS_CUBOIDS, (None, 10)).to(dtype)
-        cyl = _check_key(batch, OBS_CYLINDERS, (None, 9)).to(dtype)
+        cub = _check_key(batch, OBS_SCENE_CUBOIDS, (None, 10)).to(dtype)
+        cyl = _check_key(batch, OBS_SCENE_CYLINDERS, (None, 9)).to(dtype)
         generator = None
         if self.config.deterministic:
             generator = torch.Generator(device=cub.device).manual_seed(self.config.obstacle_sampling_seed)
@@ -156,17 +148,15 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
         q = _check_key(batch, OBS_STATE, (7,)).float()
         q_next = _check_key(batch, ACTION, (7,)).float()
         if self.training and self.config.input_noise_std > 0:
-            lo = torch.as_tensor(JOINT_LIMITS_LOWER, dtype=q.dtype, device=q.device)
-            hi = torch.as_tensor(JOINT_LIMITS_UPPER, dtype=q.dtype, device=q.device)
-            q = torch.maximum(torch.minimum(q + torch.randn_like(q) * self.config.input_noise_std, hi), lo)
+            q = clamp_to_limits(q + torch.randn_like(q) * self.config.input_noise_std)
         q_pred = self._next_configuration(q, batch)
         pred_pts = robot_points(q_pred, "loss")
         with torch.no_grad():
             expert_pts = robot_points(q_next, "loss")
         diff = pred_pts - expert_pts
         bc = diff.square().sum(-1).mean() + diff.abs().sum(-1).mean()
-        if OBS_CUBOIDS in batch and OBS_CYLINDERS in batch:
-            sdf = scene_sdf(pred_pts, batch[OBS_CUBOIDS].float(), batch[OBS_CYLINDERS].float())
+        if OBS_SCENE_CUBOIDS in batch and OBS_SCENE_CYLINDERS in batch:
+            sdf = scene_sdf(pred_pts, batch[OBS_SCENE_CUBOIDS].float(), batch[OBS_SCENE_CYLINDERS].float())
             collision = torch.relu(self.config.collision_margin - sdf).mean()
         else:  # a point-cloud-only batch has no signed distance to learn from
             collision = torch.zeros((), device=q.device)

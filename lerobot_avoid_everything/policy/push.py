@@ -19,7 +19,7 @@ def push(checkpoint: Path, repo_id: str, private: bool = False) -> str:
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
     import lerobot_avoid_everything.policy  # noqa: F401  (registers the policy type for the config parser)
-    from lerobot_avoid_everything.evaluation.runner import load_policy
+    from lerobot_avoid_everything.policy.loading import load_policy
 
     policy, pre, post = load_policy(str(checkpoint))
     cfg = TrainPipelineConfig.from_pretrained(checkpoint)

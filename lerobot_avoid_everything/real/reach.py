@@ -25,9 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_avoid_everything.contract import OBS_TARGET
 from lerobot_avoid_everything.real.config_franka_panda import FrankaPandaConfig
 from lerobot_avoid_everything.real.safety import StaleInputError, StepLimiter, StepLimits, UnsafeCommandError
 from lerobot_avoid_everything.robot import constants as C
+from lerobot_avoid_everything.task import is_reached, pose_errors
 
 logger = logging.getLogger(__name__)
 STAGES = ("camera", "cloud", "model", "send")
@@ -68,7 +70,7 @@ class PolicyStep:
     """One policy call: `(q, cloud, target) -> next configuration (7,)`, on the checkpoint's own processors."""
 
     def __init__(self, policy_path: str, device: str = "cpu"):
-        from lerobot_avoid_everything.evaluation.runner import load_policy
+        from lerobot_avoid_everything.policy.loading import load_policy
 
         self.policy, self.pre, self.post = load_policy(policy_path, device)
         # One call before the loop: the first pays for JIT compilation (numba ball query) and allocator warm-up,
@@ -83,7 +85,7 @@ class PolicyStep:
 
         batch = {
             OBS_STATE: torch.as_tensor(q, dtype=torch.float32)[None],
-            "observation.target": torch.as_tensor(target, dtype=torch.float32)[None],
+            OBS_TARGET: torch.as_tensor(target, dtype=torch.float32)[None],
             OBS_ENV_STATE: torch.as_tensor(cloud, dtype=torch.float32)[None],
         }
         with torch.inference_mode():
@@ -179,8 +181,6 @@ class DryRunSession:
 def control_loop(session, policy: PolicyStep, rate_hz: float, timeout_s: float, ticks: list[dict]) -> str:
     """Run ticks until reached, timeout or a refused command (the arm is then held); appends one record per tick
     to `ticks` (so a crash keeps the finished ones) and returns why it stopped."""
-    from lerobot_avoid_everything.evaluation.metrics import REACH_ORIENTATION_DEG, REACH_POSITION_M, pose_errors
-
     period = 1.0 / rate_hz
     start = next_tick = time.perf_counter()
     while time.perf_counter() - start < timeout_s:
@@ -211,7 +211,7 @@ def control_loop(session, policy: PolicyStep, rate_hz: float, timeout_s: float, 
                 "orientation_error_deg": float(ori[0]),
             }
         )
-        if pos[0] < REACH_POSITION_M and ori[0] < REACH_ORIENTATION_DEG:
+        if is_reached(pos[0], ori[0]):
             return "reached"
         next_tick += period
         sleep = next_tick - time.perf_counter()

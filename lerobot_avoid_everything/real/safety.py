@@ -81,7 +81,7 @@ def limit_step(q_target: np.ndarray, q_last: np.ndarray, last_step: np.ndarray, 
     step = np.asarray(q_target, dtype=np.float64) - q_last
     lo = np.maximum(-limits.max_step, last_step - limits.max_step_change)
     hi = np.minimum(limits.max_step, last_step + limits.max_step_change)
-    return np.clip(q_last + np.clip(step, lo, hi), C.JOINT_LIMITS_LOWER, C.JOINT_LIMITS_UPPER)
+    return C.clamp_to_limits(q_last + np.clip(step, lo, hi))
 
 
 class StepLimiter:

@@ -53,35 +53,52 @@ RIGHT_GRIPPER_FROM_HAND_Z = 0.10  # m, right_gripper = hand · Tz(0.10) · Rz(π
 HAND_FROM_LINK8_YAW = -math.pi / 4
 
 
+# The expert plans, and problems are sampled, inside this share of each joint range (appendix B).
+PLANNING_RANGE_FRACTION = 0.95
+
+
 def joint_range(fraction: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
-    """Joint limits shrunk about their centres to `fraction` of the range (the expert plans in 95 %)."""
+    """Joint limits shrunk about their centres to `fraction` of the range (`PLANNING_RANGE_FRACTION` for the expert)."""
     mid = (JOINT_LIMITS_LOWER + JOINT_LIMITS_UPPER) / 2
     half = (JOINT_LIMITS_UPPER - JOINT_LIMITS_LOWER) / 2 * fraction
     return mid - half, mid + half
 
 
-def _limits(like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def joint_limits(like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The joint limits `(7,), (7,)` in `like`'s dtype and on its device."""
     lo = torch.as_tensor(JOINT_LIMITS_LOWER, dtype=like.dtype, device=like.device)
     hi = torch.as_tensor(JOINT_LIMITS_UPPER, dtype=like.dtype, device=like.device)
     return lo, hi
 
 
+def clamp_to_limits(q):
+    """`q (..., 7)` clamped into the joint limits: a numpy array for a numpy array (or a sequence), a tensor
+    for a tensor (differentiable inside the limits)."""
+    if isinstance(q, torch.Tensor):
+        check_tensor("q", q, (..., DOF))
+        return torch.clamp(q, *joint_limits(q))
+    q = np.asarray(q)
+    if q.shape[-1:] != (DOF,):
+        raise ValueError(f"`q` must have shape (..., {DOF}), got {q.shape}")
+    return np.clip(q, JOINT_LIMITS_LOWER, JOINT_LIMITS_UPPER)
+
+
 def normalize_joints(q: torch.Tensor) -> torch.Tensor:
     """Map joint angles `(..., 7)` in rad to [-1, 1] by the fixed limits: `2 (q - lo) / (hi - lo) - 1`."""
     check_tensor("q", q, (..., DOF))
-    lo, hi = _limits(q)
+    lo, hi = joint_limits(q)
     return 2.0 * (q - lo) / (hi - lo) - 1.0
 
 
 def unnormalize_joints(q_normalized: torch.Tensor) -> torch.Tensor:
     """Inverse of `normalize_joints`: `(..., 7)` in [-1, 1] to joint angles in rad."""
     check_tensor("q_normalized", q_normalized, (..., DOF))
-    lo, hi = _limits(q_normalized)
+    lo, hi = joint_limits(q_normalized)
     return (q_normalized + 1.0) * 0.5 * (hi - lo) + lo
 
 
 def within_limits(q: torch.Tensor, tolerance: float = 0.0) -> torch.Tensor:
     """`(..., 7)` -> `(...,)` bool: every joint inside [lo - tolerance, hi + tolerance]."""
     check_tensor("q", q, (..., DOF))
-    lo, hi = _limits(q)
+    lo, hi = joint_limits(q)
     return ((q >= lo - tolerance) & (q <= hi + tolerance)).all(dim=-1)

@@ -21,7 +21,6 @@ from lerobot_avoid_everything.robot import constants as C
 
 PROBLEM_TYPES = ("task-oriented", "neutral-start", "neutral-goal")
 MAX_PRIMITIVES = 40  # scenes with this many primitives or more are rejected (FACTS §5)
-TARGET_MARGIN = 0.005  # m, targets at least this far from every obstacle
 
 
 @dataclass
@@ -86,8 +85,8 @@ def floor_slab() -> Cuboid:
 FLOOR_THICKNESS = 0.0045  # m
 
 
-# Problems live inside the expert's joint range (95 % of the limits, appendix B) so that it can plan them.
-RANGE_LOWER, RANGE_UPPER = C.joint_range(0.95)
+# Problems live inside the expert's joint range (appendix B) so that it can plan them.
+RANGE_LOWER, RANGE_UPPER = C.joint_range(C.PLANNING_RANGE_FRACTION)
 
 
 def neutral_sample(rng: np.random.Generator) -> np.ndarray:
@@ -108,6 +107,58 @@ def valid_ik(T: np.ndarray, checker, max_solutions: int = 8) -> np.ndarray:
     return solutions[ok][:max_solutions]
 
 
+def target_goals(target_pose: np.ndarray, checker, max_solutions: int = 8) -> np.ndarray:
+    """`valid_ik` of a target given as a pose `(7,)` (xyz + wxyz): the goal configurations a planner is given."""
+    from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
+
+    T = pose_to_matrix(torch.as_tensor(np.asarray(target_pose), dtype=torch.float64)).numpy()
+    return valid_ik(T, checker, max_solutions)
+
+
+def _reachable(target_groups: list[list[np.ndarray]], checker) -> list[list[tuple[np.ndarray, np.ndarray]]]:
+    """Per group, the targets with a collision-free IK solution, each with its solutions."""
+    reachable = []
+    for group in target_groups:
+        found = []
+        for T in group:
+            sols = valid_ik(T, checker)
+            if len(sols):
+                found.append((T, sols))
+        reachable.append(found)
+    return reachable
+
+
+def _sample_problem(kind: str, nonempty: list, rng: np.random.Generator, checker, distinct_groups: bool):
+    """One problem of `kind` between the reachable targets, or None when this draw gives none."""
+    if kind == "task-oriented":
+        if distinct_groups and len(nonempty) < 2:
+            return None
+        ga, gb = rng.choice(len(nonempty), 2, replace=False) if distinct_groups else rng.integers(len(nonempty), size=2)
+        (Ta, sa), (Tb, sb) = (
+            nonempty[ga][rng.integers(len(nonempty[ga]))],
+            nonempty[gb][rng.integers(len(nonempty[gb]))],
+        )
+        if Ta is Tb:
+            return None
+        return Problem(kind, sa[0], pose_to_vector(Tb), sb)
+    if kind == "neutral-start":
+        start = neutral_sample(rng)
+        if not checker.is_valid(start):
+            return None
+        g = nonempty[rng.integers(len(nonempty))]
+        T, sols = g[rng.integers(len(g))]
+        return Problem(kind, start, pose_to_vector(T), sols)
+    goal = neutral_sample(rng)
+    if not checker.is_valid(goal):
+        return None
+    g = nonempty[rng.integers(len(nonempty))]
+    _, sols = g[rng.integers(len(g))]
+    from lerobot_avoid_everything.robot.kinematics import frame_pose
+
+    T_goal = frame_pose(torch.as_tensor(goal)[None])[0].numpy()
+    return Problem(kind, sols[0], pose_to_vector(T_goal), goal[None])
+
+
 def sample_problems(
     target_groups: list[list[np.ndarray]],
     rng: np.random.Generator,
@@ -124,15 +175,7 @@ def sample_problems(
     for t in problem_types:
         if t not in PROBLEM_TYPES:
             raise ValueError(f"problem type {t!r} is not one of {PROBLEM_TYPES}")
-    reachable: list[list[tuple[np.ndarray, np.ndarray]]] = []
-    for group in target_groups:
-        found = []
-        for T in group:
-            sols = valid_ik(T, checker)
-            if len(sols):
-                found.append((T, sols))
-        reachable.append(found)
-    nonempty = [g for g in reachable if g]
+    nonempty = [g for g in _reachable(target_groups, checker) if g]
     if not nonempty:
         return []
     problems: list[Problem] = []
@@ -140,34 +183,7 @@ def sample_problems(
     while len(problems) < num_problems and attempts < 20 * num_problems:
         attempts += 1
         kind = problem_types[int(rng.integers(len(problem_types)))]
-        if kind == "task-oriented":
-            if distinct_groups and len(nonempty) < 2:
-                continue
-            ga, gb = (
-                rng.choice(len(nonempty), 2, replace=False) if distinct_groups else rng.integers(len(nonempty), size=2)
-            )
-            (Ta, sa), (Tb, sb) = (
-                nonempty[ga][rng.integers(len(nonempty[ga]))],
-                nonempty[gb][rng.integers(len(nonempty[gb]))],
-            )
-            if Ta is Tb:
-                continue
-            problems.append(Problem(kind, sa[0], pose_to_vector(Tb), sb))
-        elif kind == "neutral-start":
-            start = neutral_sample(rng)
-            if not checker.is_valid(start):
-                continue
-            g = nonempty[rng.integers(len(nonempty))]
-            T, sols = g[rng.integers(len(g))]
-            problems.append(Problem(kind, start, pose_to_vector(T), sols))
-        else:
-            goal = neutral_sample(rng)
-            if not checker.is_valid(goal):
-                continue
-            g = nonempty[rng.integers(len(nonempty))]
-            _, sols = g[rng.integers(len(g))]
-            from lerobot_avoid_everything.robot.kinematics import frame_pose
-
-            T_goal = frame_pose(torch.as_tensor(goal)[None])[0].numpy()
-            problems.append(Problem(kind, sols[0], pose_to_vector(T_goal), goal[None]))
+        problem = _sample_problem(kind, nonempty, rng, checker, distinct_groups)
+        if problem is not None:
+            problems.append(problem)
     return problems

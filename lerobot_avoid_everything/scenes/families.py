@@ -16,7 +16,14 @@ import math
 import numpy as np
 
 from lerobot_avoid_everything.geometry.scene import Cuboid, Cylinder
-from lerobot_avoid_everything.scenes.base import Scene, floor_slab, pose_from_axes, rotate_z, yaw_quaternion
+from lerobot_avoid_everything.scenes.base import (
+    MAX_PRIMITIVES,
+    Scene,
+    floor_slab,
+    pose_from_axes,
+    rotate_z,
+    yaw_quaternion,
+)
 
 _DOWN = np.array([0.0, 0.0, -1.0])
 
@@ -204,6 +211,9 @@ def _split(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, depth: int)
     return _split(rng, lo, hi_a, depth - 1) + _split(rng, lo_b, hi, depth - 1)
 
 
+DRAWER_PARTS = 5  # an open drawer: bottom, front, back and two sides
+
+
 def sample_dresser(rng: np.random.Generator) -> Scene:
     width, depth, height = _pm(rng, 1.0, 0.2), _pm(rng, 0.3, 0.1), _pm(rng, 0.7, 0.15)
     centre = np.array([_pm(rng, 0.65, 0.1), _pm(rng, 0.0, 0.1), 0.0])
@@ -222,7 +232,8 @@ def sample_dresser(rng: np.random.Generator) -> Scene:
     for lo, hi in cells:
         w, h = hi[0] - lo[0] - 0.01, hi[1] - lo[1] - 0.01
         cx, cz = (lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2
-        if len(parts) + 5 < 38 and rng.uniform() < 0.6 and h > 0.08 and w > 0.35:
+        # Open only while the parts, the floor and one more closed front stay under MAX_PRIMITIVES.
+        if len(parts) + DRAWER_PARTS + 2 < MAX_PRIMITIVES and rng.uniform() < 0.6 and h > 0.08 and w > 0.35:
             dd = depth - 2 * t
             # Far enough out for the hand and wrist to clear the dresser front, still hanging in its slides.
             out = rng.uniform(min(0.18, 0.8 * dd), 0.9 * dd)

@@ -21,15 +21,19 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from lerobot_avoid_everything.evaluation.metrics import (
-    REACH_ORIENTATION_DEG,
-    REACH_POSITION_M,
-    MeshCollisions,
-    pose_errors,
+from lerobot_avoid_everything.collision.mujoco_validation import MeshCollisions
+from lerobot_avoid_everything.contract import (
+    ENV_CLOUD,
+    ENV_SCENE_CUBOIDS,
+    ENV_SCENE_CYLINDERS,
+    ENV_STATE,
+    ENV_TARGET,
+    MAX_CUBOIDS,
+    MAX_CYLINDERS,
 )
+from lerobot_avoid_everything.geometry.scene import CUBOID_DIM, CYLINDER_DIM
 from lerobot_avoid_everything.robot import constants as C
-
-MAX_CUBOIDS, MAX_CYLINDERS = 40, 16
+from lerobot_avoid_everything.task import DEFAULT_FPS, EPISODE_LENGTH, is_reached, pose_errors
 
 
 @dataclass
@@ -54,14 +58,14 @@ def sample_problem(family: str, rng: np.random.Generator) -> EpisodeProblem:
 
 
 class AvoidEverythingEnv(gym.Env):
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 18}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": DEFAULT_FPS}
 
     def __init__(
         self,
         task: str = "cubby",
         obs_type: str = "scene",
-        episode_length: int = 70,
-        fps: int = 18,
+        episode_length: int = EPISODE_LENGTH,
+        fps: int = DEFAULT_FPS,
         num_cloud_points: int = 4096,
         render_mode: str | None = "rgb_array",
         camera_size: tuple[int, int] = (480, 640),
@@ -81,14 +85,14 @@ class AvoidEverythingEnv(gym.Env):
         lo, hi = np.asarray(C.JOINT_LIMITS_LOWER, np.float32), np.asarray(C.JOINT_LIMITS_UPPER, np.float32)
         self.action_space = gym.spaces.Box(lo, hi, dtype=np.float32)
         spaces = {
-            "agent_pos": gym.spaces.Box(lo, hi, dtype=np.float32),
-            "target": gym.spaces.Box(-np.inf, np.inf, (7,), np.float32),
+            ENV_STATE: gym.spaces.Box(lo, hi, dtype=np.float32),
+            ENV_TARGET: gym.spaces.Box(-np.inf, np.inf, (7,), np.float32),
         }
         if obs_type == "scene":
-            spaces["scene.cuboids"] = gym.spaces.Box(-np.inf, np.inf, (MAX_CUBOIDS, 10), np.float32)
-            spaces["scene.cylinders"] = gym.spaces.Box(-np.inf, np.inf, (MAX_CYLINDERS, 9), np.float32)
+            spaces[ENV_SCENE_CUBOIDS] = gym.spaces.Box(-np.inf, np.inf, (MAX_CUBOIDS, CUBOID_DIM), np.float32)
+            spaces[ENV_SCENE_CYLINDERS] = gym.spaces.Box(-np.inf, np.inf, (MAX_CYLINDERS, CYLINDER_DIM), np.float32)
         else:
-            spaces["environment_state"] = gym.spaces.Box(-np.inf, np.inf, (num_cloud_points, 3), np.float32)
+            spaces[ENV_CLOUD] = gym.spaces.Box(-np.inf, np.inf, (num_cloud_points, 3), np.float32)
         self.observation_space = gym.spaces.Dict(spaces)
         self.model = self.data = self.problem = None
         self._camera = self._view = None
@@ -128,7 +132,7 @@ class AvoidEverythingEnv(gym.Env):
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (7,) or not np.all(np.isfinite(a)):
             raise ValueError(f"action must be 7 finite joint positions (rad), got shape {a.shape}: {a}")
-        q = np.clip(a, C.JOINT_LIMITS_LOWER, C.JOINT_LIMITS_UPPER)
+        q = C.clamp_to_limits(a)
         self.data.qpos[:7] = q
         mujoco.mj_forward(self.model, self.data)
         self._steps += 1
@@ -144,7 +148,7 @@ class AvoidEverythingEnv(gym.Env):
         sphere_hit = not self._spheres.is_valid(q)
         mesh_depth = self._mesh.penetration(q)
         self._collided |= sphere_hit
-        reached = pos_err < REACH_POSITION_M and ori_err < REACH_ORIENTATION_DEG
+        reached = bool(is_reached(pos_err, ori_err))
         return {
             "q": q,
             "reached": reached,
@@ -157,14 +161,14 @@ class AvoidEverythingEnv(gym.Env):
 
     def _observation(self) -> dict:
         obs = {
-            "agent_pos": self.data.qpos[:7].astype(np.float32),
-            "target": np.asarray(self.problem.target, dtype=np.float32),
+            ENV_STATE: self.data.qpos[:7].astype(np.float32),
+            ENV_TARGET: np.asarray(self.problem.target, dtype=np.float32),
         }
         if self.obs_type == "scene":
-            obs["scene.cuboids"] = np.asarray(self.problem.cuboids, dtype=np.float32)
-            obs["scene.cylinders"] = np.asarray(self.problem.cylinders, dtype=np.float32)
+            obs[ENV_SCENE_CUBOIDS] = np.asarray(self.problem.cuboids, dtype=np.float32)
+            obs[ENV_SCENE_CYLINDERS] = np.asarray(self.problem.cylinders, dtype=np.float32)
         else:
-            obs["environment_state"] = self.cloud()
+            obs[ENV_CLOUD] = self.cloud()
         return obs
 
     def cloud(self) -> np.ndarray:

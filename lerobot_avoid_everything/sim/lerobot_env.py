@@ -12,31 +12,42 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
+from lerobot_avoid_everything.contract import (
+    ENV_CLOUD,
+    ENV_SCENE_CUBOIDS,
+    ENV_SCENE_CYLINDERS,
+    ENV_STATE,
+    ENV_TARGET,
+    ENV_TO_CONTRACT,
+    MAX_CUBOIDS,
+    MAX_CYLINDERS,
+)
+from lerobot_avoid_everything.geometry.scene import CUBOID_DIM, CYLINDER_DIM
+from lerobot_avoid_everything.task import DEFAULT_FPS, EPISODE_LENGTH
+
 
 @EnvConfig.register_subclass("avoid_everything")
 @dataclass
 class AvoidEverythingEnvConfig(EnvConfig):
     task: str | None = "cubby"
-    fps: int = 18
-    episode_length: int = 70
+    fps: int = DEFAULT_FPS
+    episode_length: int = EPISODE_LENGTH
     obs_type: str = "scene"  # "scene": the true primitives; "depth": a randomised depth camera's cloud
     num_cloud_points: int = 4096
     render_mode: str = "rgb_array"
     features: dict[str, PolicyFeature] = field(
         default_factory=lambda: {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(7,)),
-            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(7,)),
-            "target": PolicyFeature(type=FeatureType.STATE, shape=(7,)),
+            ENV_STATE: PolicyFeature(type=FeatureType.STATE, shape=(7,)),
+            ENV_TARGET: PolicyFeature(type=FeatureType.STATE, shape=(7,)),
         }
     )
     features_map: dict[str, str] = field(
         default_factory=lambda: {
             ACTION: ACTION,
-            "agent_pos": OBS_STATE,
-            "target": "observation.target",
-            "scene.cuboids": "observation.scene.cuboids",
-            "scene.cylinders": "observation.scene.cylinders",
-            "environment_state": OBS_ENV_STATE,
+            ENV_STATE: OBS_STATE,
+            ENV_CLOUD: OBS_ENV_STATE,
+            **ENV_TO_CONTRACT,
         }
     )
 
@@ -46,10 +57,12 @@ class AvoidEverythingEnvConfig(EnvConfig):
         if self.task not in FAMILIES:
             raise ValueError(f"`env.task` must be one of {sorted(FAMILIES)}, got {self.task!r}")
         if self.obs_type == "scene":
-            self.features["scene.cuboids"] = PolicyFeature(type=FeatureType.STATE, shape=(40, 10))
-            self.features["scene.cylinders"] = PolicyFeature(type=FeatureType.STATE, shape=(16, 9))
+            self.features[ENV_SCENE_CUBOIDS] = PolicyFeature(type=FeatureType.STATE, shape=(MAX_CUBOIDS, CUBOID_DIM))
+            self.features[ENV_SCENE_CYLINDERS] = PolicyFeature(
+                type=FeatureType.STATE, shape=(MAX_CYLINDERS, CYLINDER_DIM)
+            )
         elif self.obs_type == "depth":
-            self.features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=(self.num_cloud_points, 3))
+            self.features[ENV_CLOUD] = PolicyFeature(type=FeatureType.ENV, shape=(self.num_cloud_points, 3))
         else:
             raise ValueError(f"`env.obs_type` must be 'scene' or 'depth', got {self.obs_type!r}")
 

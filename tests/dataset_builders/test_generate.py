@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from dataset_builders.generate import GenerationConfig, build
 from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
+from lerobot_avoid_everything.data.generation import GenerationConfig, build
 from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
 from lerobot_avoid_everything.robot import constants as C
 from lerobot_avoid_everything.robot.kinematics import frame_pose

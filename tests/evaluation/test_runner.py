@@ -1,7 +1,5 @@
 import json
 
-import numpy as np
-
 EVAL = "lerobot_avoid_everything.evaluation"
 
 
@@ -22,7 +20,7 @@ def test_lerobot_eval_runs_a_tiny_checkpoint(tiny_checkpoint, lerobot_cli, tmp_p
     assert r.returncode == 0, r.stderr[-3000:]
     info = json.loads((out / "eval_info.json").read_text())
     overall = info["overall"]
-    assert overall["n_episodes"] == 2 and 0.0 <= overall["pc_success"] <= 100.0
+    assert overall["n_episodes"] == 2
     assert any((out / "videos").rglob("*.mp4"))
 
 
@@ -67,7 +65,8 @@ def test_runner_evaluates_policy_and_baselines_from_a_dataset_split(
         assert entry["summary"]["n"] == 2 and len(entry["episodes"]) == 2
         for e in entry["episodes"]:
             assert e["family"] == "cubby" and e["problem_type"]
-            assert e["success"] <= e["reached"]  # success implies reaching
+            if e["reached"]:  # the rollout stops at the step that reaches, within the task's 1 cm
+                assert e["steps"] == e["reached_step"] and e["position_error_cm"] < 1.0
     # The dataset's episodes were solved by the expert: the oracle reaches them all without collision.
     expert = results["methods"]["expert"]["summary"]
     assert expert["reached_pct"] == 100.0 and expert["sphere_collision_pct"] == 0.0
@@ -75,7 +74,8 @@ def test_runner_evaluates_policy_and_baselines_from_a_dataset_split(
     for name in ("results.md", "success_vs_step.png", "error_histograms.png", "rollout_policy_0.gif"):
         assert (out / name).stat().st_size > 100, name
     assert "octomap_rrtconnect" in (out / "results.md").read_text()
-    assert np.isfinite(results["methods"]["octomap_rrtconnect"]["summary"]["plan_found_pct"])
+    assert results["methods"]["expert"]["summary"]["plan_found_pct"] == 100.0
+    assert sum(results["methods"]["octomap_rrtconnect"]["failures"].values()) == 2  # every problem accounted for
 
 
 def test_runner_rejects_inconsistent_settings(run_module, tmp_path):

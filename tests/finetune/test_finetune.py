@@ -3,14 +3,11 @@ import json
 import numpy as np
 import pytest
 import torch
+from lerobot.utils.constants import ACTION, OBS_STATE
 
 from lerobot_avoid_everything.collision.batched import sphere_clearances
+from lerobot_avoid_everything.contract import OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
 from lerobot_avoid_everything.finetune.rope import (
-    ACTION,
-    OBS_CUBOIDS,
-    OBS_CYLINDERS,
-    OBS_STATE,
-    OBS_TARGET,
     RopeBuffers,
     RopeConfig,
     correct_configurations,
@@ -49,8 +46,8 @@ def _sample(n: int, value: float) -> dict:
         OBS_STATE: torch.full((n, 7), value),
         ACTION: torch.full((n, 7), value),
         OBS_TARGET: torch.zeros(n, 7),
-        OBS_CUBOIDS: torch.zeros(n, 40, 10),
-        OBS_CYLINDERS: torch.zeros(n, 16, 9),
+        OBS_SCENE_CUBOIDS: torch.zeros(n, 40, 10),
+        OBS_SCENE_CYLINDERS: torch.zeros(n, 16, 9),
     }
 
 
@@ -166,8 +163,10 @@ def test_dagger_relabels_collisions_into_a_reusable_dataset(tiny_checkpoint, cub
         assert relabelled.meta.features[key] == original.meta.features[key]
     frame = relabelled[0]
     assert np.isfinite(frame["action"].numpy()).all()
-    policy = AvoidEverythingPolicy.from_pretrained(out / "checkpoints" / "last" / "pretrained_model")
-    assert policy.config.type == "avoid_everything"
+    # The relabelled data was trained on: the fine-tuned weights moved away from the pretrained ones.
+    tuned = AvoidEverythingPolicy.from_pretrained(out / "checkpoints" / "last" / "pretrained_model").state_dict()
+    pretrained = AvoidEverythingPolicy.from_pretrained(tiny_checkpoint).state_dict()
+    assert any(not torch.equal(tuned[k], pretrained[k]) for k in pretrained if pretrained[k].is_floating_point())
 
 
 def test_finetune_needs_a_checkpoint(cubby_dataset, run_module, tmp_path):

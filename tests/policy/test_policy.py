@@ -1,4 +1,3 @@
-import json
 from pathlib import Path
 
 import pytest
@@ -42,9 +41,22 @@ def test_select_action_is_the_next_configuration(cubby_dataset, tiny_overrides):
     batch = _batch(cubby_dataset)
     a = policy.select_action(batch)
     assert a.shape == (8, 7) and a.dtype == torch.float32
-    assert bool(C.within_limits(a.double(), 1e-6).all())
+    step = (a - batch["observation.state"]).abs()
+    assert 0 < step.max() < 0.2  # a step from the state of the head's initial scale, not a configuration anywhere
     torch.testing.assert_close(policy.select_action(batch), a, rtol=0, atol=0)  # deterministic mode
     assert policy.predict_action_chunk(batch).shape == (8, 1, 7)
+
+
+def test_a_step_past_the_joint_limits_stops_at_the_limit(cubby_dataset, tiny_overrides):
+    policy = _policy(**tiny_overrides, deterministic=True)
+    with torch.no_grad():
+        policy.model.head.bias.fill_(100.0)  # every joint asked to move far in the + direction
+    batch = _batch(cubby_dataset)
+    upper = torch.as_tensor(C.JOINT_LIMITS_UPPER, dtype=torch.float32)
+    at_limit = dict(batch, **{"observation.state": upper.expand(8, 7).clone()})
+    torch.testing.assert_close(policy.select_action(at_limit), upper.expand(8, 7), rtol=0, atol=1e-6)
+    inside = policy.select_action(batch)
+    assert (inside > batch["observation.state"]).all() and (inside <= upper + 1e-6).all()
 
 
 def test_forward_returns_the_paper_loss(cubby_dataset, tiny_overrides):
@@ -92,15 +104,18 @@ def test_point_cloud_input_path(cubby_dataset, tiny_overrides):
     cfg.sa_widths = tuple(tuple(w) for w in tiny_overrides["sa_widths"])
     policy = AvoidEverythingPolicy(cfg)
     batch = _batch(cubby_dataset, 2)
-    cloud = torch.rand(2, 300, 3)
-    out = policy.select_action(
-        {
-            "observation.state": batch["observation.state"],
-            "observation.target": batch["observation.target"],
-            "observation.environment_state": cloud,
-        }
-    )
+
+    def act(cloud):
+        obs = {k: batch[k] for k in ("observation.state", "observation.target")}
+        return policy.select_action({**obs, "observation.environment_state": cloud})
+
+    cloud = torch.rand(2, 300, 3)  # a cube of obstacle points in front of the robot
+    out = act(cloud)
     assert out.shape == (2, 7)
+    torch.testing.assert_close(act(cloud), out, rtol=0, atol=0)
+    # The obstacles are read: moving them changes the action, an untouched cloud does not.
+    moved = act(cloud + torch.tensor([0.0, 0.6, 0.3]))
+    assert (moved - out).abs().max() > 1e-5
 
 
 def test_bad_batches_are_named(cubby_dataset, tiny_overrides):
@@ -165,23 +180,10 @@ def test_parameter_count_of_the_paper_network():
     assert 25.0e6 < n < 26.5e6  # the paper reports about 25.9 M
 
 
-def test_lerobot_train_checkpoints_resume_and_reload(cubby_dataset, tiny_overrides, lerobot_cli, tmp_path):
+def test_lerobot_train_checkpoints_resume_and_reload(cubby_dataset, tiny_train_args, lerobot_cli, tmp_path):
     root, repo_id = cubby_dataset
     out = tmp_path / "run"
-    policy_args = [f"--policy.{k}={json.dumps(v).replace(' ', '')}" for k, v in tiny_overrides.items()]
-    common = [
-        "--policy.type=avoid_everything",
-        f"--dataset.repo_id={repo_id}",
-        f"--dataset.root={root}",
-        "--policy.push_to_hub=false",
-        "--policy.device=cpu",
-        "--batch_size=4",
-        "--num_workers=0",
-        "--save_freq=2",
-        "--log_freq=1",
-        "--wandb.enable=false",
-        *policy_args,
-    ]
+    common = [*tiny_train_args, "--log_freq=1"]
     r = lerobot_cli("lerobot-train", [*common, "--steps=4", f"--output_dir={out}"])
     assert r.returncode == 0, r.stderr[-3000:]
     ckpts = out / "checkpoints"

@@ -41,8 +41,8 @@ def test_scene_observation_and_the_command_is_executed_exactly():
 def test_expert_dataset_actions_replayed_through_the_env_are_followed_and_reach(cubby_dataset):
     """The expert's own demonstrations, sent action by action: followed within 0.01 rad every step, every
     target reached, never flagged as colliding (sphere model)."""
+    from lerobot_avoid_everything.data.frames import read_frames
     from lerobot_avoid_everything.evaluation.runner import dataset_problems
-    from lerobot_avoid_everything.frames import read_frames
 
     root, _ = cubby_dataset
     splits = json.loads((root / "meta" / "info.json").read_text())["splits"]

@@ -12,7 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from lerobot.utils.constants import ACTION, OBS_STATE
 
+from lerobot_avoid_everything.contract import OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
 from lerobot_avoid_everything.geometry.scene import CUBOID_DIM, CYLINDER_DIM
 from lerobot_avoid_everything.robot.constants import JOINT_NAMES
 
@@ -34,11 +36,11 @@ class Episode:
 def features(max_cuboids: int, max_cylinders: int) -> dict:
     joints = list(JOINT_NAMES)
     return {
-        "observation.state": {"dtype": "float32", "shape": (7,), "names": joints},
-        "observation.target": {"dtype": "float32", "shape": (7,), "names": ["x", "y", "z", "qw", "qx", "qy", "qz"]},
-        "observation.scene.cuboids": {"dtype": "float32", "shape": (max_cuboids, CUBOID_DIM), "names": None},
-        "observation.scene.cylinders": {"dtype": "float32", "shape": (max_cylinders, CYLINDER_DIM), "names": None},
-        "action": {"dtype": "float32", "shape": (7,), "names": joints},
+        OBS_STATE: {"dtype": "float32", "shape": (7,), "names": joints},
+        OBS_TARGET: {"dtype": "float32", "shape": (7,), "names": ["x", "y", "z", "qw", "qx", "qy", "qz"]},
+        OBS_SCENE_CUBOIDS: {"dtype": "float32", "shape": (max_cuboids, CUBOID_DIM), "names": None},
+        OBS_SCENE_CYLINDERS: {"dtype": "float32", "shape": (max_cylinders, CYLINDER_DIM), "names": None},
+        ACTION: {"dtype": "float32", "shape": (7,), "names": joints},
     }
 
 
@@ -86,11 +88,11 @@ def write_dataset(
         for t in range(len(traj)):
             ds.add_frame(
                 {
-                    "observation.state": traj[t],
-                    "observation.target": target,
-                    "observation.scene.cuboids": cub,
-                    "observation.scene.cylinders": cyl,
-                    "action": traj[min(t + 1, len(traj) - 1)],
+                    OBS_STATE: traj[t],
+                    OBS_TARGET: target,
+                    OBS_SCENE_CUBOIDS: cub,
+                    OBS_SCENE_CYLINDERS: cyl,
+                    ACTION: traj[min(t + 1, len(traj) - 1)],
                     "task": ep.task,
                 }
             )

@@ -1,0 +1,308 @@
+"""Expert demonstrations into a LeRobotDataset v3: the library behind `python -m dataset_builders.generate`.
+
+Scenes are split into shards of `--scenes-per-shard`; each shard is planned by one worker (a local process,
+or a Ray task with `--ray`) and saved atomically as `<root>.shards/shard_XXXXX.npz`. Scene i always draws from
+the generator seeded with (seed, i), so the result does not depend on the number of workers or on
+interruptions: a killed run (even `kill -9`) rerun with the same arguments skips finished shards, and the
+dataset is (re)written from all shards at the end, so no finished episode is lost and none is duplicated.
+Failed problems are kept in the shards with their reason and reported in the card and in
+`meta/avoid_everything.json`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lerobot_avoid_everything.contract import MAX_CUBOIDS, MAX_CYLINDERS
+from lerobot_avoid_everything.data.writer import SPLITS, Episode, write_dataset
+from lerobot_avoid_everything.scenes.families import FAMILIES
+
+
+@dataclass
+class GenerationConfig:
+    # One family, or several separated by commas ("tabletop,cubby"): scene i is then of family i mod n, so a
+    # mixed dataset interleaves its families evenly and each episode's `task` names its own family.
+    family: str = "cubby"
+    num_scenes: int = 4
+    problems_per_scene: int = 4
+    seed: int = 0
+    scenes_per_shard: int = 2
+    max_cuboids: int = MAX_CUBOIDS
+    max_cylinders: int = MAX_CYLINDERS
+    split: tuple[float, float, float] = (0.8, 0.1, 0.1)
+    expert: dict = field(default_factory=dict)  # ExpertConfig fields
+
+    def __post_init__(self) -> None:
+        bad = [f for f in self.family.split(",") if f not in FAMILIES]
+        if bad or len(set(self.families)) != len(self.families):
+            raise ValueError(
+                f"`family` must be one of {tuple(FAMILIES)} or distinct ones joined by ',', got {self.family!r}"
+            )
+        for name in ("num_scenes", "problems_per_scene", "scenes_per_shard"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"`{name}` must be >= 1, got {getattr(self, name)}")
+        if len(self.split) != 3 or abs(sum(self.split) - 1.0) > 1e-6 or min(self.split) < 0:
+            raise ValueError(f"`split` must be three non-negative fractions summing to 1, got {self.split}")
+
+    @property
+    def families(self) -> tuple[str, ...]:
+        return tuple(self.family.split(","))
+
+    def scene_family(self, scene_index: int) -> str:
+        return self.families[scene_index % len(self.families)]
+
+    @property
+    def num_shards(self) -> int:
+        return -(-self.num_scenes // self.scenes_per_shard)
+
+
+def scene_split(seed: int, scene_index: int, fractions: tuple[float, float, float]) -> str:
+    u = np.random.default_rng([seed, scene_index, 7]).uniform()
+    return SPLITS[int(np.searchsorted(np.cumsum(fractions), u, side="right").clip(max=2))]
+
+
+def generate_shard(cfg: GenerationConfig, shard: int, shard_dir: str) -> dict:
+    """Plan the shard's scenes and save them to `shard_dir/shard_XXXXX.npz` atomically; returns its stats."""
+    import torch
+
+    from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
+    from lerobot_avoid_everything.expert import ExpertConfig, solve
+    from lerobot_avoid_everything.scenes import sample_scene_and_problems
+
+    torch.set_num_threads(1)
+    expert_cfg = ExpertConfig(**cfg.expert)
+    records, arrays = [], {}
+    first = shard * cfg.scenes_per_shard
+    for scene_index in range(first, min(first + cfg.scenes_per_shard, cfg.num_scenes)):
+        rng = np.random.default_rng([cfg.seed, scene_index])
+        try:
+            family = cfg.scene_family(scene_index)
+            scene, problems = sample_scene_and_problems(family, rng, cfg.problems_per_scene, expert_cfg.margin)
+        except RuntimeError as exc:  # no acceptable scene for this index: record it, never drop it silently
+            records.append(
+                {
+                    "scene_index": scene_index,
+                    "problem": -1,
+                    "type": "none",
+                    "success": False,
+                    "reason": f"no_scene: {exc}",
+                    "planning_time": 0.0,
+                    "smoothing_time": 0.0,
+                    "length": 0,
+                }
+            )
+            continue
+        cub, cyl = scene.arrays()
+        checker = PlannerCollisionChecker(cub, cyl, margin=expert_cfg.margin)
+        arrays[f"cuboids_{scene_index}"], arrays[f"cylinders_{scene_index}"] = cub, cyl
+        for k, problem in enumerate(problems):
+            expert_cfg.seed = int(rng.integers(2**31 - 1))
+            result = solve(checker, problem.start, problem.goals, expert_cfg, rng)
+            key = f"{scene_index}_{k}"
+            if result.success:
+                arrays[f"traj_{key}"] = result.trajectory.astype(np.float32)
+            arrays[f"target_{key}"] = problem.target_pose.astype(np.float32)
+            records.append(
+                {
+                    "scene_index": scene_index,
+                    "problem": k,
+                    "type": problem.problem_type,
+                    "success": result.success,
+                    "reason": result.reason,
+                    "planning_time": result.planning_time,
+                    "smoothing_time": result.smoothing_time,
+                    "length": int(len(result.trajectory)) if result.success else 0,
+                }
+            )
+    path = Path(shard_dir) / f"shard_{shard:05d}.npz"
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, records=np.array(json.dumps(records)), **arrays)
+    os.replace(tmp, path)  # atomic: a shard file is either complete or absent
+    return {"shard": shard, "solved": sum(r["success"] for r in records), "problems": len(records)}
+
+
+def load_shards(cfg: GenerationConfig, shard_dir: Path) -> tuple[list[Episode], list[dict]]:
+    episodes, records = [], []
+    for shard in range(cfg.num_shards):
+        with np.load(shard_dir / f"shard_{shard:05d}.npz") as data:
+            recs = json.loads(str(data["records"]))
+            for r in recs:
+                records.append(r)
+                if not r["success"]:  # failed problems and scenes stay in the records, with their reason
+                    continue
+                key = f"{r['scene_index']}_{r['problem']}"
+                episodes.append(
+                    Episode(
+                        trajectory=data[f"traj_{key}"],
+                        target=data[f"target_{key}"],
+                        cuboids=data[f"cuboids_{r['scene_index']}"],
+                        cylinders=data[f"cylinders_{r['scene_index']}"],
+                        task=f"{cfg.scene_family(r['scene_index'])}/{r['type']}",
+                        split=scene_split(cfg.seed, r["scene_index"], cfg.split),
+                        scene_index=r["scene_index"],
+                    )
+                )
+    return episodes, records
+
+
+def _run_local(cfg: GenerationConfig, todo: list[int], shard_dir: Path, workers: int, bar) -> None:
+    import multiprocessing as mp
+
+    if workers <= 1:
+        for shard in todo:
+            bar.update_with(generate_shard(cfg, shard, str(shard_dir)))
+        return
+    with mp.get_context("spawn").Pool(workers) as pool:
+        for stats in pool.imap_unordered(_shard_task, [(cfg, s, str(shard_dir)) for s in todo]):
+            bar.update_with(stats)
+
+
+def _shard_task(args: tuple) -> dict:
+    return generate_shard(*args)
+
+
+def _run_ray(cfg: GenerationConfig, todo: list[int], shard_dir: Path, workers: int, address: str | None, bar) -> None:
+    import ray
+
+    ray.init(
+        address=address,
+        num_cpus=None if address else workers,
+        include_dashboard=False,
+        ignore_reinit_error=True,
+        log_to_driver=False,
+    )
+    try:
+        task = ray.remote(num_cpus=1)(generate_shard)
+        pending = [task.remote(cfg, s, str(shard_dir)) for s in todo]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            bar.update_with(ray.get(done[0]))
+    finally:
+        ray.shutdown()
+
+
+class _Progress:
+    def __init__(self, total: int, already: int):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, initial=already, desc="shards", unit="shard")
+        self.solved = self.problems = 0
+        self.t0 = time.perf_counter()
+
+    def update_with(self, stats: dict) -> None:
+        self.solved += stats["solved"]
+        self.problems += stats["problems"]
+        rate = self.solved / max(time.perf_counter() - self.t0, 1e-9)
+        self.bar.set_postfix(solved=f"{self.solved}/{self.problems}", rate=f"{rate:.2f}/s")
+        self.bar.update(1)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def summarize(all_records: list[dict]) -> dict:
+    records = [r for r in all_records if r["problem"] >= 0]
+    ok = [r for r in records if r["success"]]
+    reasons: dict[str, int] = {}
+    for r in records:
+        if not r["success"]:
+            reasons[r["reason"]] = reasons.get(r["reason"], 0) + 1
+    times = [r["planning_time"] + r["smoothing_time"] for r in records]
+    lengths = [r["length"] for r in ok]
+    return {
+        "problems": len(records),
+        "solved": len(ok),
+        "solve_rate": len(ok) / max(len(records), 1),
+        "failures": reasons,
+        "mean_time_per_problem_s": float(np.mean(times)) if times else 0.0,
+        "mean_length": float(np.mean(lengths)) if lengths else 0.0,
+        "max_length": int(max(lengths)) if lengths else 0,
+        "scenes_without_problems": sum(1 for r in all_records if r["problem"] < 0),
+    }
+
+
+def render_card(cfg: GenerationConfig, repo_id: str, stats: dict, splits: dict, fps: int) -> str:
+    from string import Template
+
+    import hub_cards
+
+    template = Path(hub_cards.__file__).resolve().parent / "dataset_card.md"
+    return Template(template.read_text()).substitute(
+        repo_id=repo_id,
+        family=cfg.family,
+        generation=json.dumps(asdict(cfg), indent=2),
+        stats=json.dumps(stats, indent=2),
+        splits=json.dumps(splits),
+        fps=fps,
+        solve_rate=f"{100 * stats['solve_rate']:.1f}",
+        episodes=stats["solved"],
+    )
+
+
+def build(
+    cfg: GenerationConfig,
+    root: Path,
+    repo_id: str,
+    workers: int = 1,
+    use_ray: bool = False,
+    ray_address: str | None = None,
+    progress: bool = True,
+) -> dict:
+    """Generate (or resume) and write the dataset; returns the summary written to meta/avoid_everything.json."""
+    from lerobot_avoid_everything.expert import ExpertConfig
+
+    expert_cfg = ExpertConfig(**cfg.expert)  # validates the expert settings before any work starts
+    root = Path(root)
+    shard_dir = root.parent / f"{root.name}.shards"
+    shard_dir.mkdir(parents=True, exist_ok=True)
+    manifest = shard_dir / "generation.json"
+    params = json.loads(json.dumps(asdict(cfg)))  # as stored (tuples become lists)
+    if manifest.exists() and json.loads(manifest.read_text()) != params:
+        raise ValueError(
+            f"{shard_dir} holds shards of other generation parameters ({manifest}); use another --root or delete it"
+        )
+    manifest.write_text(json.dumps(params, indent=2))
+    todo = [s for s in range(cfg.num_shards) if not (shard_dir / f"shard_{s:05d}.npz").exists()]
+    bar = _Progress(cfg.num_shards, cfg.num_shards - len(todo))
+    try:
+        if use_ray:
+            _run_ray(cfg, todo, shard_dir, workers, ray_address, bar)
+        else:
+            _run_local(cfg, todo, shard_dir, workers, bar)
+    finally:
+        bar.close()
+    episodes, records = load_shards(cfg, shard_dir)
+    if not episodes:
+        raise RuntimeError(f"no problem was solved ({summarize(records)['failures']}); nothing to write")
+    ordered, splits = write_dataset(
+        root, repo_id, episodes, expert_cfg.fps, cfg.max_cuboids, cfg.max_cylinders, progress
+    )
+    stats = summarize(records)
+    summary = {
+        "generation": params,
+        "expert": expert_cfg.to_dict(),
+        "statistics": stats,
+        "splits": splits,
+        "episode_scene_index": [e.scene_index for e in ordered],
+    }
+    (root / "meta" / "avoid_everything.json").write_text(json.dumps(summary, indent=2))
+    (root / "README.md").write_text(render_card(cfg, repo_id, stats, splits, expert_cfg.fps))
+    return summary
+
+
+def push(root: Path, repo_id: str, private: bool = False) -> None:
+    """Upload the dataset and replace LeRobot's generic card with the generated one."""
+    from huggingface_hub import HfApi
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset(repo_id, root=root)
+    ds.push_to_hub(private=private, tags=["avoid-everything", "motion-planning", "franka-panda"])
+    HfApi().upload_file(
+        path_or_fileobj=str(Path(root) / "README.md"), path_in_repo="README.md", repo_id=repo_id, repo_type="dataset"
+    )
