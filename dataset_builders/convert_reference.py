@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lerobot_avoid_everything.data.writer import SPLITS, Episode, write_dataset
+from lerobot_avoid_everything.data.writer import SPLITS, Episode, check_root, write_dataset
 from lerobot_avoid_everything.task import DEFAULT_FPS
 
 OBSTACLE_KEYS = (
@@ -53,6 +53,31 @@ def _trimmed_length(traj: np.ndarray) -> int:
     return n
 
 
+def _first_bad(mask: np.ndarray) -> int | None:
+    rows = np.flatnonzero(mask.reshape(len(mask), -1).any(axis=1))
+    return int(rows[0]) if len(rows) else None
+
+
+def _validate(path: Path, key: str, sols: np.ndarray, lengths: np.ndarray, obs: dict[str, np.ndarray]) -> None:
+    """Every array finite, every used state inside the joint limits, every real obstacle's quaternion of unit
+    norm; the first offending row is named with its file and key."""
+    from lerobot_avoid_everything.robot import constants as C
+
+    used = np.arange(sols.shape[1])[None, :] < lengths[:, None]
+    checks = [(key, ~np.isfinite(sols) & used[..., None], "is not finite")]
+    outside = ((sols < C.JOINT_LIMITS_LOWER - 1e-6) | (sols > C.JOINT_LIMITS_UPPER + 1e-6)) & used[..., None]
+    checks.append((key, outside, "leaves the joint limits"))
+    checks += [(k, ~np.isfinite(v), "is not finite") for k, v in obs.items()]
+    for kind, size_keys in (("cuboid", ("cuboid_dims",)), ("cylinder", ("cylinder_radii", "cylinder_heights"))):
+        real = np.all([(obs[k] > 0).all(-1) for k in size_keys], axis=0)
+        norm = np.linalg.norm(obs[f"{kind}_quaternions"], axis=-1)
+        checks.append((f"{kind}_quaternions", real & (np.abs(norm - 1) > 1e-3), "is not a unit quaternion"))
+    for name, bad, what in checks:
+        row = _first_bad(bad)
+        if row is not None:
+            raise ValueError(f"{path}: '{name}' row {row} {what}; nothing was written")
+
+
 def read_reference(path: Path, task: str, split: str) -> list[Episode]:
     import h5py
 
@@ -77,8 +102,12 @@ def read_reference(path: Path, task: str, split: str) -> list[Episode]:
             else np.array([_trimmed_length(s) for s in sols])
         )
         obs = {k: np.asarray(f[k], dtype=np.float32) for k in OBSTACLE_KEYS}
-    if ((lengths < 1) | (lengths > sols.shape[1])).any():
-        raise ValueError(f"{path}: 'global_solutions_lengths' must lie in [1, {sols.shape[1]}]")
+    if ((lengths < 2) | (lengths > sols.shape[1])).any():
+        row = int(np.flatnonzero((lengths < 2) | (lengths > sols.shape[1]))[0])
+        raise ValueError(
+            f"{path}: trajectory {row} has length {lengths[row]}; a trajectory needs 2 to {sols.shape[1]} states"
+        )
+    _validate(path, key, sols, lengths, obs)
     last = np.stack([s[length - 1] for s, length in zip(sols, lengths, strict=True)])
     targets = matrix_to_pose(frame_pose(torch.as_tensor(last))).numpy().astype(np.float32)
     cub = np.concatenate([obs["cuboid_centers"], obs["cuboid_quaternions"], obs["cuboid_dims"]], axis=-1)
@@ -101,12 +130,18 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--family", default="cubby", help="scene family, used in the `task` string")
     p.add_argument("--split", choices=SPLITS, default="train")
     p.add_argument("--fps", type=int, default=DEFAULT_FPS, help="the reference's timestep is 0.055 s")
+    p.add_argument("--overwrite", action="store_true", help="replace whatever --root holds")
     p.add_argument("--push-to-hub", action="store_true")
     args = p.parse_args(argv)
-    episodes = [ep for path in args.hdf5 for ep in read_reference(path, f"{args.family}/reference", args.split)]
+    params = {"sources": [str(h.resolve()) for h in args.hdf5], "family": args.family, "split": args.split}
+    try:  # the root first, then every input read and validated: nothing is written until all of it is good
+        check_root(args.root, params, args.overwrite)
+        episodes = [ep for path in args.hdf5 for ep in read_reference(path, f"{args.family}/reference", args.split)]
+    except (FileExistsError, NotADirectoryError, PermissionError, KeyError, ValueError, OSError) as exc:
+        p.exit(2, f"error: {exc}\n")
     k = max(len(e.cuboids) for e in episodes)
     m = max(len(e.cylinders) for e in episodes)
-    write_dataset(args.root, args.repo_id, episodes, args.fps, k, m)
+    write_dataset(args.root, args.repo_id, episodes, args.fps, k, m, params=params, overwrite=args.overwrite)
     print(f"{len(episodes)} episodes written to {args.root}")
     if args.push_to_hub:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset

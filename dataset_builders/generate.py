@@ -28,6 +28,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--workers", type=int, default=1, help="local processes (or Ray CPUs with --ray)")
     p.add_argument("--scenes-per-shard", type=int, default=2)
     p.add_argument("--root", type=Path, required=True, help="output dataset folder (LeRobotDataset root)")
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace whatever --root holds (by default only this builder's own)"
+    )
     p.add_argument("--repo-id", default="local/avoid_everything", help="dataset repo id, e.g. user/ae_cubby")
     p.add_argument("--max-cuboids", type=int, default=GenerationConfig.max_cuboids)
     p.add_argument("--max-cylinders", type=int, default=GenerationConfig.max_cylinders)
@@ -74,7 +77,12 @@ def main(argv: list[str] | None = None) -> None:
         split=tuple(args.split),
         expert=expert,
     )
-    summary = build(cfg, args.root, args.repo_id, args.workers, args.ray, args.ray_address)
+    try:
+        summary = build(
+            cfg, args.root, args.repo_id, args.workers, args.ray, args.ray_address, overwrite=args.overwrite
+        )
+    except (FileExistsError, NotADirectoryError, PermissionError, RuntimeError, ValueError) as exc:
+        p.exit(2, f"error: {exc}\n")
     s = summary["statistics"]
     print(f"{s['solved']}/{s['problems']} problems solved ({100 * s['solve_rate']:.1f} %), splits {summary['splits']}")
     print(f"dataset written to {args.root}")

@@ -11,6 +11,7 @@ Failed problems are kept in the shards with their reason and reported in the car
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -20,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_avoid_everything.contract import MAX_CUBOIDS, MAX_CYLINDERS
-from lerobot_avoid_everything.data.writer import SPLITS, Episode, write_dataset
+from lerobot_avoid_everything.data.writer import SPLITS, Episode, check_root, write_dataset
 from lerobot_avoid_everything.scenes.families import FAMILIES
 
 
@@ -67,6 +68,19 @@ def scene_split(seed: int, scene_index: int, fractions: tuple[float, float, floa
     return SPLITS[int(np.searchsorted(np.cumsum(fractions), u, side="right").clip(max=2))]
 
 
+def _scene_failure(scene_index: int, reason: str) -> dict:
+    return {
+        "scene_index": scene_index,
+        "problem": -1,
+        "type": "none",
+        "success": False,
+        "reason": reason,
+        "planning_time": 0.0,
+        "smoothing_time": 0.0,
+        "length": 0,
+    }
+
+
 def generate_shard(cfg: GenerationConfig, shard: int, shard_dir: str) -> dict:
     """Plan the shard's scenes and save them to `shard_dir/shard_XXXXX.npz` atomically; returns its stats."""
     import torch
@@ -85,20 +99,14 @@ def generate_shard(cfg: GenerationConfig, shard: int, shard_dir: str) -> dict:
             family = cfg.scene_family(scene_index)
             scene, problems = sample_scene_and_problems(family, rng, cfg.problems_per_scene, expert_cfg.margin)
         except RuntimeError as exc:  # no acceptable scene for this index: record it, never drop it silently
-            records.append(
-                {
-                    "scene_index": scene_index,
-                    "problem": -1,
-                    "type": "none",
-                    "success": False,
-                    "reason": f"no_scene: {exc}",
-                    "planning_time": 0.0,
-                    "smoothing_time": 0.0,
-                    "length": 0,
-                }
-            )
+            records.append(_scene_failure(scene_index, f"no_scene: {exc}"))
             continue
         cub, cyl = scene.arrays()
+        if len(cub) > cfg.max_cuboids or len(cyl) > cfg.max_cylinders:
+            records.append(
+                _scene_failure(scene_index, f"too_many_primitives: {len(cub)} cuboids, {len(cyl)} cylinders")
+            )
+            continue
         checker = PlannerCollisionChecker(cub, cyl, margin=expert_cfg.margin)
         arrays[f"cuboids_{scene_index}"], arrays[f"cylinders_{scene_index}"] = cub, cyl
         for k, problem in enumerate(problems):
@@ -122,7 +130,8 @@ def generate_shard(cfg: GenerationConfig, shard: int, shard_dir: str) -> dict:
             )
     path = Path(shard_dir) / f"shard_{shard:05d}.npz"
     tmp = path.with_suffix(".tmp.npz")
-    np.savez_compressed(tmp, records=np.array(json.dumps(records)), **arrays)
+    params = np.array(json.dumps(asdict(cfg)))  # each shard says what it was made with (resumes check it)
+    np.savez_compressed(tmp, records=np.array(json.dumps(records)), params=params, **arrays)
     os.replace(tmp, path)  # atomic: a shard file is either complete or absent
     return {"shard": shard, "solved": sum(r["success"] for r in records), "problems": len(records)}
 
@@ -253,36 +262,40 @@ def build(
     use_ray: bool = False,
     ray_address: str | None = None,
     progress: bool = True,
+    overwrite: bool = False,
 ) -> dict:
-    """Generate (or resume) and write the dataset; returns the summary written to meta/avoid_everything.json."""
+    """Generate (or resume) and write the dataset; returns the summary written to meta/avoid_everything.json.
+
+    Before any planning: the expert settings are validated, `root` must be new, empty or this builder's dataset
+    of the same parameters (`overwrite` replaces anything), the shard folder must hold only shards of these
+    parameters, and no other run may be using it (a lock held for the whole build)."""
     from lerobot_avoid_everything.expert import ExpertConfig
 
-    expert_cfg = ExpertConfig(**cfg.expert)  # validates the expert settings before any work starts
-    root = Path(root)
+    expert_cfg = ExpertConfig(**cfg.expert)
+    _check_scene_rows(cfg)
+    root = Path(root).absolute()
+    params = json.loads(json.dumps(asdict(cfg)))  # as stored (tuples become lists)
+    check_root(root, params, overwrite)
     shard_dir = root.parent / f"{root.name}.shards"
     shard_dir.mkdir(parents=True, exist_ok=True)
-    manifest = shard_dir / "generation.json"
-    params = json.loads(json.dumps(asdict(cfg)))  # as stored (tuples become lists)
-    if manifest.exists() and json.loads(manifest.read_text()) != params:
-        raise ValueError(
-            f"{shard_dir} holds shards of other generation parameters ({manifest}); use another --root or delete it"
+    with _exclusive(shard_dir / "generation.lock"):
+        _check_shards(shard_dir, params)
+        (shard_dir / "generation.json").write_text(json.dumps(params, indent=2))
+        todo = [s for s in range(cfg.num_shards) if not (shard_dir / f"shard_{s:05d}.npz").exists()]
+        bar = _Progress(cfg.num_shards, cfg.num_shards - len(todo))
+        try:
+            if use_ray:
+                _run_ray(cfg, todo, shard_dir, workers, ray_address, bar)
+            else:
+                _run_local(cfg, todo, shard_dir, workers, bar)
+        finally:
+            bar.close()
+        episodes, records = load_shards(cfg, shard_dir)
+        if not episodes:
+            raise RuntimeError(f"no problem was solved ({summarize(records)['failures']}); nothing to write")
+        ordered, splits = write_dataset(
+            root, repo_id, episodes, expert_cfg.fps, cfg.max_cuboids, cfg.max_cylinders, progress, params, overwrite
         )
-    manifest.write_text(json.dumps(params, indent=2))
-    todo = [s for s in range(cfg.num_shards) if not (shard_dir / f"shard_{s:05d}.npz").exists()]
-    bar = _Progress(cfg.num_shards, cfg.num_shards - len(todo))
-    try:
-        if use_ray:
-            _run_ray(cfg, todo, shard_dir, workers, ray_address, bar)
-        else:
-            _run_local(cfg, todo, shard_dir, workers, bar)
-    finally:
-        bar.close()
-    episodes, records = load_shards(cfg, shard_dir)
-    if not episodes:
-        raise RuntimeError(f"no problem was solved ({summarize(records)['failures']}); nothing to write")
-    ordered, splits = write_dataset(
-        root, repo_id, episodes, expert_cfg.fps, cfg.max_cuboids, cfg.max_cylinders, progress
-    )
     stats = summarize(records)
     summary = {
         "generation": params,
@@ -294,6 +307,66 @@ def build(
     (root / "meta" / "avoid_everything.json").write_text(json.dumps(summary, indent=2))
     (root / "README.md").write_text(render_card(cfg, repo_id, stats, splits, expert_cfg.fps))
     return summary
+
+
+@contextlib.contextmanager
+def _exclusive(lock_path: Path):
+    """An exclusive lock on `lock_path` for the block; a second run on the same root refuses at once. The OS
+    releases it when the process dies, so a killed run never leaves a stale lock."""
+    import fcntl
+
+    with open(lock_path, "a+") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            raise RuntimeError(
+                f"another generate run (pid {f.read().strip() or '?'}) is using {lock_path.parent}; wait for it"
+                " to finish or choose another --root"
+            ) from None
+        f.seek(0)
+        f.truncate()
+        f.write(str(os.getpid()))
+        f.flush()
+        yield
+
+
+def _check_scene_rows(cfg: GenerationConfig, probes: int = 32) -> None:
+    """`max_cuboids`/`max_cylinders` hold the families' scenes: probed on the first scenes of each family (scene
+    sampling only, no planning), so a too-small padding fails now rather than after the planning."""
+    from lerobot_avoid_everything.scenes.families import FAMILIES
+
+    for family in cfg.families:
+        sample_scene = FAMILIES[family][0]
+        most = np.zeros(2, dtype=int)
+        for i in range(probes):
+            scene = sample_scene(np.random.default_rng([cfg.seed, i, 11]))
+            most = np.maximum(most, (len(scene.cuboids), len(scene.cylinders)))
+        for name, have, need in (("cuboids", cfg.max_cuboids, most[0]), ("cylinders", cfg.max_cylinders, most[1])):
+            if have < need:
+                raise ValueError(f"--max-{name} {have} is too small for {family} scenes (up to {need} {name} seen)")
+
+
+def _check_shards(shard_dir: Path, params: dict) -> None:
+    """Every shard already in `shard_dir` was made with `params` (each shard carries its own copy)."""
+    manifest = shard_dir / "generation.json"
+    if manifest.exists() and json.loads(manifest.read_text()) != params:
+        raise ValueError(
+            f"{shard_dir} holds shards of other generation parameters ({manifest}); use another --root or delete it"
+        )
+    for path in sorted(shard_dir.glob("shard_*.npz")):
+        with np.load(path) as data:
+            made_with = json.loads(str(data["params"])) if "params" in data.files else None
+        if made_with != params:
+            what = (
+                "no recorded parameters"
+                if made_with is None
+                else "other " + ", ".join(sorted(k for k in params if made_with.get(k) != params[k]))
+            )
+            raise ValueError(
+                f"shard {path} was made with {what}; nothing was planned:"
+                " use another --root or delete that shard folder"
+            )
 
 
 def push(root: Path, repo_id: str, private: bool = False) -> None:
