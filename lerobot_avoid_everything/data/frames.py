@@ -38,3 +38,19 @@ def read_frames(root: str | Path, columns: list[str] | None = None) -> dict[str,
         raise FileNotFoundError(f"{root}: no parquet files under data/ (not a LeRobotDataset root?)")
     table = pa.concat_tables([pq.read_table(f, columns=columns) for f in files])
     return {name: _to_numpy(table[name].combine_chunks()) for name in table.column_names}
+
+
+def check_finite(frames: dict[str, np.ndarray], root: str | Path) -> None:
+    """`ValueError` naming the key, episode and frame of the first frame (in file order) holding a non-finite
+    value in a float column."""
+    first = {}
+    for key, values in frames.items():
+        if np.issubdtype(values.dtype, np.floating):
+            bad = np.flatnonzero(~np.isfinite(values.reshape(len(values), -1)).all(axis=1))
+            if len(bad):
+                first[key] = (int(bad[0]), len(bad))
+    if first:
+        key = min(first, key=lambda k: first[k][0])
+        i, count = first[key]
+        where = f"episode {int(frames['episode_index'][i])}, frame {int(frames['frame_index'][i])}"
+        raise ValueError(f"dataset {root}: `{key}` is not finite at {where} ({count} frames of it in all)")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -58,11 +59,19 @@ def _gifs(rollouts: dict, out: Path, fps: int) -> list[str]:
     return files
 
 
+def write_results(results: dict, out: Path) -> None:
+    """`results.json`, replaced atomically: a crash later in the evaluation keeps every finished method."""
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / "results.json.tmp"
+    tmp.write_text(json.dumps(results, indent=2, default=float))
+    os.replace(tmp, out / "results.json")
+
+
 def write_report(results: dict, rollouts: dict, out: Path, fps: int) -> None:
     out.mkdir(parents=True, exist_ok=True)
     horizon = results["settings"]["episode_length"]
     results["files"] = _plots(results, out, horizon) + _gifs(rollouts, out, fps)
-    (out / "results.json").write_text(json.dumps(results, indent=2, default=float))
+    write_results(results, out)
     s = results["settings"]
     md = (
         f"# Evaluation ({s['obs_type']} observation, {s['episode_length']}-step protocol)\n\n"

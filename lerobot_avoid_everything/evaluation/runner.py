@@ -66,7 +66,7 @@ def dataset_problems(root: str | Path, split: str = "test", limit: int | None = 
     """The first frame of every episode of `split` (episode ranges in meta/info.json) as problems."""
     import pyarrow.parquet as pq
 
-    from lerobot_avoid_everything.data.frames import read_frames
+    from lerobot_avoid_everything.data.frames import check_finite, read_frames
 
     root = Path(root)
     info = json.loads((root / "meta" / "info.json").read_text())
@@ -74,9 +74,16 @@ def dataset_problems(root: str | Path, split: str = "test", limit: int | None = 
     if split not in splits:
         raise KeyError(f"dataset {root} has no split {split!r} (has {sorted(splits)})")
     lo, hi = (int(x) for x in splits[split].split(":"))
+    total = int(info.get("total_episodes", hi))
+    if not 0 <= lo < hi <= total:
+        raise ValueError(
+            f"dataset {root}: split {split!r} is episodes {lo}:{hi}, but the dataset holds episodes 0:{total}"
+            + (" (an empty split)" if lo >= hi else "")
+        )
     tasks = pq.read_table(root / "meta" / "tasks.parquet").to_pydict()
     task_names = dict(zip(tasks["task_index"], tasks["task"], strict=True))
     frames = read_frames(root)
+    check_finite(frames, root)
     first = {int(e): i for i, e in enumerate(frames["episode_index"]) if frames["frame_index"][i] == 0}
     problems = []
     for ep in range(lo, hi):
@@ -98,6 +105,21 @@ def dataset_problems(root: str | Path, split: str = "test", limit: int | None = 
 def fresh_problems(family: str, n: int, seed: int) -> list[EpisodeProblem]:
     """`n` problems of `family`, one per scene, reproducible from `seed`."""
     return [sample_problem(family, np.random.default_rng([seed, i])) for i in range(n)]
+
+
+def check_checkpoint(path: str | None) -> None:
+    """A local `pretrained_model` folder must hold an `avoid_everything` policy (a Hub id is left to the loader)."""
+    p = Path(str(path))
+    if not p.exists():
+        if str(path).count("/") == 1 and not str(path).startswith((".", "/")):
+            return  # a Hub repo id
+        raise FileNotFoundError(f"policy_path {path} does not exist (a checkpoint's pretrained_model folder)")
+    config = p / "config.json"
+    if not config.is_file():
+        raise FileNotFoundError(f"policy_path {path} has no config.json: pass a checkpoint's pretrained_model folder")
+    kind = json.loads(config.read_text()).get("type")
+    if kind != "avoid_everything":
+        raise ValueError(f"policy_path {path} holds a {kind!r} policy; this evaluation runs avoid_everything policies")
 
 
 # -- rollouts ------------------------------------------------------------------------------------------------
@@ -207,8 +229,10 @@ def rollout_baseline(s: EvalSettings, method: str, problems: list[EpisodeProblem
 def evaluate(s: EvalSettings, progress=print) -> dict:
     """Run every method of `s` on the problem set; writes results.json, results.md, plots and GIFs under
     `s.output_dir` and returns the results dictionary."""
-    from lerobot_avoid_everything.evaluation.report import write_report
+    from lerobot_avoid_everything.evaluation.report import write_report, write_results
 
+    if "policy" in s.methods:
+        check_checkpoint(s.policy_path)  # before any method runs: a bad path must not cost the baselines' time
     if s.dataset_root:
         problems = dataset_problems(s.dataset_root, s.split, s.num_problems)
     else:
@@ -246,5 +270,6 @@ def evaluate(s: EvalSettings, progress=print) -> dict:
             entry["failures"] = dict(Counter(r["reason"] for r in runs))
         results["methods"][method] = entry
         rollouts[method] = runs
+        write_results(results, Path(s.output_dir))  # each method's results as soon as it finishes
     write_report(results, rollouts, Path(s.output_dir), s.fps)
     return results

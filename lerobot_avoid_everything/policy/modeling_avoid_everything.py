@@ -34,6 +34,26 @@ from lerobot_avoid_everything.robot.points import gripper_points, robot_points
 ROBOT, OBSTACLE, TARGET = 0, 1, 2
 
 
+def check_dataset_finite(meta) -> None:
+    """`ValueError` naming key, episode and frame when the dataset behind `meta` (a LeRobotDatasetMetadata)
+    holds a non-finite value: its statistics say whether one exists, the frames where."""
+    import numpy as np
+
+    from lerobot_avoid_everything.data.frames import check_finite, read_frames
+
+    bad = sorted(
+        key
+        for key, stats in (meta.stats or {}).items()
+        for name in ("min", "max", "mean")
+        if name in stats and not np.isfinite(np.asarray(stats[name], dtype=np.float64)).all()
+    )
+    if not bad:
+        return
+    columns = [*dict.fromkeys(bad), "episode_index", "frame_index"]
+    check_finite(read_frames(meta.root, columns), meta.root)
+    raise ValueError(f"dataset {meta.root}: the statistics of {bad} are not finite")
+
+
 def rigid_inverse(T: Tensor) -> Tensor:
     """Inverse of rigid transforms `(B, 4, 4)`: `[R t] -> [Rᵀ -Rᵀt]`."""
     R_t = T[:, :3, :3].transpose(1, 2)
@@ -51,6 +71,40 @@ def _check_key(batch: dict, key: str, shape_tail: tuple) -> Tensor:
     return check_tensor(key, batch[key], (None, *shape_tail))
 
 
+WORKSPACE_RADIUS_M = 5.0  # no target, obstacle or cloud point of a Panda's task lies this far from its base
+
+
+def _check_batch(batch: dict) -> None:
+    """Refuse a meaningless batch with the key named: differing batch sizes, a target quaternion of zero norm,
+    an empty obstacle cloud, or positions further than `WORKSPACE_RADIUS_M` from the base."""
+    keys = (OBS_STATE, OBS_TARGET, ACTION, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_ENV_STATE)
+    tensors = {k: batch[k] for k in keys if isinstance(batch.get(k), Tensor) and batch[k].ndim > 0}
+    sizes = {k: v.shape[0] for k, v in tensors.items()}
+    if len(set(sizes.values())) > 1:
+        raise ValueError(f"the batch's keys hold different batch sizes: {sizes}")
+    target = tensors.get(OBS_TARGET)
+    if target is not None and target.shape[-1] == 7:
+        zero = target[..., 3:].norm(dim=-1) < 1e-6
+        if bool(zero.any()):
+            rows = zero.nonzero()[:, 0].tolist()
+            raise ValueError(f"`{OBS_TARGET}` has a quaternion of zero norm (no orientation) at rows {rows[:8]}")
+    cloud = tensors.get(OBS_ENV_STATE)
+    if cloud is not None and cloud.ndim == 3 and cloud.shape[1] == 0:
+        raise ValueError(f"`{OBS_ENV_STATE}` is an empty obstacle cloud: a camera saw nothing")
+    for key in (OBS_TARGET, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_ENV_STATE):
+        if key in tensors and tensors[key].shape[-1] >= 3:
+            _check_radius(key, tensors[key][..., :3])
+
+
+def _check_radius(key: str, xyz: Tensor) -> None:
+    far = xyz.detach().float().norm(dim=-1).amax() if xyz.numel() else None
+    if far is not None and bool(far > WORKSPACE_RADIUS_M):
+        raise ValueError(
+            f"`{key}` holds a position {float(far):.3g} m from the robot base (more than {WORKSPACE_RADIUS_M} m):"
+            " not in the base frame, or not in metres?"
+        )
+
+
 class AvoidEverythingPolicy(PreTrainedPolicy):
     config_class = AvoidEverythingConfig
     name = "avoid_everything"
@@ -65,6 +119,9 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
         # LeRobot passes dataset_stats / dataset_meta; joint normalisation uses the fixed limits instead.
         super().__init__(config)
         config.validate_features()
+        meta = kwargs.get("dataset_meta") or getattr(config, "_runtime_dataset_meta", None)
+        if meta is not None:  # training: a dataset with a NaN is refused now, not when a bad frame is drawn
+            check_dataset_finite(meta)
         self.config = config
         self.model = MPiFormer(config)
         f = config.point_feature_dim
@@ -135,6 +192,7 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         """`(B, 1, 7)`: the next absolute joint configuration (a chunk of one step)."""
+        _check_batch(batch)
         q = _check_key(batch, OBS_STATE, (7,)).float()
         return self._next_configuration(q, batch)[:, None]
 
@@ -145,6 +203,7 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
         return self.predict_action_chunk(batch)[:, 0]
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        _check_batch(batch)
         q = _check_key(batch, OBS_STATE, (7,)).float()
         q_next = _check_key(batch, ACTION, (7,)).float()
         if self.training and self.config.input_noise_std > 0:

@@ -42,14 +42,16 @@ class FrankaPandaConfig(RobotConfig):
 
     def __post_init__(self):
         super().__post_init__()
-        if not self.control_rate_hz > 0:
-            raise ValueError(f"control_rate_hz must be positive, got {self.control_rate_hz}")
+        # Bounds that keep the safety layer on: a near-zero rate makes the per-tick step unbounded, an infinite
+        # input age switches the watchdog off.
+        if not 1.0 <= self.control_rate_hz <= 1000.0:
+            raise ValueError(f"control_rate_hz must be in [1, 1000] Hz, got {self.control_rate_hz}")
         if not 0 < self.speed_fraction <= 1:
             raise ValueError(f"speed_fraction must be in (0, 1], got {self.speed_fraction}")
         if not 0 < self.dynamics_factor <= 1:
             raise ValueError(f"dynamics_factor must be in (0, 1], got {self.dynamics_factor}")
-        if not self.max_input_age_s > 0:
-            raise ValueError(f"max_input_age_s must be positive, got {self.max_input_age_s}")
+        if not 0 < self.max_input_age_s <= 1.0:
+            raise ValueError(f"max_input_age_s must be in (0, 1] s, got {self.max_input_age_s}")
         if len(self.home_q) != 7:
             raise ValueError(f"home_q needs 7 joint angles, got {len(self.home_q)}")
         if self.cameras and self.calibration_file is None:

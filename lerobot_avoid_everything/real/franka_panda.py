@@ -31,6 +31,20 @@ from lerobot_avoid_everything.real.safety import (
 logger = logging.getLogger(__name__)
 
 
+def _joint_vector(action: dict) -> np.ndarray:
+    """The action's joint targets in `JOINT_KEYS` order; `UnsafeCommandError` naming a missing or non-numeric one."""
+    missing = [k for k in JOINT_KEYS if k not in action]
+    if missing:
+        raise UnsafeCommandError(f"action lacks {missing}; expected keys {list(JOINT_KEYS)}")
+    q = np.empty(len(JOINT_KEYS))
+    for i, k in enumerate(JOINT_KEYS):
+        try:
+            q[i] = float(action[k])
+        except (TypeError, ValueError):
+            raise UnsafeCommandError(f"action[{k!r}] is not a number: {action[k]!r}") from None
+    return q
+
+
 class FrankaPanda(Robot):
     config_class = FrankaPandaConfig
     name = "franka_panda"
@@ -81,7 +95,8 @@ class FrankaPanda(Robot):
         for cam in self.cameras.values():
             cam.connect()
         self.configure()
-        self._limiter = StepLimiter(self.limits, self.joint_positions())
+        self._limiter = StepLimiter(self.limits)  # refuses every command until a good reading
+        self._limiter.reset(self.joint_positions())  # a bad one: a named error
         logger.info("%s connected at %s, q=%s", self, self.config.fci_ip, np.round(self._limiter.q_cmd, 3))
 
     def configure(self) -> None:
@@ -117,12 +132,10 @@ class FrankaPanda(Robot):
         import franky
 
         self._require_connected()
-        missing = [k for k in JOINT_KEYS if k not in action]
-        if missing:
-            raise KeyError(f"action lacks {missing}; expected keys {list(JOINT_KEYS)}")
         try:
+            q_target = _joint_vector(action)
             self._watchdog()
-            q_send = self._limiter(np.array([float(action[k]) for k in JOINT_KEYS]))
+            q_send = self._limiter(q_target)
         except (UnsafeCommandError, StaleInputError):
             self.hold()
             raise
@@ -130,11 +143,16 @@ class FrankaPanda(Robot):
         return dict(zip(JOINT_KEYS, q_send.tolist(), strict=True))
 
     def hold(self) -> None:
-        """Stop where the arm is (franky decelerates within its dynamics limits) and restart the step limits."""
+        """Stop where the arm is (franky decelerates within its dynamics limits) and restart the step limits from
+        the joint reading; a bad reading raises `UnsafeCommandError` and commands stay refused."""
         import franky
 
         self._arm.move(franky.JointStopMotion(), asynchronous=True)
-        self._limiter.reset(self.joint_positions())
+        try:
+            self._limiter.reset(self.joint_positions())
+        except UnsafeCommandError as e:
+            logger.error("arm held with a bad joint reading: %s", e)
+            raise
 
     def move_to(self, q: np.ndarray, timeout_s: float = 30.0) -> None:
         """Blocking point-to-point joint motion (franky's trajectory, dynamics factor applied), e.g. to home."""

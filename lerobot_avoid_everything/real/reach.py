@@ -40,7 +40,7 @@ class ReachConfig:
     policy_path: str = ""
     # Target gripper pose in the base frame: x y z (m) + quaternion w x y z. Dry run: the scene's own target.
     target: list[float] | None = None
-    rate_hz: float = 25.0
+    rate_hz: float | None = None  # default: the robot's control_rate_hz, which the safety limits are derived for
     timeout_s: float = 20.0
     device: str = "cpu"
     go_home: bool = True  # move to robot.home_q first (point-to-point, franky's trajectory)
@@ -58,12 +58,44 @@ class ReachConfig:
     def __post_init__(self):
         if not self.policy_path:
             raise ValueError("--policy_path is required (a checkpoint's pretrained_model folder or a Hub id)")
-        if self.target is not None and len(self.target) != 7:
-            raise ValueError(f"--target needs 7 numbers (x y z qw qx qy qz), got {len(self.target)}")
         if self.target is None and not self.dry_run:
             raise ValueError("--target is required on the arm (x y z qw qx qy qz in the base frame)")
-        if not self.rate_hz > 0 or not self.timeout_s > 0:
-            raise ValueError(f"rate_hz and timeout_s must be positive, got {self.rate_hz}, {self.timeout_s}")
+        if self.target is not None:
+            self.target = check_reach_target(self.target)
+        if self.rate_hz is None:
+            self.rate_hz = self.robot.control_rate_hz
+        if not self.rate_hz >= 1 or not self.timeout_s > 0:
+            raise ValueError(f"--rate_hz must be >= 1 and --timeout_s positive, got {self.rate_hz}, {self.timeout_s}")
+        if not self.dry_run and self.rate_hz != self.robot.control_rate_hz:
+            raise ValueError(
+                f"--rate_hz {self.rate_hz} differs from --robot.control_rate_hz {self.robot.control_rate_hz}, the"
+                " rate the arm's safety limits are derived for: set one of them"
+            )
+
+
+def check_reach_target(target) -> list[float]:
+    """`--target` as 7 floats (x y z, unit quaternion w x y z) if finite, of non-zero quaternion and reachable
+    (an IK solution inside the joint limits); else `ValueError` naming what is wrong. Checked before connecting."""
+    from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
+    from lerobot_avoid_everything.robot.ik import inverse_kinematics
+
+    t = np.asarray(target, dtype=np.float64).reshape(-1)
+    if t.shape != (7,):
+        raise ValueError(f"--target needs 7 numbers (x y z qw qx qy qz), got {t.size}")
+    if not np.isfinite(t).all():
+        raise ValueError(f"--target must be finite, got {t.tolist()}")
+    norm = np.linalg.norm(t[3:])
+    if norm < 1e-6:
+        raise ValueError(f"--target's quaternion (qw qx qy qz) {t[3:].tolist()} has zero norm: no orientation")
+    t[3:] /= norm
+    import torch
+
+    T = pose_to_matrix(torch.as_tensor(t)).numpy()
+    (solutions,) = inverse_kinematics(T[None], num_q7_samples=16)
+    inside = ((solutions >= C.JOINT_LIMITS_LOWER) & (solutions <= C.JOINT_LIMITS_UPPER)).all(axis=1)
+    if not inside.any():
+        raise ValueError(f"--target {t.tolist()} is out of reach: no IK solution inside the joint limits")
+    return t.tolist()
 
 
 class PolicyStep:

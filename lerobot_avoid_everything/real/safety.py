@@ -3,20 +3,27 @@
 - A target that is not 7 finite numbers, or lies outside the joint limits, is refused (`UnsafeCommandError`):
   the caller holds the arm. Nothing is silently clamped into range: a policy that asks for an impossible
   configuration is broken, not slightly off.
-- A finite in-range target is limited per control tick: the step from the last command is at most
-  `v_max · dt` per joint, and the step may change from the previous tick's by at most `a_max · dt²` (the
-  velocity and acceleration limits, both scaled by `speed_fraction`). The limited target is what is sent and
-  what `send_action` returns.
+- A finite in-range target is limited by the real time since the last command (a monotonic clock, at most one
+  control period `dt`): the joint velocity it implies is at most `v_max` and changes by at most `a_max` times
+  that time (the velocity and acceleration limits, both scaled by `speed_fraction`). A burst of calls therefore
+  moves the arm no faster than one call per tick would. The limited target is what is sent and what
+  `send_action` returns; it is checked again (finite, in the limits, within the bound) right before it goes.
+- Joint readings the limiter restarts from (at connect, after a hold) must be finite and inside the limits
+  (`READING_TOLERANCE`); a bad reading refuses every command until a good one (`UnsafeCommandError`).
 - Inputs older than the watchdog bound are refused (`StaleInputError`), and the caller holds the arm.
 """
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from lerobot_avoid_everything.robot import constants as C
+
+READING_TOLERANCE = 0.01  # rad a joint reading may lie past a limit (encoder noise at the stops)
 
 
 class UnsafeCommandError(RuntimeError):
@@ -41,19 +48,34 @@ class StepLimits:
             raise ValueError(f"speed_fraction must be in (0, 1], got {self.speed_fraction}")
 
     @property
+    def max_velocity(self) -> np.ndarray:
+        return self.speed_fraction * C.VELOCITY_LIMITS
+
+    @property
+    def max_acceleration(self) -> np.ndarray:
+        return self.speed_fraction * C.ACCELERATION_LIMITS
+
+    @property
     def max_step(self) -> np.ndarray:
         """Largest joint step per tick (rad), from the velocity limits."""
-        return self.speed_fraction * C.VELOCITY_LIMITS * self.dt
+        return self.max_velocity * self.dt
 
     @property
     def max_step_change(self) -> np.ndarray:
         """Largest change of the joint step between consecutive ticks (rad), from the acceleration limits."""
-        return self.speed_fraction * C.ACCELERATION_LIMITS * self.dt**2
+        return self.max_acceleration * self.dt**2
+
+
+def _named_joints(mask: np.ndarray, q: np.ndarray) -> str:
+    return ", ".join(f"{C.JOINT_NAMES[i]}={q[i]:.4f}" for i in np.flatnonzero(mask))
 
 
 def check_target(q_target: np.ndarray) -> np.ndarray:
     """`q_target` as float64 `(7,)` if finite and inside the joint limits; else `UnsafeCommandError`."""
-    q = np.asarray(q_target, dtype=np.float64)
+    try:
+        q = np.asarray(q_target, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise UnsafeCommandError(f"joint target is not numbers: {q_target!r}") from e
     if q.shape != (C.DOF,):
         raise UnsafeCommandError(f"joint target must have shape ({C.DOF},), got {q.shape}")
     bad = ~np.isfinite(q)
@@ -71,33 +93,76 @@ def check_target(q_target: np.ndarray) -> np.ndarray:
     return q
 
 
-def limit_step(q_target: np.ndarray, q_last: np.ndarray, last_step: np.ndarray, limits: StepLimits) -> np.ndarray:
-    """The target with its step from `q_last` clipped (per joint) into both per-tick bounds.
+def check_reading(q_reading: np.ndarray) -> np.ndarray:
+    """The arm's joint reading as float64 `(7,)`, clamped into the limits when it lies within
+    `READING_TOLERANCE` of them; `UnsafeCommandError` naming the joints when it is not finite or further out."""
+    q = np.asarray(q_reading, dtype=np.float64)
+    if q.shape != (C.DOF,):
+        raise UnsafeCommandError(f"joint reading must have shape ({C.DOF},), got {q.shape}")
+    bad = ~np.isfinite(q)
+    if bad.any():
+        raise UnsafeCommandError(f"joint reading is not finite: {_named_joints(bad, q)}; holding")
+    outside = (q < C.JOINT_LIMITS_LOWER - READING_TOLERANCE) | (q > C.JOINT_LIMITS_UPPER + READING_TOLERANCE)
+    if outside.any():
+        raise UnsafeCommandError(f"joint reading outside the joint limits: {_named_joints(outside, q)}; holding")
+    return C.clamp_to_limits(q)
 
-    `q_last` is the last commanded configuration and `last_step` the step that command made. The window is never
-    empty (|last_step| ≤ max_step), so a fast-moving joint decelerates at the acceleration bound rather than
-    stopping at once; where that would overshoot a joint limit, the limit wins.
+
+def limit_step(
+    q_target: np.ndarray,
+    q_last: np.ndarray,
+    last_velocity: np.ndarray,
+    limits: StepLimits,
+    elapsed: float | None = None,
+) -> np.ndarray:
+    """The target with its step from `q_last` clipped (per joint) so that the velocity over `elapsed` seconds
+    (default: one tick, `limits.dt`) is at most `max_velocity` and differs from `last_velocity` by at most
+    `max_acceleration · elapsed`.
+
+    The window is never empty (|last_velocity| ≤ max_velocity), so a fast-moving joint decelerates at the
+    acceleration bound rather than stopping at once; where that would overshoot a joint limit, the limit wins.
     """
+    e = limits.dt if elapsed is None else min(max(float(elapsed), 0.0), limits.dt)
     step = np.asarray(q_target, dtype=np.float64) - q_last
-    lo = np.maximum(-limits.max_step, last_step - limits.max_step_change)
-    hi = np.minimum(limits.max_step, last_step + limits.max_step_change)
+    lo = np.maximum(-limits.max_velocity, last_velocity - limits.max_acceleration * e) * e
+    hi = np.minimum(limits.max_velocity, last_velocity + limits.max_acceleration * e) * e
     return C.clamp_to_limits(q_last + np.clip(step, lo, hi))
 
 
 class StepLimiter:
-    """The per-tick limiter with its state: the last commanded configuration and the step that reached it."""
+    """The limiter with its state: the last commanded configuration, the velocity that reached it and when.
 
-    def __init__(self, limits: StepLimits, q_start: np.ndarray):
-        self.limits = limits
-        self.reset(q_start)
+    `clock` is a monotonic clock in seconds (`time.monotonic`); the motion a command may make is bounded by the
+    time since the previous command, whatever the rate of calls."""
 
-    def reset(self, q: np.ndarray) -> None:
-        """Restart from rest at `q` (after a hold, or a point-to-point move)."""
-        self.q_cmd = np.asarray(q, dtype=np.float64).copy()
-        self.last_step = np.zeros(C.DOF)
+    def __init__(
+        self, limits: StepLimits, q_start: np.ndarray | None = None, clock: Callable[[], float] = time.monotonic
+    ):
+        self.limits, self.clock = limits, clock
+        self.q_cmd, self.velocity, self.t_cmd = None, np.zeros(C.DOF), clock()
+        if q_start is not None:
+            self.reset(q_start)
+
+    def reset(self, q_reading: np.ndarray) -> None:
+        """Restart from rest at the arm's reading (after a hold, or a point-to-point move); a bad reading leaves
+        the limiter refusing every command until a good one."""
+        self.q_cmd = None
+        self.q_cmd = check_reading(q_reading)
+        self.velocity = np.zeros(C.DOF)
+        self.t_cmd = self.clock()
 
     def __call__(self, q_target: np.ndarray) -> np.ndarray:
-        """`check_target` then `limit_step`: the configuration to send this tick."""
-        q_send = limit_step(check_target(q_target), self.q_cmd, self.last_step, self.limits)
-        self.last_step, self.q_cmd = q_send - self.q_cmd, q_send
+        """`check_target`, `limit_step` over the time since the last command, then a last check of what will
+        be sent: the configuration to send now."""
+        target = check_target(q_target)
+        if self.q_cmd is None:
+            raise UnsafeCommandError("no valid joint reading since the last hold: refusing every command")
+        now = self.clock()
+        elapsed = min(max(now - self.t_cmd, 0.0), self.limits.dt)
+        q_send = check_target(limit_step(target, self.q_cmd, self.velocity, self.limits, elapsed))
+        step = q_send - self.q_cmd
+        if (np.abs(step) > self.limits.max_velocity * elapsed + 1e-9).any():
+            raise UnsafeCommandError(f"internal: a step of {step} in {elapsed:.4f} s exceeds the velocity bound")
+        self.velocity = step / elapsed if elapsed > 0 else self.velocity
+        self.q_cmd, self.t_cmd = q_send, now
         return q_send

@@ -1,4 +1,8 @@
 import json
+import shutil
+
+import numpy as np
+import pytest
 
 EVAL = "lerobot_avoid_everything.evaluation"
 
@@ -83,3 +87,66 @@ def test_runner_rejects_inconsistent_settings(run_module, tmp_path):
     assert r.returncode != 0 and "depth" in r.stderr
     r = run_module(EVAL, ["--methods", "policy"], cwd=tmp_path)
     assert r.returncode != 0 and "policy_path" in r.stderr
+
+
+def test_a_wrong_checkpoint_is_refused_before_any_method_runs(tmp_path):
+    from lerobot_avoid_everything.evaluation.runner import EvalSettings, evaluate
+
+    act = tmp_path / "act_checkpoint"
+    act.mkdir()
+    (act / "config.json").write_text(json.dumps({"type": "act"}))
+    out = tmp_path / "out"
+    s = EvalSettings(methods=("expert", "policy"), policy_path=str(act), family="tabletop", output_dir=str(out))
+    with pytest.raises(ValueError, match="holds a 'act' policy"):
+        evaluate(s, progress=lambda _: None)
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        evaluate(EvalSettings(methods=("policy",), policy_path=str(tmp_path / "nope")), progress=lambda _: None)
+    assert not out.exists()  # refused before the expert planned anything
+
+
+def test_each_finished_method_is_written_before_a_later_one_crashes(tiny_checkpoint, tmp_path, monkeypatch):
+    from lerobot_avoid_everything.evaluation import runner
+
+    def crash(*args, **kwargs):
+        raise RuntimeError("the policy rollout died")
+
+    monkeypatch.setattr(runner, "rollout_policy", crash)
+    out = tmp_path / "out"
+    s = runner.EvalSettings(
+        methods=("expert", "policy"),
+        policy_path=str(tiny_checkpoint),
+        family="tabletop",
+        num_problems=1,
+        output_dir=str(out),
+    )
+    with pytest.raises(RuntimeError, match="died"):
+        runner.evaluate(s, progress=lambda _: None)
+    kept = json.loads((out / "results.json").read_text())
+    assert list(kept["methods"]) == ["expert"] and kept["methods"]["expert"]["summary"]["n"] == 1
+
+
+def test_bad_splits_and_non_finite_datasets_are_named(cubby_dataset, tmp_path):
+    from lerobot_avoid_everything.data.writer import Episode, write_dataset
+    from lerobot_avoid_everything.evaluation.runner import dataset_problems
+    from lerobot_avoid_everything.robot import constants as C
+
+    root, _ = cubby_dataset
+    copy = tmp_path / "copy"
+    shutil.copytree(root, copy)
+    info = json.loads((copy / "meta" / "info.json").read_text())
+    total = info["total_episodes"]
+    for split, message in ((f"{total}:{total + 3}", "holds episodes"), ("2:2", "an empty split")):
+        info["splits"]["test"] = split
+        (copy / "meta" / "info.json").write_text(json.dumps(info))
+        with pytest.raises(ValueError, match=message):
+            dataset_problems(copy, "test")
+
+    traj = np.linspace(C.NEUTRAL_CONFIG, C.NEUTRAL_CONFIG + 0.1, 5)
+    bad = traj.copy()
+    bad[2, 0] = np.inf
+    box = np.array([[0.6, 0.0, 0.2, 1, 0, 0, 0, 0.2, 0.2, 0.2]])
+    target = np.array([0.5, 0.0, 0.4, 0.0, 1.0, 0.0, 0.0])
+    episodes = [Episode(t, target, box, np.zeros((0, 9)), "tabletop/x", "test") for t in (traj, bad)]
+    write_dataset(tmp_path / "nan", "local/nan", episodes, 18, 40, 16, progress=False)
+    with pytest.raises(ValueError, match=r"`action` is not finite at episode 1, frame 1"):
+        dataset_problems(tmp_path / "nan", "test")

@@ -1,5 +1,6 @@
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
@@ -19,12 +20,12 @@ INPUTS = {
 OUTPUTS = {"action": PolicyFeature(FeatureType.ACTION, (7,))}
 
 
-def _policy(**overrides) -> AvoidEverythingPolicy:
+def _policy(dataset_meta=None, **overrides) -> AvoidEverythingPolicy:
     sa = overrides.pop("sa_widths", None)
     cfg = AvoidEverythingConfig(input_features=INPUTS, output_features=OUTPUTS, device="cpu", **overrides)
     if sa is not None:
         cfg.sa_widths = tuple(tuple(w) for w in sa)
-    return AvoidEverythingPolicy(cfg)
+    return AvoidEverythingPolicy(cfg, dataset_meta=dataset_meta)
 
 
 def _batch(dataset, n=8) -> dict:
@@ -85,7 +86,7 @@ def test_collision_term_is_the_hinge_against_the_scene(cubby_dataset, tiny_overr
             "observation.scene.cylinders": torch.zeros_like(batch["observation.scene.cylinders"]),
         }
     )
-    cub[:, 0, :3] = torch.tensor([10.0, 10.0, 10.0])  # far away: no point within the 3 cm margin
+    cub[:, 0, :3] = torch.tensor([3.0, 3.0, 0.5])  # beyond the arm's reach: no point within the 3 cm margin
     _, far = policy({**batch, "observation.scene.cuboids": cub})
     assert inside["collision"] > 0.3
     assert far["collision"] == 0.0
@@ -132,6 +133,43 @@ def test_bad_batches_are_named(cubby_dataset, tiny_overrides):
         policy({k: v for k, v in batch.items() if k != "action"})
     with pytest.raises(ValueError, match="n_heads"):
         AvoidEverythingConfig(dim_model=30, n_heads=4)
+
+
+def test_meaningless_inputs_are_refused_with_the_key_named(cubby_dataset, tiny_overrides):
+    policy = _policy(**tiny_overrides, deterministic=True)
+    batch = {k: v for k, v in _batch(cubby_dataset, 2).items() if isinstance(v, torch.Tensor)}
+    no_rotation = batch["observation.target"].clone()
+    no_rotation[1, 3:] = 0.0
+    with pytest.raises(ValueError, match=r"observation.target.*zero norm.*\[1\]"):
+        policy.select_action({**batch, "observation.target": no_rotation})
+    with pytest.raises(ValueError, match="different batch sizes"):
+        policy.select_action({**batch, "observation.state": batch["observation.state"][:1]})
+    far = batch["observation.target"].clone()
+    far[0, 0] = 1e6
+    with pytest.raises(ValueError, match=r"observation.target.*1e\+06 m"):
+        policy.select_action({**batch, "observation.target": far})
+    cloud_only = {k: batch[k] for k in ("observation.state", "observation.target")}
+    with pytest.raises(ValueError, match="empty obstacle cloud"):
+        policy.select_action({**cloud_only, "observation.environment_state": torch.zeros(2, 0, 3)})
+    with pytest.raises(ValueError, match="observation.environment_state.*m from the robot base"):
+        policy.select_action({**cloud_only, "observation.environment_state": torch.full((2, 50, 3), 40.0)})
+
+
+def test_a_dataset_with_a_non_finite_value_is_refused_when_training_starts(tmp_path, tiny_overrides):
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+    from lerobot_avoid_everything.data.writer import Episode, write_dataset
+
+    traj = np.linspace(C.NEUTRAL_CONFIG, C.NEUTRAL_CONFIG + 0.1, 6)
+    bad = traj.copy()
+    bad[3, 2] = np.nan
+    target = np.array([0.5, 0.0, 0.4, 0.0, 1.0, 0.0, 0.0])
+    box = np.array([[0.6, 0.0, 0.2, 1, 0, 0, 0, 0.2, 0.2, 0.2]])
+    episodes = [Episode(t, target, box, np.zeros((0, 9)), "tabletop/test") for t in (traj, bad)]
+    write_dataset(tmp_path / "ds", "local/nan", episodes, 18, 40, 16, progress=False)
+    meta = LeRobotDatasetMetadata("local/nan", root=tmp_path / "ds")
+    with pytest.raises(ValueError, match=r"`action` is not finite at episode 1, frame 2"):
+        _policy(dataset_meta=meta, **tiny_overrides)
 
 
 def test_encoder_checkpointing_gives_the_same_loss_and_gradients(cubby_dataset, tiny_overrides):

@@ -14,7 +14,7 @@ from lerobot_avoid_everything.real.cloud import (
     load_calibrations,
     save_calibrations,
 )
-from lerobot_avoid_everything.real.safety import StepLimits, UnsafeCommandError, check_target, limit_step
+from lerobot_avoid_everything.real.safety import StepLimiter, StepLimits, UnsafeCommandError, check_target, limit_step
 from lerobot_avoid_everything.robot import constants as C
 
 
@@ -39,7 +39,7 @@ def test_limit_step_bounds_velocity_and_acceleration():
     # Ramp up: the step grows by at most max_step_change per tick and never exceeds max_step.
     steps, last, q_last = [], np.zeros(7), q
     for _ in range(12):
-        q_next = limit_step(target, q_last, last, limits)
+        q_next = limit_step(target, q_last, last / limits.dt, limits)
         last, q_last = q_next - q_last, q_next
         steps.append(last)
     steps = np.array(steps)
@@ -47,15 +47,107 @@ def test_limit_step_bounds_velocity_and_acceleration():
     assert np.all(np.abs(np.diff(steps, axis=0)) <= limits.max_step_change + 1e-12)
     assert np.allclose(steps[-1], limits.max_step)  # cruise at the velocity bound
     # A sudden "stay" decelerates at the acceleration bound instead of stopping at once.
-    q_stop = limit_step(q_last, q_last, last, limits)
+    q_stop = limit_step(q_last, q_last, last / limits.dt, limits)
     assert np.allclose(q_stop - q_last, last - limits.max_step_change)
 
 
 def test_limit_step_stays_inside_joint_limits():
     limits = StepLimits(dt=0.04)
     q = C.JOINT_LIMITS_UPPER - 1e-3
-    out = limit_step(q, q, np.full(7, limits.max_step.min()), limits)  # moving towards the limit, asked to stop
+    out = limit_step(q, q, limits.max_velocity, limits)  # moving towards the limit, asked to stop
     assert np.all(out <= C.JOINT_LIMITS_UPPER)
+
+
+class _Clock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_a_burst_of_commands_moves_no_faster_than_the_velocity_bound():
+    # 3,534 commands in 150 ms to a far target: the motion is bounded by the time that passed, not the calls.
+    limits, clock = StepLimits(dt=0.04, speed_fraction=0.5), _Clock()
+    limiter = StepLimiter(limits, C.NEUTRAL_CONFIG, clock)
+    target = np.clip(C.NEUTRAL_CONFIG + 1.0, C.JOINT_LIMITS_LOWER, C.JOINT_LIMITS_UPPER)
+    sent = [limiter.q_cmd]
+    for _ in range(3534):
+        clock.t += 0.15 / 3534
+        sent.append(limiter(target))
+    sent = np.array(sent)
+    speed = np.abs(np.diff(sent, axis=0)).max(axis=0) / (0.15 / 3534)
+    assert (speed <= limits.max_velocity * (1 + 1e-6)).all()
+    assert (np.abs(sent[-1] - sent[0]) <= limits.max_velocity * 0.15 + 1e-9).all()
+    clock.t += 10.0  # a long pause does not store up motion: at most one tick's step
+    assert (np.abs(limiter(target) - sent[-1]) <= limits.max_step + 1e-9).all()
+
+
+def test_irregular_command_times_keep_velocity_and_acceleration_bounds():
+    limits, clock = StepLimits(dt=0.04, speed_fraction=0.5), _Clock()
+    limiter = StepLimiter(limits, C.NEUTRAL_CONFIG, clock)
+    rng = np.random.default_rng(0)
+    centre = (C.JOINT_LIMITS_LOWER + C.JOINT_LIMITS_UPPER) / 2  # far from both the start and the joint limits
+    q, v = limiter.q_cmd, np.zeros(7)
+    for k in range(200):
+        e = float(rng.uniform(0.001, 0.06))
+        clock.t += e
+        q_next = limiter(centre if k < 40 else C.NEUTRAL_CONFIG)  # out, then a sudden reversal
+        e = min(e, limits.dt)
+        v_next = (q_next - q) / e
+        assert (np.abs(v_next) <= limits.max_velocity + 1e-6).all()
+        assert (np.abs(v_next - v) <= limits.max_acceleration * e + 1e-6).all()
+        q, v = q_next, v_next
+
+
+def test_a_bad_reading_refuses_every_command_and_nothing_non_finite_is_sent():
+    limits = StepLimits(dt=0.04)
+    with pytest.raises(UnsafeCommandError, match="panda_joint2=nan"):
+        StepLimiter(limits, np.where(np.arange(7) == 1, np.nan, C.NEUTRAL_CONFIG))
+    clock = _Clock()
+    limiter = StepLimiter(limits, C.NEUTRAL_CONFIG, clock)
+    past = C.JOINT_LIMITS_UPPER.copy()
+    past[5] += 0.3  # a reading 0.3 rad past joint 6's limit (after a hold)
+    with pytest.raises(UnsafeCommandError, match="panda_joint6"):
+        limiter.reset(past)
+    clock.t += 0.04
+    with pytest.raises(UnsafeCommandError, match="no valid joint reading"):
+        limiter(C.NEUTRAL_CONFIG)
+    # Within the tolerance a reading is taken at the limit, and the per-tick bound holds from there.
+    near = C.JOINT_LIMITS_UPPER + 0.005
+    limiter.reset(near)
+    clock.t += 0.04
+    sent = limiter(C.NEUTRAL_CONFIG)
+    assert np.isfinite(sent).all() and (np.abs(sent - C.JOINT_LIMITS_UPPER) <= limits.max_step + 1e-9).all()
+
+
+def test_configs_that_switch_safety_off_are_refused():
+    from lerobot_avoid_everything.real.config_franka_panda import FrankaPandaConfig
+
+    with pytest.raises(ValueError, match="control_rate_hz"):
+        FrankaPandaConfig(control_rate_hz=1e-9)
+    with pytest.raises(ValueError, match="max_input_age_s"):
+        FrankaPandaConfig(max_input_age_s=float("inf"))
+
+
+@pytest.mark.parametrize(
+    "target, message",
+    [
+        ([0.5, 0, 0.4, 0, 0, 0, 0], "zero norm"),
+        ([0.5, 0, float("nan"), 0, 1, 0, 0], "finite"),
+        ([3.0, 0, 0.4, 0, 1, 0, 0], "out of reach"),
+        ([0.5, 0, 0.4], "7 numbers"),
+    ],
+)
+def test_reach_checks_its_target_and_rate_before_connecting(target, message):
+    from lerobot_avoid_everything.real.reach import ReachConfig
+
+    with pytest.raises(ValueError, match=message):
+        ReachConfig(policy_path="p", target=target)
+    with pytest.raises(ValueError, match="rate_hz"):
+        ReachConfig(policy_path="p", target=[0.5, 0, 0.4, 0, 1, 0, 0], rate_hz=0.5)
+    ok = ReachConfig(policy_path="p", target=[0.5, 0, 0.4, 0, 2, 0, 0])
+    assert ok.rate_hz == ok.robot.control_rate_hz and ok.target[4] == 1.0  # normalised quaternion
 
 
 @pytest.fixture(scope="module")
