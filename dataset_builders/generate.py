@@ -37,7 +37,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--split", type=float, nargs=3, default=(0.8, 0.1, 0.1), metavar=("TRAIN", "VAL", "TEST"))
     g = p.add_argument_group("expert")
     g.add_argument("--planner", choices=PLANNERS, default=d.planner)
-    g.add_argument("--time-limit", type=float, default=d.time_limit, help="planning seconds per problem")
+    g.add_argument(
+        "--check-budget", type=int, default=d.check_budget, help="validity checks per problem (the same plans anywhere)"
+    )
+    g.add_argument("--time-limit", type=float, default=d.time_limit, help="planning seconds per problem: a safety cap")
     g.add_argument("--margin", type=float, default=d.margin, help="obstacle margin, m (conservative expert: 0.02)")
     g.add_argument("--max-steps", type=int, default=d.max_steps)
     g.add_argument("--fps", type=int, default=d.fps)
@@ -55,6 +58,7 @@ def main(argv: list[str] | None = None) -> None:
     args = p.parse_args(argv)
     expert = {
         "planner": args.planner,
+        "check_budget": args.check_budget,
         "time_limit": args.time_limit,
         "margin": args.margin,
         "max_steps": args.max_steps,

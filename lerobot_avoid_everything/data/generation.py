@@ -125,6 +125,7 @@ def generate_shard(cfg: GenerationConfig, shard: int, shard_dir: str) -> dict:
                     "reason": result.reason,
                     "planning_time": result.planning_time,
                     "smoothing_time": result.smoothing_time,
+                    "time_capped": result.time_capped,
                     "length": int(len(result.trajectory)) if result.success else 0,
                 }
             )
@@ -233,6 +234,8 @@ def summarize(all_records: list[dict]) -> dict:
         "mean_length": float(np.mean(lengths)) if lengths else 0.0,
         "max_length": int(max(lengths)) if lengths else 0,
         "scenes_without_problems": sum(1 for r in all_records if r["problem"] < 0),
+        # Problems whose planning the time cap ended before the check budget: not reproducible on another machine.
+        "time_capped_problems": sum(1 for r in records if r.get("time_capped")),
     }
 
 

@@ -101,5 +101,5 @@ def octomap_rrtconnect_plan(
 ) -> ExpertResult:
     """RRTConnect against an OctoMap of the camera's points (the paper's classical pipeline)."""
     checker = OccupancyChecker(octomap_voxels(points, sensor_origin, resolution), resolution)
-    cfg = ExpertConfig(planner="rrtconnect", time_limit=time_limit, margin=0.0, seed=seed)
+    cfg = ExpertConfig(planner="rrtconnect", time_limit=time_limit, check_budget=None, margin=0.0, seed=seed)
     return _plan(problem, checker, cfg, seed)

@@ -201,7 +201,8 @@ def rollout_baseline(s: EvalSettings, method: str, problems: list[EpisodeProblem
     for i, p in enumerate(problems):
         t0 = time.perf_counter()
         if method == "expert":
-            result = expert_plan(p, ExpertConfig(time_limit=s.expert_time_limit), seed=s.seed + i)
+            oracle = ExpertConfig(time_limit=s.expert_time_limit, check_budget=None)  # a time budget, not data
+            result = expert_plan(p, oracle, seed=s.seed + i)
         else:
             env, _ = _env(s, p, s.seed + i)  # the same randomised camera the policy saw
             points, origin = env.camera_points()

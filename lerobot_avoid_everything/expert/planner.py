@@ -32,7 +32,11 @@ PLANNERS = ("aorrtc", "bitstar", "rrtconnect")
 @dataclass
 class ExpertConfig:
     planner: str = "bitstar"
-    time_limit: float = 0.1  # s per problem
+    # The planning budget: validity checks per problem, so that a seed gives the same plan on any machine under
+    # any load (10,000 solve about as many cubby problems as 0.1 s did); the time limit is a safety cap, and
+    # results say when it ended the planning (`ExpertResult.time_capped`). None: the time limit alone decides.
+    check_budget: int | None = 10_000
+    time_limit: float = 1.0  # s per problem
     margin: float = 0.005  # m; the conservative DAgger expert uses 0.02
     joint_range_fraction: float = C.PLANNING_RANGE_FRACTION
     edge_resolution: float = 0.01  # rad (max over joints) between checked states along an edge
@@ -50,6 +54,8 @@ class ExpertConfig:
             raise ValueError(f"`timing` must be one of {sorted(TIMINGS)}, got {self.timing!r}")
         if self.planner not in PLANNERS:
             raise ValueError(f"`planner` must be one of {PLANNERS}, got {self.planner!r}")
+        if self.check_budget is not None and self.check_budget < 1:
+            raise ValueError(f"`check_budget` must be >= 1 (or None), got {self.check_budget}")
         for name in ("time_limit", "edge_resolution"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"`{name}` must be positive, got {getattr(self, name)}")
@@ -71,6 +77,8 @@ class ExpertResult:
     trajectory: np.ndarray | None  # (T, 7) at 1/fps, start to goal
     planning_time: float
     smoothing_time: float
+    # The time limit ended the planning before the check budget did: this plan depends on the machine's speed.
+    time_capped: bool = False
 
 
 def _plannable(checker, start: np.ndarray, goals: np.ndarray, lo: np.ndarray, hi: np.ndarray):
@@ -101,8 +109,21 @@ def _path_array(path) -> np.ndarray:
     return out
 
 
-def plan_path(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig) -> tuple[np.ndarray | None, str]:
-    """An OMPL path `(N, 7)` from `start` to any of `goals`, or (None, reason)."""
+def _termination(cfg: ExpertConfig, checks: list[int]):
+    """Stop after `cfg.check_budget` validity checks (the same plan for the same seed, whatever the machine's
+    load), or at `cfg.time_limit` seconds, the safety cap (or the only budget when `check_budget` is None)."""
+    import ompl.base as ob
+
+    cap = ob.timedPlannerTerminationCondition(cfg.time_limit)
+    if cfg.check_budget is None:
+        return cap
+    budget = int(cfg.check_budget)
+    return ob.plannerOrTerminationCondition(ob.PlannerTerminationCondition(lambda: checks[0] >= budget), cap)
+
+
+def plan_path(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig) -> tuple[np.ndarray | None, str, bool]:
+    """An OMPL path `(N, 7)` from `start` to any of `goals` (or None), the reason, and whether the time limit
+    rather than the check budget ended the planning."""
     import ompl.base as ob
     import ompl.geometric as og
     import ompl.util as ou
@@ -113,7 +134,7 @@ def plan_path(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig) 
     lo, hi = C.joint_range(cfg.joint_range_fraction)
     goals, reason = _plannable(checker, start, goals, lo, hi)
     if reason:
-        return None, reason
+        return None, reason, False
     space = ob.RealVectorStateSpace(C.DOF)
     bounds = ob.RealVectorBounds(C.DOF)
     for i in range(C.DOF):
@@ -123,7 +144,10 @@ def plan_path(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig) 
     si = ob.SpaceInformation(space)
     buf = np.empty(C.DOF)
 
+    checks = [0]
+
     def valid(state) -> bool:
+        checks[0] += 1
         for i in range(C.DOF):
             buf[i] = state[i]
         return checker.is_valid(buf)
@@ -142,23 +166,28 @@ def plan_path(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig) 
     planner = {"aorrtc": og.AORRTC, "bitstar": og.BITstar, "rrtconnect": og.RRTConnect}[cfg.planner](si)
     planner.setProblemDefinition(pdef)
     planner.setup()
-    status = planner.solve(cfg.time_limit)
+    t0 = time.perf_counter()
+    status = planner.solve(_termination(cfg, checks))
+    capped = cfg.check_budget is not None and checks[0] < cfg.check_budget
+    capped = capped and time.perf_counter() - t0 >= cfg.time_limit
     if not pdef.hasExactSolution():
-        return None, f"no_plan ({status.asString() if hasattr(status, 'asString') else status})"
+        status = status.asString() if hasattr(status, "asString") else status
+        return None, f"no_plan ({status}{', time cap' if capped else ''})", capped
     out = _path_array(pdef.getSolutionPath())
     # Guard against planner bugs (AORRTC in OMPL 2.0.1's Python build returns [goal, goal] with GoalStates).
     if np.abs(out[0] - start).max() > 1e-6 or np.abs(goals - out[-1]).max(axis=1).min() > 1e-6:
-        return None, "planner_returned_invalid_path"
-    return out, "ok"
+        return None, "planner_returned_invalid_path", capped
+    return out, "ok", capped
 
 
 def solve(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig, rng: np.random.Generator) -> ExpertResult:
     """Plan, shortcut and time-parameterise one problem."""
     t0 = time.perf_counter()
-    path, reason = plan_path(checker, np.asarray(start, dtype=np.float64), np.asarray(goals, dtype=np.float64), cfg)
+    start, goals = np.asarray(start, dtype=np.float64), np.asarray(goals, dtype=np.float64)
+    path, reason, capped = plan_path(checker, start, goals, cfg)
     t1 = time.perf_counter()
     if path is None:
-        return ExpertResult(False, reason, None, t1 - t0, 0.0)
+        return ExpertResult(False, reason, None, t1 - t0, 0.0, capped)
     path = shortcut(path, checker, cfg.shortcut_iterations, cfg.edge_resolution, rng)
     traj, reason = time_parameterize(
         path,
@@ -171,4 +200,4 @@ def solve(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig, rng:
         timing=cfg.timing,
     )
     t2 = time.perf_counter()
-    return ExpertResult(traj is not None, reason, traj, t1 - t0, t2 - t1)
+    return ExpertResult(traj is not None, reason, traj, t1 - t0, t2 - t1, capped)

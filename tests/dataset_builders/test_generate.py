@@ -178,3 +178,26 @@ def test_bad_generation_parameters_are_named(tmp_path):
         GenerationConfig(split=(0.5, 0.5, 0.5))
     with pytest.raises(ValueError, match="time_limit"):
         build(GenerationConfig(expert={"time_limit": 0}), tmp_path / "x", "local/x")
+
+
+def test_the_same_command_and_seed_give_the_same_dataset_whatever_the_workers(tmp_path):
+    # The planner's budget is a count of validity checks, not seconds: one worker or two, loaded or not, the
+    # same trajectories come out (the 30 s cap is never what ends a 3,000-check planning).
+    from lerobot_avoid_everything.data.frames import read_frames
+
+    cfg = GenerationConfig(
+        family="tabletop",
+        num_scenes=4,
+        problems_per_scene=2,
+        seed=11,
+        scenes_per_shard=1,
+        expert={"check_budget": 3000, "time_limit": 30.0},
+    )
+    runs = []
+    for workers in (1, 2):
+        summary = build(cfg, tmp_path / f"w{workers}", "local/det", workers=workers, progress=False)
+        assert summary["statistics"]["time_capped_problems"] == 0
+        runs.append(read_frames(tmp_path / f"w{workers}"))
+    assert len(runs[0]["action"]) > 0
+    for key in ("observation.state", "action", "observation.target", "episode_index"):
+        np.testing.assert_array_equal(runs[0][key], runs[1][key], err_msg=key)
