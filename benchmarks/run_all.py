@@ -21,6 +21,7 @@ BENCHMARKS = [
     "bench_eval.py",
     "bench_finetune.py",
     "bench_real.py",
+    "bench_faults.py",
 ]
 
 
