@@ -76,6 +76,8 @@ class ReachConfig:
 def check_reach_target(target) -> list[float]:
     """`--target` as 7 floats (x y z, unit quaternion w x y z) if finite, of non-zero quaternion and reachable
     (an IK solution inside the joint limits); else `ValueError` naming what is wrong. Checked before connecting."""
+    import torch
+
     from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
     from lerobot_avoid_everything.robot.ik import inverse_kinematics
 
@@ -88,8 +90,6 @@ def check_reach_target(target) -> list[float]:
     if norm < 1e-6:
         raise ValueError(f"--target's quaternion (qw qx qy qz) {t[3:].tolist()} has zero norm: no orientation")
     t[3:] /= norm
-    import torch
-
     T = pose_to_matrix(torch.as_tensor(t)).numpy()
     (solutions,) = inverse_kinematics(T[None], num_q7_samples=16)
     inside = ((solutions >= C.JOINT_LIMITS_LOWER) & (solutions <= C.JOINT_LIMITS_UPPER)).all(axis=1)
