@@ -59,6 +59,11 @@ class EvalSettings:
             raise ValueError("`batch_size` and `num_problems` must be >= 1")
         if self.fps is None:
             self.fps = dataset_fps(self.dataset_root) if self.dataset_root else DEFAULT_FPS
+        # Before any method runs: a bad checkpoint or split must not cost the baselines' time first.
+        if "policy" in self.methods:
+            check_checkpoint(self.policy_path)
+        if self.dataset_root:
+            split_range(self.dataset_root, self.split)
 
 
 # -- problems ------------------------------------------------------------------------------------------------
@@ -69,17 +74,7 @@ def dataset_problems(root: str | Path, split: str = "test", limit: int | None = 
     from lerobot_avoid_everything.data.frames import check_finite, read_frames
 
     root = Path(root)
-    info = json.loads((root / "meta" / "info.json").read_text())
-    splits = info.get("splits", {})
-    if split not in splits:
-        raise KeyError(f"dataset {root} has no split {split!r} (has {sorted(splits)})")
-    lo, hi = (int(x) for x in splits[split].split(":"))
-    total = int(info.get("total_episodes", hi))
-    if not 0 <= lo < hi <= total:
-        raise ValueError(
-            f"dataset {root}: split {split!r} is episodes {lo}:{hi}, but the dataset holds episodes 0:{total}"
-            + (" (an empty split)" if lo >= hi else "")
-        )
+    lo, hi = split_range(root, split)
     tasks = pq.read_table(root / "meta" / "tasks.parquet").to_pydict()
     task_names = dict(zip(tasks["task_index"], tasks["task"], strict=True))
     frames = read_frames(root)
@@ -102,6 +97,26 @@ def dataset_problems(root: str | Path, split: str = "test", limit: int | None = 
     return problems[:limit] if limit else problems
 
 
+def split_range(root: str | Path, split: str) -> tuple[int, int]:
+    """The episode range `[lo, hi)` of `split` (meta/info.json); `ValueError` for a missing, empty or
+    out-of-range split."""
+    path = Path(root) / "meta" / "info.json"
+    if not path.is_file():
+        raise ValueError(f"dataset_root {root} has no meta/info.json: not a LeRobotDataset")
+    info = json.loads(path.read_text())
+    splits = info.get("splits", {})
+    if split not in splits:
+        raise ValueError(f"dataset {root} has no split {split!r} (has {sorted(splits)})")
+    lo, hi = (int(x) for x in splits[split].split(":"))
+    total = int(info.get("total_episodes", hi))
+    if not 0 <= lo < hi <= total:
+        raise ValueError(
+            f"dataset {root}: split {split!r} is episodes {lo}:{hi}, but the dataset holds episodes 0:{total}"
+            + (" (an empty split)" if lo >= hi else "")
+        )
+    return lo, hi
+
+
 def fresh_problems(family: str, n: int, seed: int) -> list[EpisodeProblem]:
     """`n` problems of `family`, one per scene, reproducible from `seed`."""
     return [sample_problem(family, np.random.default_rng([seed, i])) for i in range(n)]
@@ -113,10 +128,10 @@ def check_checkpoint(path: str | None) -> None:
     if not p.exists():
         if str(path).count("/") == 1 and not str(path).startswith((".", "/")):
             return  # a Hub repo id
-        raise FileNotFoundError(f"policy_path {path} does not exist (a checkpoint's pretrained_model folder)")
+        raise ValueError(f"policy_path {path} does not exist (a checkpoint's pretrained_model folder)")
     config = p / "config.json"
     if not config.is_file():
-        raise FileNotFoundError(f"policy_path {path} has no config.json: pass a checkpoint's pretrained_model folder")
+        raise ValueError(f"policy_path {path} has no config.json: pass a checkpoint's pretrained_model folder")
     kind = json.loads(config.read_text()).get("type")
     if kind != "avoid_everything":
         raise ValueError(f"policy_path {path} holds a {kind!r} policy; this evaluation runs avoid_everything policies")
@@ -232,8 +247,6 @@ def evaluate(s: EvalSettings, progress=print) -> dict:
     `s.output_dir` and returns the results dictionary."""
     from lerobot_avoid_everything.evaluation.report import write_report, write_results
 
-    if "policy" in s.methods:
-        check_checkpoint(s.policy_path)  # before any method runs: a bad path must not cost the baselines' time
     if s.dataset_root:
         problems = dataset_problems(s.dataset_root, s.split, s.num_problems)
     else:

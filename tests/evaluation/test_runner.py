@@ -96,11 +96,12 @@ def test_a_wrong_checkpoint_is_refused_before_any_method_runs(tmp_path):
     act.mkdir()
     (act / "config.json").write_text(json.dumps({"type": "act"}))
     out = tmp_path / "out"
-    s = EvalSettings(methods=("expert", "policy"), policy_path=str(act), family="tabletop", output_dir=str(out))
     with pytest.raises(ValueError, match="holds a 'act' policy"):
-        evaluate(s, progress=lambda _: None)
-    with pytest.raises(FileNotFoundError, match="does not exist"):
-        evaluate(EvalSettings(methods=("policy",), policy_path=str(tmp_path / "nope")), progress=lambda _: None)
+        evaluate(
+            EvalSettings(methods=("expert", "policy"), policy_path=str(act), family="tabletop", output_dir=str(out))
+        )
+    with pytest.raises(ValueError, match="does not exist"):
+        evaluate(EvalSettings(methods=("policy",), policy_path=str(tmp_path / "nope")))
     assert not out.exists()  # refused before the expert planned anything
 
 
@@ -127,7 +128,7 @@ def test_each_finished_method_is_written_before_a_later_one_crashes(tiny_checkpo
 
 def test_bad_splits_and_non_finite_datasets_are_named(cubby_dataset, tmp_path):
     from lerobot_avoid_everything.data.writer import Episode, write_dataset
-    from lerobot_avoid_everything.evaluation.runner import dataset_problems
+    from lerobot_avoid_everything.evaluation.runner import EvalSettings, dataset_problems
     from lerobot_avoid_everything.robot import constants as C
 
     root, _ = cubby_dataset
@@ -140,6 +141,8 @@ def test_bad_splits_and_non_finite_datasets_are_named(cubby_dataset, tmp_path):
         (copy / "meta" / "info.json").write_text(json.dumps(info))
         with pytest.raises(ValueError, match=message):
             dataset_problems(copy, "test")
+        with pytest.raises(ValueError, match=message):  # the settings refuse it before anything runs
+            EvalSettings(methods=("expert",), dataset_root=str(copy), split="test")
 
     traj = np.linspace(C.NEUTRAL_CONFIG, C.NEUTRAL_CONFIG + 0.1, 5)
     bad = traj.copy()
