@@ -39,6 +39,39 @@ def tiny_overrides() -> dict:
     return json.loads((ROOT / "configs" / "policy_tiny.json").read_text())
 
 
+def _scene_policy(dataset_meta=None, cloud_points: int | None = None, **overrides):
+    """An `AvoidEverythingPolicy` on the CPU with the data contract's features: the scene primitives, or with
+    `cloud_points` an obstacle cloud of that many points instead."""
+    from lerobot.configs.types import FeatureType, PolicyFeature
+
+    from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
+    from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
+
+    inputs = {"observation.state": (7,), "observation.target": (7,)}
+    if cloud_points is None:
+        inputs |= {"observation.scene.cuboids": (40, 10), "observation.scene.cylinders": (16, 9)}
+    features = {k: PolicyFeature(FeatureType.STATE, s) for k, s in inputs.items()}
+    if cloud_points is not None:
+        features["observation.environment_state"] = PolicyFeature(FeatureType.ENV, (cloud_points, 3))
+    sa = overrides.pop("sa_widths", None)
+    cfg = AvoidEverythingConfig(
+        input_features=features,
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (7,))},
+        device="cpu",
+        **overrides,
+    )
+    if sa is not None:
+        cfg.sa_widths = tuple(tuple(w) for w in sa)
+    return AvoidEverythingPolicy(cfg, dataset_meta=dataset_meta)
+
+
+@pytest.fixture(scope="session")
+def scene_policy():
+    """`scene_policy(dataset_meta=None, cloud_points=None, **config_overrides)`: a policy on the contract's
+    features (`_scene_policy`)."""
+    return _scene_policy
+
+
 @pytest.fixture(scope="session")
 def cubby_dataset(tmp_path_factory):
     """A small cubby dataset made by the builder: (root, repo_id)."""

@@ -23,29 +23,8 @@ def arrays(shape):
 
 
 @pytest.fixture(scope="module")
-def tiny_policy(tiny_overrides):
-    from lerobot.configs.types import FeatureType, PolicyFeature
-
-    from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
-    from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
-
-    overrides = dict(tiny_overrides)
-    sa = overrides.pop("sa_widths")
-    shapes = {
-        "observation.state": (7,),
-        "observation.target": (7,),
-        "observation.scene.cuboids": (40, 10),
-        "observation.scene.cylinders": (16, 9),
-    }
-    cfg = AvoidEverythingConfig(
-        input_features={k: PolicyFeature(FeatureType.STATE, s) for k, s in shapes.items()},
-        output_features={"action": PolicyFeature(FeatureType.ACTION, (7,))},
-        device="cpu",
-        deterministic=True,
-        **overrides,
-    )
-    cfg.sa_widths = tuple(tuple(w) for w in sa)
-    return AvoidEverythingPolicy(cfg)
+def tiny_policy(scene_policy, tiny_overrides):
+    return scene_policy(deterministic=True, **tiny_overrides)
 
 
 def _named(message: str, names) -> bool:
@@ -54,12 +33,11 @@ def _named(message: str, names) -> bool:
 
 @SETTINGS
 @given(
-    batch=st.integers(1, 3),
     state=st.one_of(arrays(st.just((2, 7))), arrays(st.sampled_from([(2, 6), (2, 7), (7,), (1, 7)]))),
     target=arrays(st.sampled_from([(2, 7), (2, 4), (3, 7)])),
     dtype=st.sampled_from([torch.float32, torch.float64, torch.int64, torch.bool]),
 )
-def test_policy_answers_or_names_the_key(tiny_policy, batch, state, target, dtype):
+def test_policy_answers_or_names_the_key(tiny_policy, state, target, dtype):
     cub = torch.zeros(2, 40, 10)
     cub[:, 0] = torch.tensor([0.6, 0.0, 0.2, 1, 0, 0, 0, 0.2, 0.2, 0.2])
     obs = {

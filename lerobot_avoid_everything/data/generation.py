@@ -15,6 +15,7 @@ import contextlib
 import json
 import os
 import time
+from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -219,10 +220,7 @@ class _Progress:
 def summarize(all_records: list[dict]) -> dict:
     records = [r for r in all_records if r["problem"] >= 0]
     ok = [r for r in records if r["success"]]
-    reasons: dict[str, int] = {}
-    for r in records:
-        if not r["success"]:
-            reasons[r["reason"]] = reasons.get(r["reason"], 0) + 1
+    reasons = dict(Counter(r["reason"] for r in records if not r["success"]))
     times = [r["planning_time"] + r["smoothing_time"] for r in records]
     lengths = [r["length"] for r in ok]
     return {

@@ -66,46 +66,38 @@ class StepLimits:
         return self.max_acceleration * self.dt**2
 
 
-def _named_joints(mask: np.ndarray, q: np.ndarray) -> str:
-    return ", ".join(f"{C.JOINT_NAMES[i]}={q[i]:.4f}" for i in np.flatnonzero(mask))
-
-
-def check_target(q_target: np.ndarray) -> np.ndarray:
-    """`q_target` as float64 `(7,)` if finite and inside the joint limits; else `UnsafeCommandError`."""
+def _checked_joints(q_in, what: str, tolerance: float = 0.0) -> np.ndarray:
+    """`q_in` as float64 `(7,)` if numbers, finite and within `tolerance` of the joint limits; else
+    `UnsafeCommandError` naming the joints (`what`: "target" or "reading")."""
     try:
-        q = np.asarray(q_target, dtype=np.float64)
+        q = np.asarray(q_in, dtype=np.float64)
     except (TypeError, ValueError) as e:
-        raise UnsafeCommandError(f"joint target is not numbers: {q_target!r}") from e
+        raise UnsafeCommandError(f"joint {what} is not numbers: {q_in!r}") from e
     if q.shape != (C.DOF,):
-        raise UnsafeCommandError(f"joint target must have shape ({C.DOF},), got {q.shape}")
+        raise UnsafeCommandError(f"joint {what} must have shape ({C.DOF},), got {q.shape}")
     bad = ~np.isfinite(q)
     if bad.any():
-        raise UnsafeCommandError(
-            f"joint target is not finite at {[C.JOINT_NAMES[i] for i in np.flatnonzero(bad)]}: {q}"
-        )
-    outside = (q < C.JOINT_LIMITS_LOWER) | (q > C.JOINT_LIMITS_UPPER)
+        names = ", ".join(f"{C.JOINT_NAMES[i]}={q[i]}" for i in np.flatnonzero(bad))
+        raise UnsafeCommandError(f"joint {what} is not finite: {names}")
+    outside = (q < C.JOINT_LIMITS_LOWER - tolerance) | (q > C.JOINT_LIMITS_UPPER + tolerance)
     if outside.any():
         detail = ", ".join(
             f"{C.JOINT_NAMES[i]}={q[i]:.4f} not in [{C.JOINT_LIMITS_LOWER[i]:.4f}, {C.JOINT_LIMITS_UPPER[i]:.4f}]"
             for i in np.flatnonzero(outside)
         )
-        raise UnsafeCommandError(f"joint target outside the joint limits: {detail}")
+        raise UnsafeCommandError(f"joint {what} outside the joint limits: {detail}")
     return q
+
+
+def check_target(q_target: np.ndarray) -> np.ndarray:
+    """`q_target` as float64 `(7,)` if finite and inside the joint limits; else `UnsafeCommandError`."""
+    return _checked_joints(q_target, "target")
 
 
 def check_reading(q_reading: np.ndarray) -> np.ndarray:
     """The arm's joint reading as float64 `(7,)`, clamped into the limits when it lies within
     `READING_TOLERANCE` of them; `UnsafeCommandError` naming the joints when it is not finite or further out."""
-    q = np.asarray(q_reading, dtype=np.float64)
-    if q.shape != (C.DOF,):
-        raise UnsafeCommandError(f"joint reading must have shape ({C.DOF},), got {q.shape}")
-    bad = ~np.isfinite(q)
-    if bad.any():
-        raise UnsafeCommandError(f"joint reading is not finite: {_named_joints(bad, q)}; holding")
-    outside = (q < C.JOINT_LIMITS_LOWER - READING_TOLERANCE) | (q > C.JOINT_LIMITS_UPPER + READING_TOLERANCE)
-    if outside.any():
-        raise UnsafeCommandError(f"joint reading outside the joint limits: {_named_joints(outside, q)}; holding")
-    return C.clamp_to_limits(q)
+    return C.clamp_to_limits(_checked_joints(q_reading, "reading", READING_TOLERANCE))
 
 
 def limit_step(

@@ -10,8 +10,6 @@ import torch
 
 from lerobot_avoid_everything.data.frames import read_frames
 from lerobot_avoid_everything.data.generation import GenerationConfig, build
-from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
-from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
 
 ROOT = Path(__file__).resolve().parents[2]
 STEPS = 700  # AdamW steps of batch 32 (about 3 minutes on 2 cores)
@@ -33,7 +31,7 @@ def tabletop_frames(tmp_path_factory):
     return {k: torch.from_numpy(frames[k].astype(np.float32)) for k in KEYS}, torch.from_numpy(frames["episode_index"])
 
 
-def test_cpu_preset_step_generalises_to_held_out_episodes(tabletop_frames):
+def test_cpu_preset_step_generalises_to_held_out_episodes(tabletop_frames, scene_policy):
     frames, episodes = tabletop_frames
     held_out = episodes % 5 == 0  # a fifth of the episodes, never trained on
     train = {k: v[~held_out] for k, v in frames.items()}
@@ -42,21 +40,8 @@ def test_cpu_preset_step_generalises_to_held_out_episodes(tabletop_frames):
     preset = json.loads((ROOT / "configs" / "train_cpu.json").read_text())["policy"]
     for key in ("type", "device", "push_to_hub"):
         preset.pop(key)
-    from lerobot.configs.types import FeatureType, PolicyFeature
-
-    shapes = {
-        "observation.state": (7,),
-        "observation.target": (7,),
-        "observation.scene.cuboids": (40, 10),
-        "observation.scene.cylinders": (16, 9),
-    }
-    cfg = AvoidEverythingConfig(
-        input_features={k: PolicyFeature(FeatureType.STATE, s) for k, s in shapes.items()},
-        output_features={"action": PolicyFeature(FeatureType.ACTION, (7,))},
-        device="cpu",
-        **preset,
-    )
-    policy = AvoidEverythingPolicy(cfg).train()
+    policy = scene_policy(**preset).train()
+    cfg = policy.config
     optimizer = cfg.get_optimizer_preset().build(policy.parameters())
     scheduler = cfg.get_scheduler_preset().build(optimizer, STEPS)
     gen = torch.Generator().manual_seed(0)

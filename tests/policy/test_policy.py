@@ -3,7 +3,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from lerobot.configs.types import FeatureType, PolicyFeature
 from safetensors.torch import load_file
 
 from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
@@ -11,21 +10,6 @@ from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEvery
 from lerobot_avoid_everything.robot import constants as C
 
 ROOT = Path(__file__).resolve().parents[2]
-INPUTS = {
-    "observation.state": PolicyFeature(FeatureType.STATE, (7,)),
-    "observation.target": PolicyFeature(FeatureType.STATE, (7,)),
-    "observation.scene.cuboids": PolicyFeature(FeatureType.STATE, (40, 10)),
-    "observation.scene.cylinders": PolicyFeature(FeatureType.STATE, (16, 9)),
-}
-OUTPUTS = {"action": PolicyFeature(FeatureType.ACTION, (7,))}
-
-
-def _policy(dataset_meta=None, **overrides) -> AvoidEverythingPolicy:
-    sa = overrides.pop("sa_widths", None)
-    cfg = AvoidEverythingConfig(input_features=INPUTS, output_features=OUTPUTS, device="cpu", **overrides)
-    if sa is not None:
-        cfg.sa_widths = tuple(tuple(w) for w in sa)
-    return AvoidEverythingPolicy(cfg, dataset_meta=dataset_meta)
 
 
 def _batch(dataset, n=8) -> dict:
@@ -37,8 +21,8 @@ def _batch(dataset, n=8) -> dict:
     return next(iter(loader))
 
 
-def test_select_action_is_the_next_configuration(cubby_dataset, tiny_overrides):
-    policy = _policy(**tiny_overrides, deterministic=True)
+def test_select_action_is_the_next_configuration(cubby_dataset, tiny_overrides, scene_policy):
+    policy = scene_policy(**tiny_overrides, deterministic=True)
     batch = _batch(cubby_dataset)
     a = policy.select_action(batch)
     assert a.shape == (8, 7) and a.dtype == torch.float32
@@ -48,8 +32,8 @@ def test_select_action_is_the_next_configuration(cubby_dataset, tiny_overrides):
     assert policy.predict_action_chunk(batch).shape == (8, 1, 7)
 
 
-def test_a_step_past_the_joint_limits_stops_at_the_limit(cubby_dataset, tiny_overrides):
-    policy = _policy(**tiny_overrides, deterministic=True)
+def test_a_step_past_the_joint_limits_stops_at_the_limit(cubby_dataset, tiny_overrides, scene_policy):
+    policy = scene_policy(**tiny_overrides, deterministic=True)
     with torch.no_grad():
         policy.model.head.bias.fill_(100.0)  # every joint asked to move far in the + direction
     batch = _batch(cubby_dataset)
@@ -60,8 +44,8 @@ def test_a_step_past_the_joint_limits_stops_at_the_limit(cubby_dataset, tiny_ove
     assert (inside > batch["observation.state"]).all() and (inside <= upper + 1e-6).all()
 
 
-def test_forward_returns_the_paper_loss(cubby_dataset, tiny_overrides):
-    policy = _policy(**tiny_overrides)
+def test_forward_returns_the_paper_loss(cubby_dataset, tiny_overrides, scene_policy):
+    policy = scene_policy(**tiny_overrides)
     policy.train()
     loss, info = policy(_batch(cubby_dataset))
     assert set(info) == {"bc", "collision", "position_error_cm"}
@@ -72,8 +56,8 @@ def test_forward_returns_the_paper_loss(cubby_dataset, tiny_overrides):
     assert all(g is not None and torch.isfinite(g).all() for g in grads)
 
 
-def test_collision_term_is_the_hinge_against_the_scene(cubby_dataset, tiny_overrides):
-    policy = _policy(**tiny_overrides, input_noise_std=0.0)
+def test_collision_term_is_the_hinge_against_the_scene(cubby_dataset, tiny_overrides, scene_policy):
+    policy = scene_policy(**tiny_overrides, input_noise_std=0.0)
     policy.train()
     batch = _batch(cubby_dataset, 4)
     # A box swallowing the whole arm: every loss point is deep inside, the hinge is large.
@@ -92,18 +76,8 @@ def test_collision_term_is_the_hinge_against_the_scene(cubby_dataset, tiny_overr
     assert far["collision"] == 0.0
 
 
-def test_point_cloud_input_path(cubby_dataset, tiny_overrides):
-    features = {k: v for k, v in INPUTS.items() if "scene" not in k}
-    features["observation.environment_state"] = PolicyFeature(FeatureType.ENV, (300, 3))
-    cfg = AvoidEverythingConfig(
-        input_features=features,
-        output_features=OUTPUTS,
-        device="cpu",
-        deterministic=True,
-        **{k: v for k, v in tiny_overrides.items() if k != "sa_widths"},
-    )
-    cfg.sa_widths = tuple(tuple(w) for w in tiny_overrides["sa_widths"])
-    policy = AvoidEverythingPolicy(cfg)
+def test_point_cloud_input_path(cubby_dataset, tiny_overrides, scene_policy):
+    policy = scene_policy(cloud_points=300, deterministic=True, **tiny_overrides)
     batch = _batch(cubby_dataset, 2)
 
     def act(cloud):
@@ -119,8 +93,8 @@ def test_point_cloud_input_path(cubby_dataset, tiny_overrides):
     assert (moved - out).abs().max() > 1e-5
 
 
-def test_bad_batches_are_named(cubby_dataset, tiny_overrides):
-    policy = _policy(**tiny_overrides)
+def test_bad_batches_are_named(cubby_dataset, tiny_overrides, scene_policy):
+    policy = scene_policy(**tiny_overrides)
     batch = _batch(cubby_dataset, 2)
     with pytest.raises(KeyError, match="observation.target"):
         policy.select_action({k: v for k, v in batch.items() if k != "observation.target"})
@@ -135,8 +109,8 @@ def test_bad_batches_are_named(cubby_dataset, tiny_overrides):
         AvoidEverythingConfig(dim_model=30, n_heads=4)
 
 
-def test_meaningless_inputs_are_refused_with_the_key_named(cubby_dataset, tiny_overrides):
-    policy = _policy(**tiny_overrides, deterministic=True)
+def test_meaningless_inputs_are_refused_with_the_key_named(cubby_dataset, tiny_overrides, scene_policy):
+    policy = scene_policy(**tiny_overrides, deterministic=True)
     batch = {k: v for k, v in _batch(cubby_dataset, 2).items() if isinstance(v, torch.Tensor)}
     no_rotation = batch["observation.target"].clone()
     no_rotation[1, 3:] = 0.0
@@ -155,7 +129,7 @@ def test_meaningless_inputs_are_refused_with_the_key_named(cubby_dataset, tiny_o
         policy.select_action({**cloud_only, "observation.environment_state": torch.full((2, 50, 3), 40.0)})
 
 
-def test_a_dataset_with_a_non_finite_value_is_refused_when_training_starts(tmp_path, tiny_overrides):
+def test_a_dataset_with_a_non_finite_value_is_refused_when_training_starts(tmp_path, tiny_overrides, scene_policy):
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
     from lerobot_avoid_everything.data.writer import Episode, write_dataset
@@ -169,15 +143,15 @@ def test_a_dataset_with_a_non_finite_value_is_refused_when_training_starts(tmp_p
     write_dataset(tmp_path / "ds", "local/nan", episodes, 18, 40, 16, progress=False)
     meta = LeRobotDatasetMetadata("local/nan", root=tmp_path / "ds")
     with pytest.raises(ValueError, match=r"`action` is not finite at episode 1, frame 2"):
-        _policy(dataset_meta=meta, **tiny_overrides)
+        scene_policy(dataset_meta=meta, **tiny_overrides)
 
 
-def test_encoder_checkpointing_gives_the_same_loss_and_gradients(cubby_dataset, tiny_overrides):
+def test_encoder_checkpointing_gives_the_same_loss_and_gradients(cubby_dataset, tiny_overrides, scene_policy):
     batch = _batch(cubby_dataset, 4)
     results = []
     for checkpoint in (False, True):
         torch.manual_seed(0)
-        policy = _policy(**tiny_overrides, checkpoint_point_encoder=checkpoint, input_noise_std=0.0)
+        policy = scene_policy(**tiny_overrides, checkpoint_point_encoder=checkpoint, input_noise_std=0.0)
         policy.train()
         torch.manual_seed(1)  # the same FPS starts and obstacle samples in both runs
         loss, _ = policy(batch)
@@ -188,10 +162,10 @@ def test_encoder_checkpointing_gives_the_same_loss_and_gradients(cubby_dataset, 
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-7)
 
 
-def test_eval_folds_batchnorm_without_changing_the_output(tiny_overrides):
+def test_eval_folds_batchnorm_without_changing_the_output(tiny_overrides, scene_policy):
     from lerobot_avoid_everything.policy.network import _folded_mlp
 
-    sa = _policy(**tiny_overrides).model.sa[1]
+    sa = scene_policy(**tiny_overrides).model.sa[1]
     for m in sa.mlp:  # non-trivial running statistics and affine parameters
         if isinstance(m, torch.nn.BatchNorm1d):
             m.running_mean.uniform_(-1, 1), m.running_var.uniform_(0.5, 2), m.weight.data.uniform_(0.5, 2)
@@ -200,9 +174,9 @@ def test_eval_folds_batchnorm_without_changing_the_output(tiny_overrides):
     torch.testing.assert_close(_folded_mlp(sa.mlp, x), sa.mlp(x), rtol=1e-4, atol=1e-5)
 
 
-def test_bf16_inference_stays_close_to_fp32(cubby_dataset, tiny_overrides):
-    fp32 = _policy(**tiny_overrides, deterministic=True)
-    bf16 = _policy(**tiny_overrides, deterministic=True, inference_precision="bfloat16")
+def test_bf16_inference_stays_close_to_fp32(cubby_dataset, tiny_overrides, scene_policy):
+    fp32 = scene_policy(**tiny_overrides, deterministic=True)
+    bf16 = scene_policy(**tiny_overrides, deterministic=True, inference_precision="bfloat16")
     bf16.load_state_dict(fp32.state_dict())
     batch = _batch(cubby_dataset)
     a, b = fp32.select_action(batch), bf16.select_action(batch)
@@ -213,8 +187,8 @@ def test_bf16_inference_stays_close_to_fp32(cubby_dataset, tiny_overrides):
         AvoidEverythingConfig(inference_precision="fp16")
 
 
-def test_parameter_count_of_the_paper_network():
-    n = sum(p.numel() for p in _policy().parameters())
+def test_parameter_count_of_the_paper_network(scene_policy):
+    n = sum(p.numel() for p in scene_policy().parameters())
     assert 25.0e6 < n < 26.5e6  # the paper reports about 25.9 M
 
 
