@@ -163,15 +163,15 @@ Machine: {machine()}, measured on 1 thread. Command: `python benchmarks/bench_fo
 |---|---|---|
 {chr(10).join(sampling_rows)}
 
-| collision, 30 primitives (20 boxes, 10 cylinders), {m.num_spheres} spheres, {len(m.self_pairs)} self pairs, 5 mm margin | configurations/s | ratio to torch |
+| collision, 30 primitives (20 boxes, 10 cylinders), {m.scene.num_spheres:,} scene spheres, {len(m.self_pairs):,} self pairs, 5 mm margin | configurations/s | ratio to torch |
 |---|---|---|
 {chr(10).join(collision_rows)}
 
-The planner-path goal is 1,000,000 configurations/s per core; it is not reached. Where the time goes (measured
-in isolation): the compiled FK of the 12 frames costs about 0.5 µs, moving 60 spheres about 0.3 µs, the 11 × 30
-link-versus-primitive bounding tests about 1 µs and the self-collision pairs (1,176, behind 39 link-pair
-bounding tests) about 1.5 µs for a free configuration. Closing the gap needs SIMD over several configurations
-at once (VAMP's approach) or a pruned self-collision pair list; both are open.
+The planner-path goal is 1,000,000 configurations/s per core; it is not reached. The scene test is a three-level
+hierarchy (link bound, clusters of about 16 scene spheres, spheres), so the scene set's 1,261 spheres cost
+little away from obstacles; the old 60-sphere model's rate beside it is in "collision_model". Closing the gap
+needs SIMD over several configurations at once (VAMP's approach) or a pruned self-collision pair list (1,176
+pairs behind 39 link-pair bounds); both are open.
 """
     write_section("foundation", md)
     print(md)

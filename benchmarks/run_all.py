@@ -14,6 +14,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 BENCHMARKS = [
     "bench_foundation.py",
+    "bench_collision_model.py",
     "bench_data.py",
     "bench_timing.py",
     "bench_clouds.py",

@@ -38,12 +38,13 @@ def run(output_dir: Path, seed: int = 0, train_steps: int = 300, eval_problems: 
     report: dict = {"seed": seed}
 
     _stage("robot model")
-    spheres = sphere_model().report
-    report["spheres"] = {k: spheres[k] for k in ("spheres", "inside_fraction", "worst_miss_mm", "worst_protrusion_mm")}
-    print(
-        f"{spheres['spheres']} collision spheres cover {100 * spheres['inside_fraction']:.2f} % of the mesh surface"
-        f" (worst miss {spheres['worst_miss_mm']:.1f} mm, worst protrusion {spheres['worst_protrusion_mm']:.1f} mm)"
-    )
+    keys = ("spheres", "inside_fraction", "worst_miss_mm", "worst_protrusion_mm")
+    report["spheres"] = {name: {k: r[k] for k in keys} for name, r in sphere_model().report.items()}
+    for name, r in report["spheres"].items():
+        print(
+            f"{name} set: {r['spheres']} spheres cover {100 * r['inside_fraction']:.2f} % of the link surfaces"
+            f" (worst miss {r['worst_miss_mm']:.1f} mm, worst protrusion {r['worst_protrusion_mm']:.1f} mm)"
+        )
 
     _stage("inverse kinematics round trip")
     qs = rng.uniform(C.JOINT_LIMITS_LOWER, C.JOINT_LIMITS_UPPER, (50, 7))

@@ -2,9 +2,12 @@
 
 A sampling planner asks "is this configuration valid?" millions of times, one configuration at a time, so this
 path avoids torch entirely: the forward kinematics of the description and the sphere model are compiled once
-(numba, cached on disk), the scene is packed into flat arrays once per checker, and each query runs a two-level
-test (link bounding sphere against primitive bounding sphere, then the exact sphere-primitive distance) that
-stops at the first collision. Same model and same answers as `collision.batched` (tests compare the two).
+(numba, cached on disk), the scene is packed into flat arrays once per checker, and each query runs a
+three-level test that stops at the first collision: a link's bounding sphere against each primitive, then the
+bounding spheres of that link's clusters of scene spheres (about 16 each, `robot.spheres.cluster_spheres`), then the spheres of a cluster that
+comes close. A sphere's centre is moved to the base frame only when its cluster is reached, so the thousand-odd
+spheres of the scene set cost little where the arm is far from everything. Self-collision tests the self set's
+pairs. Same model and same answers as `collision.batched` (tests compare the two).
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from lerobot_avoid_everything._validation import check_array
 from lerobot_avoid_everything.geometry.scene import CUBOID_DIM, CYLINDER_DIM, validate_scene_arrays
 from lerobot_avoid_everything.robot.constants import DOF, GEOMETRY_LINKS, JOINT_NAMES, SCENE_COLLISION_LINKS
 from lerobot_avoid_everything.robot.description import JOINTS, LINKS
-from lerobot_avoid_everything.robot.spheres import sphere_model
+from lerobot_avoid_everything.robot.spheres import SphereSet, bounding_sphere, cluster_spheres, sphere_model
 from lerobot_avoid_everything.robot.urdf_meshes import pose_matrix
 
 try:
@@ -136,7 +139,7 @@ def _prim_sdf(prims, i, kind, x, y, z):
 
 @_inline
 def _sphere_world(T, frame_of_link, spheres, link_start, world):
-    """Every sphere centre in the base frame, into `world (S, 4)`."""
+    """Every self-set sphere centre in the base frame, into `world (S, 3)`."""
     for link in range(frame_of_link.shape[0]):
         f = frame_of_link[link]
         for s in range(link_start[link], link_start[link + 1]):
@@ -147,9 +150,22 @@ def _sphere_world(T, frame_of_link, spheres, link_start, world):
 
 
 @_inline
-def _scene_hit(T, frame_of_link, spheres, link_start, link_bounds, check_order, prims, kind, margin, world):
-    """True when a sphere of a scene-checked link comes within `margin` of a primitive: per link, its bounding
-    sphere against each primitive's bounding radius, then its SDF, then the link's own spheres."""
+def _cluster_hit(T, f, scene, cluster, prims, kind, i, margin):
+    """True when a sphere of cluster row `cluster` [x, y, z, bound radius, first sphere, end] nears primitive i."""
+    cx, cy, cz = _apply(T, f, cluster[0], cluster[1], cluster[2])
+    if _prim_sdf(prims, i, kind, cx, cy, cz) > cluster[3] + margin:
+        return False
+    for s in range(int(cluster[4]), int(cluster[5])):
+        x, y, z = _apply(T, f, scene[s, 0], scene[s, 1], scene[s, 2])
+        if _prim_sdf(prims, i, kind, x, y, z) < scene[s, 3] + margin:
+            return True
+    return False
+
+
+@_inline
+def _scene_hit(T, frame_of_link, scene, clusters, link_clusters, link_bounds, check_order, prims, kind, margin):
+    """True when a scene-set sphere of a scene-checked link comes within `margin` of a primitive: per link, its
+    bounding sphere against each primitive's bounding radius, then its SDF, then the link's clusters."""
     for li in range(check_order.shape[0]):
         link = check_order[li]
         f = frame_of_link[link]
@@ -165,23 +181,23 @@ def _scene_hit(T, frame_of_link, spheres, link_start, link_bounds, check_order, 
                 continue
             if _prim_sdf(prims, i, kind, bx, by, bz) > br + margin:
                 continue
-            for s in range(link_start[link], link_start[link + 1]):
-                if _prim_sdf(prims, i, kind, world[s, 0], world[s, 1], world[s, 2]) < spheres[s, 3] + margin:
+            for c in range(link_clusters[link], link_clusters[link + 1]):
+                if _cluster_hit(T, f, scene, clusters[c], prims, kind, i, margin):
                     return True
     return False
 
 
 @_inline
-def _self_hit(T, frame_of_link, spheres, link_bounds, pair_groups, pair_list, world):
+def _self_hit(T, frame_of_link, spheres, self_bounds, pair_groups, pair_list, world):
     """True when a listed sphere pair overlaps: link-pair bounding spheres first, then that pair's spheres."""
     for g in range(pair_groups.shape[0]):
         la = pair_groups[g, 0]
         lb = pair_groups[g, 1]
         fa = frame_of_link[la]
         fb = frame_of_link[lb]
-        ax, ay, az = _apply(T, fa, link_bounds[la, 0], link_bounds[la, 1], link_bounds[la, 2])
-        cx, cy, cz = _apply(T, fb, link_bounds[lb, 0], link_bounds[lb, 1], link_bounds[lb, 2])
-        reach = link_bounds[la, 3] + link_bounds[lb, 3]
+        ax, ay, az = _apply(T, fa, self_bounds[la, 0], self_bounds[la, 1], self_bounds[la, 2])
+        cx, cy, cz = _apply(T, fb, self_bounds[lb, 0], self_bounds[lb, 1], self_bounds[lb, 2])
+        reach = self_bounds[la, 3] + self_bounds[lb, 3]
         if (ax - cx) ** 2 + (ay - cy) ** 2 + (az - cz) ** 2 > reach * reach:
             continue
         for k in range(pair_groups[g, 2], pair_groups[g, 3]):
@@ -201,27 +217,33 @@ def _config_valid(
     kin_origin,
     kin_joint,
     frame_of_link,
-    spheres,
-    link_start,
+    scene,
+    clusters,
+    link_clusters,
     link_bounds,
     check_order,
     prims,
     kind,
     margin,
+    spheres,
+    link_start,
+    self_bounds,
     pair_groups,
     pair_list,
     T,
     world,
 ):
-    """1 valid, 0 collision, -1 non-finite `q`; `T` (F, 3, 4) and `world` (S, 4) are workspaces."""
+    """1 valid, 0 collision, -1 non-finite `q`; `T` (F, 3, 4) and `world` (self-set S, 3) are workspaces."""
     for j in range(q.shape[0]):
         if not math.isfinite(q[j]):
             return -1
     _fk(q, kin_parent, kin_origin, kin_joint, T)
-    _sphere_world(T, frame_of_link, spheres, link_start, world)
-    if _scene_hit(T, frame_of_link, spheres, link_start, link_bounds, check_order, prims, kind, margin, world):
+    if _scene_hit(T, frame_of_link, scene, clusters, link_clusters, link_bounds, check_order, prims, kind, margin):
         return 0
-    if _self_hit(T, frame_of_link, spheres, link_bounds, pair_groups, pair_list, world):
+    if pair_groups.shape[0] == 0:
+        return 1
+    _sphere_world(T, frame_of_link, spheres, link_start, world)
+    if _self_hit(T, frame_of_link, spheres, self_bounds, pair_groups, pair_list, world):
         return 0
     return 1
 
@@ -233,13 +255,17 @@ def _batch_valid(
     kin_origin,
     kin_joint,
     frame_of_link,
-    spheres,
-    link_start,
+    scene,
+    clusters,
+    link_clusters,
     link_bounds,
     check_order,
     prims,
     kind,
     margin,
+    spheres,
+    link_start,
+    self_bounds,
     pair_groups,
     pair_list,
     out,
@@ -253,13 +279,17 @@ def _batch_valid(
             kin_origin,
             kin_joint,
             frame_of_link,
-            spheres,
-            link_start,
+            scene,
+            clusters,
+            link_clusters,
             link_bounds,
             check_order,
             prims,
             kind,
             margin,
+            spheres,
+            link_start,
+            self_bounds,
             pair_groups,
             pair_list,
             T,
@@ -276,13 +306,17 @@ def _motion_valid(
     kin_origin,
     kin_joint,
     frame_of_link,
-    spheres,
-    link_start,
+    scene,
+    clusters,
+    link_clusters,
     link_bounds,
     check_order,
     prims,
     kind,
     margin,
+    spheres,
+    link_start,
+    self_bounds,
     pair_groups,
     pair_list,
 ):
@@ -304,13 +338,17 @@ def _motion_valid(
         kin_origin,
         kin_joint,
         frame_of_link,
-        spheres,
-        link_start,
+        scene,
+        clusters,
+        link_clusters,
         link_bounds,
         check_order,
         prims,
         kind,
         margin,
+        spheres,
+        link_start,
+        self_bounds,
         pair_groups,
         pair_list,
         T,
@@ -341,13 +379,17 @@ def _motion_valid(
             kin_origin,
             kin_joint,
             frame_of_link,
-            spheres,
-            link_start,
+            scene,
+            clusters,
+            link_clusters,
             link_bounds,
             check_order,
             prims,
             kind,
             margin,
+            spheres,
+            link_start,
+            self_bounds,
             pair_groups,
             pair_list,
             T,
@@ -389,27 +431,49 @@ def pack_primitives(cuboids: np.ndarray, cylinders: np.ndarray) -> tuple[np.ndar
     return prims, kind
 
 
+def _bounds(centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """`[x, y, z, r]` of `robot.spheres.bounding_sphere`, the row layout of the checker's bound arrays."""
+    centre, radius = bounding_sphere(centers, radii)
+    return np.array([*centre, radius])
+
+
 class _RobotArrays:
-    """The robot half of the checker's arrays (shared by all checkers)."""
+    """The robot half of the checker's arrays (shared by all checkers of one scene set)."""
 
-    _instance: _RobotArrays | None = None
+    _instances: dict[int, _RobotArrays] = {}
 
-    def __init__(self) -> None:
+    def __init__(self, scene: SphereSet) -> None:
         m = sphere_model()
         self.kin_parent, self.kin_origin, self.kin_joint, self.frame_of_link = _kinematic_arrays()
-        self.spheres = np.concatenate([m.centers, m.radii[:, None]], axis=1)
         n_links = len(GEOMETRY_LINKS)
-        self.link_start = np.searchsorted(m.link_ids, np.arange(n_links + 1)).astype(np.int64)
+        # Scene set, reordered cluster by cluster: clusters[c] = [x, y, z, bound, first sphere, end].
+        self.scene_set = scene  # held, so that the `id` keying `_instances` stays this set's
+        groups = cluster_spheres(scene)
+        order = np.argsort(groups.labels, kind="stable")
+        counts = np.bincount(groups.labels, minlength=len(groups.radii))
+        ends = np.cumsum(counts)
+        self.scene = np.concatenate([scene.centers[order], scene.radii[order, None]], axis=1)
+        self.clusters = np.concatenate(
+            [groups.centers, groups.radii[:, None], (ends - counts)[:, None], ends[:, None]], axis=1
+        ).astype(np.float64)
+        self.link_clusters = np.searchsorted(groups.link_ids, np.arange(n_links + 1)).astype(np.int64)
         self.link_bounds = np.zeros((n_links, 4))
         for link in range(n_links):
-            sl = slice(self.link_start[link], self.link_start[link + 1])
-            if sl.start == sl.stop:
-                continue
-            centre = m.centers[sl].mean(axis=0)
-            self.link_bounds[link, :3] = centre
-            self.link_bounds[link, 3] = (np.linalg.norm(m.centers[sl] - centre, axis=1) + m.radii[sl]).max()
+            mine = scene.link_ids == link
+            if mine.any():
+                self.link_bounds[link] = _bounds(scene.centers[mine], scene.radii[mine])
+        self.check_order = np.array(_CHECK_ORDER, dtype=np.int64)
+
+        own = m.self_set
+        self.spheres = np.concatenate([own.centers, own.radii[:, None]], axis=1)
+        self.link_start = np.searchsorted(own.link_ids, np.arange(n_links + 1)).astype(np.int64)
+        self.self_bounds = np.zeros((n_links, 4))
+        for link in range(n_links):
+            if self.link_start[link] < self.link_start[link + 1]:
+                sl = slice(self.link_start[link], self.link_start[link + 1])
+                self.self_bounds[link] = _bounds(own.centers[sl], own.radii[sl])
         pairs = m.self_pairs[np.lexsort((m.self_pairs[:, 1], m.self_pairs[:, 0]))]
-        link_pair = np.stack([m.link_ids[pairs[:, 0]], m.link_ids[pairs[:, 1]]], axis=1)
+        link_pair = np.stack([own.link_ids[pairs[:, 0]], own.link_ids[pairs[:, 1]]], axis=1)
         order = np.lexsort((link_pair[:, 1], link_pair[:, 0]))
         self.pair_list = np.ascontiguousarray(pairs[order])
         link_pair = link_pair[order]
@@ -420,13 +484,13 @@ class _RobotArrays:
                 groups.append((link_pair[start, 0], link_pair[start, 1], start, k))
                 start = k
         self.pair_groups = np.array(groups, dtype=np.int64).reshape(-1, 4)
-        self.check_order = np.array(_CHECK_ORDER, dtype=np.int64)
 
     @classmethod
-    def get(cls) -> _RobotArrays:
-        if cls._instance is None:
-            cls._instance = cls()
-        return cls._instance
+    def get(cls, scene: SphereSet | None = None) -> _RobotArrays:
+        scene = sphere_model().scene if scene is None else scene
+        if id(scene) not in cls._instances:
+            cls._instances[id(scene)] = cls(scene)
+        return cls._instances[id(scene)]
 
 
 class PlannerCollisionChecker:
@@ -438,16 +502,26 @@ class PlannerCollisionChecker:
         margin: a configuration is invalid when a sphere is closer than this to an obstacle (m); the expert
             uses 0.005, the conservative DAgger expert 0.02.
         self_collision: also reject self-colliding configurations.
+        scene_spheres: another sphere set for the scene test (benchmarks measure a former model beside the
+            shipped one); default the shipped scene set.
     """
 
-    def __init__(self, cuboids: np.ndarray, cylinders: np.ndarray, margin: float = 0.0, self_collision: bool = True):
+    def __init__(
+        self,
+        cuboids: np.ndarray,
+        cylinders: np.ndarray,
+        margin: float = 0.0,
+        self_collision: bool = True,
+        scene_spheres: SphereSet | None = None,
+    ):
         cuboids = check_array("cuboids", cuboids, (None, CUBOID_DIM))
         cylinders = check_array("cylinders", cylinders, (None, CYLINDER_DIM))
         validate_scene_arrays(cuboids, cylinders)
         if not (math.isfinite(margin) and margin >= 0.0):
             raise ValueError(f"`margin` must be a finite non-negative distance in m, got {margin}")
         self.margin = float(margin)
-        self._robot = _RobotArrays.get()
+        self._scene = (cuboids, cylinders, self_collision, scene_spheres)
+        self._robot = _RobotArrays.get(scene_spheres)
         self._prims, self._kind = pack_primitives(cuboids, cylinders)
         r = self._robot
         pair_groups = r.pair_groups if self_collision else r.pair_groups[:0]
@@ -456,18 +530,27 @@ class PlannerCollisionChecker:
             r.kin_origin,
             r.kin_joint,
             r.frame_of_link,
-            r.spheres,
-            r.link_start,
+            r.scene,
+            r.clusters,
+            r.link_clusters,
             r.link_bounds,
             r.check_order,
             self._prims,
             self._kind,
             self.margin,
+            r.spheres,
+            r.link_start,
+            r.self_bounds,
             pair_groups,
             r.pair_list,
         )
         self._T = np.empty((len(r.kin_parent), 3, 4))
         self._world = np.empty((len(r.spheres), 3))
+
+    def with_margin(self, margin: float) -> PlannerCollisionChecker:
+        """The same scene and model at another margin (m)."""
+        cuboids, cylinders, self_collision, scene_spheres = self._scene
+        return PlannerCollisionChecker(cuboids, cylinders, margin, self_collision, scene_spheres)
 
     @staticmethod
     def _raise_nonfinite(name: str) -> None:
@@ -506,12 +589,12 @@ class PlannerCollisionChecker:
         return r == 1
 
 
-def sphere_centers_numpy(q: np.ndarray) -> np.ndarray:
-    """Sphere centres `(S, 3)` at one configuration, by the compiled kinematics (for tests and tools)."""
+def sphere_centers_numpy(q: np.ndarray, which: str = "scene") -> np.ndarray:
+    """Centres `(S, 3)` of a sphere set at one configuration, by the compiled kinematics (tests and tools)."""
     r = _RobotArrays.get()
     q = check_array("q", q, (DOF,))
     T = np.empty((len(r.kin_parent), 3, 4))
     _fk(q, r.kin_parent, r.kin_origin, r.kin_joint, T)
-    m = sphere_model()
+    m = sphere_model().sphere_set(which)
     frames = r.frame_of_link[m.link_ids]
     return np.einsum("sij,sj->si", T[frames, :, :3], m.centers) + T[frames, :, 3]

@@ -18,27 +18,39 @@ from lerobot_avoid_everything.sim.env import EpisodeProblem
 
 class OccupancyChecker:
     """The planner checker interface (`is_valid`, `valid_batch`, `motion_valid`) against occupied voxels:
-    a configuration is valid when no collision sphere of the scene-checked links comes within half a voxel
-    diagonal of an occupied voxel's centre, and no self-collision sphere pair overlaps."""
+    a configuration is valid when no scene-set sphere of the scene-checked links comes within half a voxel
+    diagonal of an occupied voxel's centre (clusters first, as the planner's checker), and no self-collision
+    sphere pair overlaps."""
 
     def __init__(self, voxel_centres: np.ndarray, resolution: float, margin: float = 0.0):
         from scipy.spatial import cKDTree
 
         from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker, _RobotArrays
         from lerobot_avoid_everything.robot.constants import GEOMETRY_LINKS, SCENE_COLLISION_LINKS
-        from lerobot_avoid_everything.robot.spheres import sphere_model
 
+        self._voxels, self._resolution, self.margin = voxel_centres, resolution, float(margin)
         self._tree = cKDTree(np.asarray(voxel_centres, dtype=np.float64).reshape(-1, 3))
-        spheres = sphere_model()
-        scene = np.isin(spheres.link_ids, [GEOMETRY_LINKS.index(n) for n in SCENE_COLLISION_LINKS])
-        self._robot = _RobotArrays.get()
-        self._frames = self._robot.frame_of_link[spheres.link_ids[scene]]
-        self._centres = spheres.centers[scene]
-        self._reach = spheres.radii[scene] + 0.5 * np.sqrt(3) * resolution + margin
-        self._T = np.empty((len(self._robot.kin_parent), 3, 4))
+        self._robot = r = _RobotArrays.get()
+        slack = 0.5 * np.sqrt(3) * resolution + margin
+        # The scene set by clusters, as the planner's checker: a cluster's bound first, its spheres if it is near.
+        link_of_cluster = np.repeat(np.arange(len(GEOMETRY_LINKS)), np.diff(r.link_clusters))
+        scene_links = [GEOMETRY_LINKS.index(n) for n in SCENE_COLLISION_LINKS]
+        keep = np.isin(link_of_cluster, scene_links)
+        self._cluster_frames = r.frame_of_link[link_of_cluster[keep]]
+        self._cluster_centres = r.clusters[keep, :3]
+        self._cluster_reach = r.clusters[keep, 3] + slack
+        self._members = [np.arange(int(a), int(b)) for a, b in r.clusters[keep, 4:6]]
+        sizes = (r.clusters[:, 5] - r.clusters[:, 4]).astype(np.int64)
+        self._sphere_frames = np.repeat(r.frame_of_link[link_of_cluster], sizes)  # per row of `r.scene`
+        self._reach = r.scene[:, 3] + slack
+        self._T = np.empty((len(r.kin_parent), 3, 4))
         # Self-collision only: the far-away box is never near the robot.
         far = np.array([[100.0, 100.0, 100.0, 1, 0, 0, 0, 0.1, 0.1, 0.1]])
         self._self = PlannerCollisionChecker(far, np.zeros((0, 9)), self_collision=True)
+
+    def with_margin(self, margin: float) -> OccupancyChecker:
+        """The same map at another margin (m)."""
+        return OccupancyChecker(self._voxels, self._resolution, margin)
 
     def is_valid(self, q: np.ndarray) -> bool:
         from lerobot_avoid_everything.collision.fast import _fk
@@ -50,10 +62,17 @@ class OccupancyChecker:
             return True
         r = self._robot
         _fk(q, r.kin_parent, r.kin_origin, r.kin_joint, self._T)
-        T = self._T[self._frames]
-        world = np.einsum("sij,sj->si", T[:, :, :3], self._centres) + T[:, :, 3]
-        d, _ = self._tree.query(world, k=1, distance_upper_bound=float(self._reach.max()))
-        return bool((d > self._reach).all())
+        T = self._T[self._cluster_frames]
+        world = np.einsum("sij,sj->si", T[:, :, :3], self._cluster_centres) + T[:, :, 3]
+        d, _ = self._tree.query(world, k=1, distance_upper_bound=float(self._cluster_reach.max()))
+        near = np.flatnonzero(d <= self._cluster_reach)
+        if len(near) == 0:
+            return True
+        spheres = np.concatenate([self._members[c] for c in near])
+        T = self._T[self._sphere_frames[spheres]]
+        world = np.einsum("sij,sj->si", T[:, :, :3], r.scene[spheres, :3]) + T[:, :, 3]
+        d, _ = self._tree.query(world, k=1, distance_upper_bound=float(self._reach[spheres].max()))
+        return bool((d > self._reach[spheres]).all())
 
     def valid_batch(self, qs: np.ndarray) -> np.ndarray:
         return np.array([self.is_valid(q) for q in qs], dtype=bool)

@@ -38,6 +38,10 @@ class ExpertConfig:
     check_budget: int | None = 10_000
     time_limit: float = 1.0  # s per problem
     margin: float = 0.005  # m; the conservative DAgger expert uses 0.02
+    # Shortcuts keep this much (m) beyond the margin, so the spline through them has room: with the tight scene
+    # set, shortcuts graze the margin and the spline's millimetre deviations failed 8 of 32 cubby problems
+    # without it, 0 of 32 with 2 mm (8 scenes, seeds 0..7). The path stays valid at `margin`.
+    smoothing_clearance: float = 0.002
     joint_range_fraction: float = C.PLANNING_RANGE_FRACTION
     edge_resolution: float = 0.01  # rad (max over joints) between checked states along an edge
     shortcut_iterations: int = 300
@@ -61,6 +65,8 @@ class ExpertConfig:
                 raise ValueError(f"`{name}` must be positive, got {getattr(self, name)}")
         if not 0 <= self.margin < 0.2:
             raise ValueError(f"`margin` must be in [0, 0.2) m, got {self.margin}")
+        if not 0 <= self.smoothing_clearance < 0.05:
+            raise ValueError(f"`smoothing_clearance` must be in [0, 0.05) m, got {self.smoothing_clearance}")
         if not 0 < self.joint_range_fraction <= 1:
             raise ValueError(f"`joint_range_fraction` must be in (0, 1], got {self.joint_range_fraction}")
         if self.fps < 1 or self.max_steps < 2:
@@ -181,14 +187,16 @@ def plan_path(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig) 
 
 
 def solve(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig, rng: np.random.Generator) -> ExpertResult:
-    """Plan, shortcut and time-parameterise one problem."""
+    """Plan, shortcut and time-parameterise one problem. `checker`: `is_valid`, `valid_batch`, `motion_valid`,
+    its `margin` (m) and `with_margin(m)` (the same checker at another margin), as `PlannerCollisionChecker`."""
     t0 = time.perf_counter()
     start, goals = np.asarray(start, dtype=np.float64), np.asarray(goals, dtype=np.float64)
     path, reason, capped = plan_path(checker, start, goals, cfg)
     t1 = time.perf_counter()
     if path is None:
         return ExpertResult(False, reason, None, t1 - t0, 0.0, capped)
-    path = shortcut(path, checker, cfg.shortcut_iterations, cfg.edge_resolution, rng)
+    strict = checker.with_margin(checker.margin + cfg.smoothing_clearance) if cfg.smoothing_clearance else checker
+    path = shortcut(path, strict, cfg.shortcut_iterations, cfg.edge_resolution, rng)
     traj, reason = time_parameterize(
         path,
         1.0 / cfg.fps,

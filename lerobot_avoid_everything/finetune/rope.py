@@ -51,12 +51,14 @@ def correct_configurations(q: Tensor, cuboids: Tensor, cylinders: Tensor, cfg: R
     steps, inside the joint limits; a configuration stops moving once every sphere clears by `clearance`.
     `ok` is False where the start was deeper than `max_penetration` or the budget ran out.
     """
+    # Exact only where the hinge is non-zero: the clustered clearances are lower bounds beyond it.
+    exact = cfg.clearance + 1e-9
     with torch.no_grad():
-        depth = -sphere_clearances(q, cuboids, cylinders).amin(dim=-1)
+        depth = -sphere_clearances(q, cuboids, cylinders, exact).amin(dim=-1)
     x = q.detach().clone().requires_grad_(True)
     opt = torch.optim.Adam([x], lr=cfg.correction_lr)
     for _ in range(cfg.correction_iterations):
-        clear = sphere_clearances(x, cuboids, cylinders)
+        clear = sphere_clearances(x, cuboids, cylinders, exact)
         done = clear.amin(dim=-1) >= cfg.clearance
         if bool(done.all()):
             break
@@ -67,7 +69,7 @@ def correct_configurations(q: Tensor, cuboids: Tensor, cylinders: Tensor, cfg: R
         with torch.no_grad():
             x.copy_(C.clamp_to_limits(x))
     with torch.no_grad():
-        cleared = sphere_clearances(x, cuboids, cylinders).amin(dim=-1) >= cfg.clearance
+        cleared = sphere_clearances(x, cuboids, cylinders, exact).amin(dim=-1) >= cfg.clearance
     return x.detach(), cleared & (depth <= cfg.max_penetration)
 
 

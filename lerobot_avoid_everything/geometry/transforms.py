@@ -6,6 +6,7 @@ Batched over any leading dimensions, differentiable, any device; the same functi
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from lerobot_avoid_everything._validation import check_tensor
@@ -104,3 +105,14 @@ def matrix_to_pose(T: torch.Tensor) -> torch.Tensor:
     """Homogeneous matrices `(..., 4, 4)` -> poses `(..., 7)` xyz + quaternion wxyz."""
     check_tensor("T", T, (..., 4, 4))
     return torch.cat([T[..., :3, 3], matrix_to_quaternion(T[..., :3, :3])], dim=-1)
+
+
+def pose_from_axes(position: np.ndarray, x_axis: np.ndarray, z_axis: np.ndarray) -> np.ndarray:
+    """One 4x4 pose (numpy) whose z axis is `z_axis` (the approach direction) and x axis is `x_axis` made
+    orthogonal to it: how grasp targets are written."""
+    z = z_axis / np.linalg.norm(z_axis)
+    x = x_axis - np.dot(x_axis, z) * z
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(z, x), z, position
+    return T

@@ -126,8 +126,10 @@ class CloudBuilder:
         from lerobot_avoid_everything.collision.fast import sphere_centers_numpy
         from lerobot_avoid_everything.robot.spheres import sphere_model
 
-        centers = sphere_centers_numpy(np.asarray(q, dtype=np.float64)).astype(np.float32)
-        radii = sphere_model().radii.astype(np.float32) + np.float32(self.robot_margin)
+        # The self set: a few dozen spheres where the scene set has over a thousand; `robot_margin` (calibration
+        # error) is far larger than their difference in fit.
+        centers = sphere_centers_numpy(np.asarray(q, dtype=np.float64), "self").astype(np.float32)
+        radii = sphere_model().self_set.radii.astype(np.float32) + np.float32(self.robot_margin)
         # |p - c|² < r² as one (N, S) GEMM: ~10x faster than a loop over the spheres.
         d2 = (points * points).sum(1, keepdims=True) - 2 * points @ centers.T + (centers * centers).sum(1)
         return np.any(d2 < radii * radii, axis=1)

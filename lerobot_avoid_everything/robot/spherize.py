@@ -1,17 +1,29 @@
-"""Fit a conservative set of collision spheres to a robot's collision meshes, for any URDF.
+"""Fit the robot's two sphere sets to its collision meshes, for any URDF.
 
 `python -m lerobot_avoid_everything.robot.spherize` refits the Panda's `assets/collision_spheres.json`;
 `--urdf other_arm.urdf --reference-q ... --out spheres.json` fits another robot (see `--help`).
 
-Method, per link: sample the mesh surface densely; candidate centres lie inside the mesh, marched in along the
-inward normal from spread-out surface points; a candidate of depth d gets radius d + τ, so no sphere pokes out of
-the surface by much more than τ; a greedy set cover picks candidates until every surface sample is inside some
-sphere, then each radius shrinks to the farthest sample it alone is responsible for. τ is shared by all links
-and bisected until the whole robot needs at most `--max-spheres` spheres. Coverage is then measured on a fresh,
-denser sample, and the worst protrusion of the union beyond the mesh is measured on the spheres' own surfaces.
+The scene set (`fit_scene_set`) decides every robot-versus-obstacle question. It is fitted to the convex hull of
+each moving link's mesh (MuJoCo, the judge of the metrics, collides meshes by their hulls) with a hard bound on
+protrusion: a centre c inside a convex hull lies depth(c) = min over facets (b - n·c) from its surface, so a
+sphere of radius depth(c) + τ stays within τ of the hull. Candidates are marched in along the inward normal
+from spread-out surface samples, a lazy greedy set cover picks them until every sample is inside a sphere
+(another round from the samples left uncovered, if any), and every radius then grows by the worst miss measured
+on a fresh, denser sample (plus a small guard), so the union covers the surface to well under a millimetre while
+protruding at most τ + that growth. The root link is fixed to the world and gets none.
 
-Self-collision pairs: sphere pairs on links that are neither rigidly attached nor joined by one joint, minus
-pairs that already touch at the reference configuration (which the real robot reaches without collision).
+The self set (`fit_robot`) is a small conservative set for self-collision only, where a few spheres per link
+keep the pair list short. Per link: sample the mesh surface densely; candidate centres lie inside the mesh,
+marched in along the inward normal from spread-out surface points; a candidate of depth d gets radius d + τ, so
+no sphere pokes out of the surface by much more than τ; a greedy set cover picks candidates until every surface
+sample is inside some sphere, then each radius shrinks to the farthest sample it alone is responsible for. τ is
+shared by all links and bisected until the whole robot needs at most `--max-self-spheres` spheres.
+
+For both sets, coverage is then measured on a fresh, denser sample, and the worst protrusion of the union beyond
+the mesh (the hull, for the scene set) on the spheres' own surfaces.
+
+Self-collision pairs: self-set sphere pairs on links that are neither rigidly attached nor joined by one joint,
+minus pairs that already touch at the reference configuration (which the real robot reaches without collision).
 """
 
 from __future__ import annotations
@@ -118,15 +130,113 @@ def fit_robot(
     return best
 
 
+_SCENE_SPACING = 0.002  # m between fitting samples
+_SCENE_DEPTHS = np.geomspace(0.0015, 0.15, 24)
+_SCENE_SEEDS = 600
+_SCENE_CHECK_SAMPLES = 100_000
+_SCENE_GUARD = 0.0002  # m added to the measured worst miss
+
+
+def _facet_planes(hull) -> tuple[np.ndarray, np.ndarray]:
+    """Outward unit normals `(F, 3)` and offsets `(F,)` of a convex hull: inside is n·x <= b."""
+    n = np.asarray(hull.face_normals)
+    return n, np.einsum("ij,ij->i", n, hull.vertices[hull.faces[:, 0]])
+
+
+def _lazy_greedy_cover(sets: list, uncovered: np.ndarray) -> list[int]:
+    """Indices of `sets` (sample index lists) chosen greedily until no set covers a new sample; updates
+    `uncovered` in place. Gains only fall as samples get covered, so a stale heap entry is an upper bound."""
+    import heapq
+
+    arrays = [np.asarray(s, dtype=np.int64) for s in sets]
+    heap = [(-int(uncovered[a].sum()), k) for k, a in enumerate(arrays)]
+    heapq.heapify(heap)
+    chosen = []
+    while heap:
+        _, k = heapq.heappop(heap)
+        gain = int(uncovered[arrays[k]].sum())
+        if gain == 0:
+            continue
+        if heap and gain < -heap[0][0]:
+            heapq.heappush(heap, (-gain, k))
+            continue
+        chosen.append(k)
+        uncovered[arrays[k]] = False
+    return chosen
+
+
+def fit_convex_link(hull, protrusion: float, seed: int) -> tuple[LinkFit, float]:
+    """Spheres covering a convex hull's surface, each within `protrusion` (m) of the hull before the final
+    growth; returns the fit and that growth (m)."""
+    import fpsample
+    from scipy.spatial import cKDTree
+
+    from lerobot_avoid_everything.robot.urdf_meshes import sample_surface
+
+    normals, offsets = _facet_planes(hull)
+    count = int(np.clip(hull.area / _SCENE_SPACING**2, 2000, 40000))
+    points, point_normals = sample_surface(hull, count, seed)
+    tree = cKDTree(points)
+    uncovered = np.ones(count, dtype=bool)
+    centers, radii = [], []
+    while uncovered.any():
+        left = np.flatnonzero(uncovered)
+        seeds = (
+            left[fpsample.fps_sampling(points[left], min(_SCENE_SEEDS, len(left)), start_idx=0)]
+            if len(left) > 1
+            else left
+        )
+        cand = (points[seeds, None] - point_normals[seeds, None] * _SCENE_DEPTHS[None, :, None]).reshape(-1, 3)
+        depth = (offsets[None] - cand @ normals.T).min(axis=1)
+        inside = depth > 0
+        cand, r = cand[inside], depth[inside] + protrusion
+        chosen = _lazy_greedy_cover(tree.query_ball_point(cand, r), uncovered)
+        if not chosen:
+            raise RuntimeError("no candidate sphere covers the remaining samples; the hull may be degenerate")
+        centers.append(cand[chosen])
+        radii.append(r[chosen])
+    fit = LinkFit(np.concatenate(centers), np.concatenate(radii))
+    check, _ = sample_surface(hull, _SCENE_CHECK_SAMPLES, seed + 104729)
+    growth = max(_worst_miss(check, fit), 0.0) + _SCENE_GUARD
+    return LinkFit(fit.centers, fit.radii + growth), growth
+
+
+def _excess(points: np.ndarray, fit: LinkFit, chunk: int = 2048) -> np.ndarray:
+    """Per point, its distance (m) outside the union of the spheres (negative inside), in chunks."""
+    return np.concatenate(
+        [
+            (np.linalg.norm(points[s : s + chunk, None] - fit.centers[None], axis=-1) - fit.radii).min(axis=1)
+            for s in range(0, len(points), chunk)
+        ]
+    )
+
+
+def _worst_miss(points: np.ndarray, fit: LinkFit) -> float:
+    """Largest distance (m) from a point to the union of the spheres (negative: all inside)."""
+    return float(_excess(points, fit).max())
+
+
+def fit_scene_set(meshes: dict, root_link: str, protrusion: float, seed: int = 0) -> tuple[dict, dict]:
+    """Scene-set fits `{link: LinkFit}` of every link but the root (on convex hulls) and each link's growth (m)."""
+    fits, growth = {}, {}
+    for k, (name, mesh) in enumerate(meshes.items()):
+        if name == root_link:
+            continue
+        fits[name], growth[name] = fit_convex_link(mesh.convex_hull, protrusion, seed + k)
+    return fits, growth
+
+
 def coverage_report(meshes: dict, fits: dict, seed: int) -> dict:
     """Fraction of fresh surface samples inside the union, the worst miss, and the worst protrusion (mm)."""
     from lerobot_avoid_everything.robot.urdf_meshes import sample_surface
 
     per_link = {}
     for k, (name, mesh) in enumerate(meshes.items()):
+        if name not in fits:
+            continue
         fit = fits[name]
         points, _ = sample_surface(mesh, _EVAL_SAMPLES, seed + 7919 + k)
-        excess = (np.linalg.norm(points[:, None] - fit.centers[None], axis=-1) - fit.radii).min(axis=1)
+        excess = _excess(points, fit)
         per_link[name] = {
             "spheres": len(fit.radii),
             "inside_fraction": float((excess <= 0).mean()),
@@ -155,16 +265,20 @@ def _fibonacci_sphere(n: int) -> np.ndarray:
     return np.stack([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)], axis=1)
 
 
-def _protrusion(mesh, fit: LinkFit, per_sphere: int = 600) -> float:
+def _protrusion(mesh, fit: LinkFit) -> float:
     """Largest distance from the union's boundary to the mesh, over boundary points outside the mesh."""
     import trimesh
 
+    per_sphere = int(np.clip(36_000 // len(fit.radii), 60, 600))
     dirs = _fibonacci_sphere(per_sphere)
     pts = (fit.centers[:, None] + fit.radii[:, None, None] * dirs[None]).reshape(-1, 3)
     owner = np.repeat(np.arange(len(fit.radii)), per_sphere)
-    d = np.linalg.norm(pts[:, None] - fit.centers[None], axis=-1) - fit.radii
-    d[np.arange(len(pts)), owner] = np.inf
-    boundary = pts[(d > -1e-9).all(axis=1)]
+    on_boundary = np.ones(len(pts), dtype=bool)
+    for s in range(0, len(pts), 2048):
+        d = np.linalg.norm(pts[s : s + 2048, None] - fit.centers[None], axis=-1) - fit.radii
+        d[np.arange(len(d)), owner[s : s + 2048]] = np.inf
+        on_boundary[s : s + 2048] = (d > -1e-9).all(axis=1)
+    boundary = pts[on_boundary]
     if len(boundary) == 0:
         return 0.0
     closest, dist, tri = trimesh.proximity.closest_point(mesh, boundary)
@@ -225,27 +339,60 @@ def self_collision_pairs(
     return np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
 
 
-def spherize(urdf_path: Path, max_spheres: int, reference_q: np.ndarray, seed: int = 0) -> dict:
+def _root_link(urdf_path: Path) -> str:
+    root = ET.parse(urdf_path).getroot()
+    children = {j.find("child").get("link") for j in root.findall("joint")}
+    return next(link.get("name") for link in root.findall("link") if link.get("name") not in children)
+
+
+def _sphere_rows(meshes: dict, fits: dict) -> tuple[list[str], np.ndarray, np.ndarray]:
+    links = [name for name in meshes if name in fits for _ in fits[name].radii]
+    centers = np.concatenate([fits[name].centers for name in meshes if name in fits])
+    radii = np.concatenate([fits[name].radii for name in meshes if name in fits])
+    return links, centers, radii
+
+
+def _json_spheres(links: list[str], centers: np.ndarray, radii: np.ndarray) -> list[dict]:
+    # Radii round up, so rounding never uncovers the surface.
+    return [
+        {"link": link, "center": [round(float(v), 6) for v in c], "radius": math.ceil(float(r) * 1e6) / 1e6}
+        for link, c, r in zip(links, centers, radii, strict=True)
+    ]
+
+
+def spherize(
+    urdf_path: Path, max_spheres: int, reference_q: np.ndarray, protrusion: float = 0.0035, seed: int = 0
+) -> dict:
+    """Both sets of a URDF: `spheres` (scene set, protrusion bound `protrusion` m), `self_spheres` (at most
+    `max_spheres`) with their `self_collision_pairs`, and the measured `report` of each."""
     from lerobot_avoid_everything.robot.urdf_meshes import collision_meshes
 
     meshes = collision_meshes(urdf_path)
-    fits, tau = fit_robot(meshes, max_spheres, seed)
-    links = [name for name in meshes for _ in fits[name].radii]
-    centers = np.concatenate([fits[name].centers for name in meshes])
-    radii = np.concatenate([fits[name].radii for name in meshes])
-    pairs = self_collision_pairs(urdf_path, links, centers, radii, reference_q)
-    report = coverage_report(meshes, fits, seed)
-    report["tau_mm"] = tau * 1e3
+    hulls = {name: mesh.convex_hull for name, mesh in meshes.items()}
+    scene_fits, growth = fit_scene_set(meshes, _root_link(urdf_path), protrusion, seed)
+    scene_report = coverage_report(hulls, scene_fits, seed)
+    scene_report["protrusion_bound_mm"] = (protrusion + max(growth.values())) * 1e3
+    scene_report["tau_mm"] = protrusion * 1e3
+    scene_report["growth_mm"] = {name: g * 1e3 for name, g in growth.items()}
+
+    self_fits, tau = fit_robot(meshes, max_spheres, seed)
+    self_links, self_centers, self_radii = _sphere_rows(meshes, self_fits)
+    pairs = self_collision_pairs(urdf_path, self_links, self_centers, self_radii, reference_q)
+    self_report = coverage_report(meshes, self_fits, seed)
+    self_report["tau_mm"] = tau * 1e3
     return {
         "urdf": urdf_path.name,
         "method": "lerobot_avoid_everything.robot.spherize",
-        "parameters": {"max_spheres": max_spheres, "seed": seed, "reference_q": [float(v) for v in reference_q]},
-        "spheres": [
-            {"link": link, "center": [round(float(v), 6) for v in c], "radius": round(float(r), 6)}
-            for link, c, r in zip(links, centers, radii, strict=True)
-        ],
+        "parameters": {
+            "protrusion_mm": protrusion * 1e3,
+            "max_self_spheres": max_spheres,
+            "seed": seed,
+            "reference_q": [float(v) for v in reference_q],
+        },
+        "spheres": _json_spheres(*_sphere_rows(meshes, scene_fits)),
+        "self_spheres": _json_spheres(self_links, self_centers, self_radii),
         "self_collision_pairs": pairs.tolist(),
-        "report": report,
+        "report": {"scene": scene_report, "self": self_report},
     }
 
 
@@ -255,7 +402,10 @@ def main(argv: list[str] | None = None) -> None:
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--urdf", type=Path, default=URDF_PATH, help="URDF with collision meshes (default: the Panda)")
-    parser.add_argument("--max-spheres", type=int, default=60)
+    parser.add_argument(
+        "--protrusion-mm", type=float, default=3.5, help="scene set: how far a sphere may reach beyond the hull"
+    )
+    parser.add_argument("--max-self-spheres", type=int, default=60, help="self set: at most this many spheres")
     parser.add_argument(
         "--reference-q",
         type=float,
@@ -266,18 +416,20 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=ASSETS_DIR / "collision_spheres.json")
     args = parser.parse_args(argv)
+    if not 0 < args.protrusion_mm < 50:
+        parser.error(f"--protrusion-mm must be in (0, 50), got {args.protrusion_mm}")
     reference_q = np.asarray(args.reference_q if args.reference_q is not None else NEUTRAL_CONFIG, dtype=np.float64)
-    result = spherize(args.urdf, args.max_spheres, reference_q, args.seed)
+    result = spherize(args.urdf, args.max_self_spheres, reference_q, args.protrusion_mm * 1e-3, args.seed)
     args.out.write_text(json.dumps(result, indent=1) + "\n")
-    r = result["report"]
-    print(
-        f"{r['spheres']} spheres (tau {r['tau_mm']:.1f} mm), {len(result['self_collision_pairs'])} self-collision pairs;"
-        f" surface inside: {100 * r['inside_fraction']:.2f} % ({100 * r['inside_fraction_1mm']:.2f} % within 1 mm),"
-        f" worst miss {r['worst_miss_mm']:.2f} mm, worst protrusion {r['worst_protrusion_mm']:.1f} mm"
-    )
-    for name, v in r["per_link"].items():
-        print(f"  {name}: {v['spheres']} spheres, protrusion {v['worst_protrusion_mm']:.1f} mm")
-    print(f"wrote {args.out}")
+    for name, r in result["report"].items():
+        print(
+            f"{name} set: {r['spheres']} spheres (tau {r['tau_mm']:.1f} mm); surface inside:"
+            f" {100 * r['inside_fraction']:.2f} % ({100 * r['inside_fraction_1mm']:.2f} % within 1 mm),"
+            f" worst miss {r['worst_miss_mm']:.2f} mm, worst protrusion {r['worst_protrusion_mm']:.1f} mm"
+        )
+        for link, v in r["per_link"].items():
+            print(f"  {link}: {v['spheres']} spheres, protrusion {v['worst_protrusion_mm']:.1f} mm")
+    print(f"{len(result['self_collision_pairs'])} self-collision pairs; wrote {args.out}")
 
 
 if __name__ == "__main__":

@@ -52,16 +52,6 @@ def quaternion_from_matrix(R: np.ndarray) -> np.ndarray:
     return matrix_to_quaternion(torch.as_tensor(R, dtype=torch.float64)).numpy()
 
 
-def pose_from_axes(position: np.ndarray, x_axis: np.ndarray, z_axis: np.ndarray) -> np.ndarray:
-    """4x4 pose whose z axis is `z_axis` (the approach direction) and x axis is `x_axis` made orthogonal to it."""
-    z = z_axis / np.linalg.norm(z_axis)
-    x = x_axis - np.dot(x_axis, z) * z
-    x /= np.linalg.norm(x)
-    T = np.eye(4)
-    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(z, x), z, position
-    return T
-
-
 def pose_to_vector(T: np.ndarray) -> np.ndarray:
     return np.concatenate([T[:3, 3], quaternion_from_matrix(T[:3, :3])])
 

@@ -16,11 +16,11 @@ import math
 import numpy as np
 
 from lerobot_avoid_everything.geometry.scene import Cuboid, Cylinder
+from lerobot_avoid_everything.geometry.transforms import pose_from_axes
 from lerobot_avoid_everything.scenes.base import (
     MAX_PRIMITIVES,
     Scene,
     floor_slab,
-    pose_from_axes,
     rotate_z,
     yaw_quaternion,
 )

@@ -12,9 +12,10 @@ from lerobot_avoid_everything.collision.batched import (
 from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker, sphere_centers_numpy
 from lerobot_avoid_everything.collision.mujoco_validation import random_clutter, validate
 from lerobot_avoid_everything.geometry import Cuboid, pack_scene
+from lerobot_avoid_everything.geometry.sdf import scene_sdf
 from lerobot_avoid_everything.robot import constants as C
 from lerobot_avoid_everything.robot.kinematics import frame_pose
-from lerobot_avoid_everything.robot.spheres import sphere_centers
+from lerobot_avoid_everything.robot.spheres import sphere_centers, sphere_tensors
 
 
 def _batched(cub, cyl, n):
@@ -29,6 +30,28 @@ def test_fast_kinematics_match_torch(random_configs):
         np.testing.assert_allclose(
             sphere_centers_numpy(q), sphere_centers(torch.as_tensor(q)[None])[0].numpy(), atol=1e-7
         )
+
+
+def test_torch_clearances_exact_near_the_scene_and_lower_bounds_beyond(rng, random_configs):
+    """The clustered torch path against every sphere measured: equal below `EXACT_BELOW`; beyond it a lower
+    bound that is itself at least `EXACT_BELOW`; gradients where they are exact."""
+    from lerobot_avoid_everything.collision.batched import EXACT_BELOW
+
+    cub, cyl = random_clutter(rng, 12, 6)
+    q = torch.as_tensor(random_configs(200))
+    cubt, cylt = _batched(cub, cyl, len(q))
+    _, radii, link_ids = sphere_tensors("cpu", torch.float64, "scene")
+    brute = scene_sdf(sphere_centers(q), cubt, cylt) - radii
+    clustered = sphere_clearances(q, cubt, cylt)
+    scene_links = link_ids > 0
+    near = brute[:, scene_links] < EXACT_BELOW
+    assert 0.01 < near.float().mean() < 0.9
+    torch.testing.assert_close(clustered[:, scene_links][near], brute[:, scene_links][near])
+    far = clustered[:, scene_links][~near]
+    assert (far >= EXACT_BELOW).all() and (far <= brute[:, scene_links][~near] + 1e-12).all()
+    x = q.clone().requires_grad_(True)
+    torch.relu(0.01 - sphere_clearances(x, cubt, cylt)).sum().backward()
+    assert torch.isfinite(x.grad).all() and x.grad.abs().sum() > 0
 
 
 @pytest.mark.parametrize("margin", [0.0, 0.005, 0.02])
@@ -48,9 +71,9 @@ def test_fast_path_agrees_with_torch_path(rng, random_configs, margin):
 def test_margin_threshold_is_the_clearance():
     q = C.NEUTRAL_CONFIG
     ee = frame_pose(torch.as_tensor(q)[None])[0, :3, 3].numpy()
-    cub, cyl = pack_scene([Cuboid(ee + np.array([0.0, 0.0, -0.25]), (0.3, 0.3, 0.02))], [])
+    cub, cyl = pack_scene([Cuboid(ee + np.array([0.0, 0.0, -0.05]), (0.3, 0.3, 0.02))], [])
     clearance = float(scene_clearance(torch.as_tensor(q)[None], *_batched(cub, cyl, 1)))
-    assert 0.0 < clearance < 0.2
+    assert 0.0 < clearance < 0.05  # the torch path is exact below 5 cm
     assert PlannerCollisionChecker(cub, cyl, margin=clearance - 1e-4).is_valid(q)
     assert not PlannerCollisionChecker(cub, cyl, margin=clearance + 1e-4).is_valid(q)
     assert not bool(scene_collision(torch.as_tensor(q)[None], *_batched(cub, cyl, 1), margin=clearance - 1e-4))
@@ -62,7 +85,8 @@ def test_motion_check_finds_a_collision_between_free_endpoints():
     q1 = q0.copy()
     q0[0], q1[0] = -1.2, 1.2  # swing joint 1 across the front of the robot
     ee = frame_pose(torch.as_tensor(C.NEUTRAL_CONFIG)[None])[0, :3, 3].numpy()
-    cub, cyl = pack_scene([Cuboid(ee, (0.05, 0.05, 0.05))], [])  # a post right where the mid-swing gripper is
+    # A post right where the mid-swing gripper is, wider than the open fingers (a 5 cm one fits between them).
+    cub, cyl = pack_scene([Cuboid(ee, (0.1, 0.1, 0.1))], [])
     checker = PlannerCollisionChecker(cub, cyl)
     assert checker.is_valid(q0) and checker.is_valid(q1)
     assert not checker.is_valid(C.NEUTRAL_CONFIG)
@@ -97,9 +121,8 @@ def test_sphere_model_agrees_with_mujoco_meshes():
     report = validate(num_scenes=8, configs_per_scene=300, seed=11)
     assert report["configurations"] == 2400
     assert 0.05 < report["mujoco_collision_rate"] < 0.9
-    assert report["false_negative_rate"] <= 0.005
-    assert report["false_negative_depth_mm_max"] <= 5.0
-    assert report["agreement"] >= 0.9
+    assert report["false_negatives"] == 0
+    assert report["agreement"] >= 0.95
 
 
 @pytest.mark.parametrize(

@@ -12,42 +12,58 @@ from lerobot_avoid_everything.robot.spherize import LinkFit, coverage_report
 from lerobot_avoid_everything.robot.spherize import main as spherize_main
 from lerobot_avoid_everything.robot.urdf_meshes import collision_meshes
 
-# Stated conservativeness of the shipped set: measured on surface samples the fit never saw.
-MIN_INSIDE_FRACTION = 0.995
-MAX_MISS_MM = 5.0
 
-
-def _fits():
-    m = sphere_model()
+def _fits(which: str):
+    m = sphere_model().sphere_set(which)
     return {
-        link: LinkFit(m.centers[m.link_ids == i], m.radii[m.link_ids == i]) for i, link in enumerate(C.GEOMETRY_LINKS)
+        link: LinkFit(m.centers[m.link_ids == i], m.radii[m.link_ids == i])
+        for i, link in enumerate(C.GEOMETRY_LINKS)
+        if (m.link_ids == i).any()
     }
 
 
-def test_sphere_set_size_and_links():
+def test_sphere_sets_sizes_and_links():
     m = sphere_model()
-    assert 50 <= m.num_spheres <= 64
-    assert set(m.link_ids.tolist()) == set(range(len(C.GEOMETRY_LINKS)))
-    assert (m.radii > 0.005).all() and (m.radii < 0.15).all()
+    assert 50 <= m.self_set.num_spheres <= 64
+    assert set(m.self_set.link_ids.tolist()) == set(range(len(C.GEOMETRY_LINKS)))
+    assert (m.self_set.radii > 0.005).all() and (m.self_set.radii < 0.15).all()
+    # The scene set: every moving link (the base is fixed to the world), small spheres.
+    scene_links = {C.GEOMETRY_LINKS.index(n) for n in C.SCENE_COLLISION_LINKS}
+    assert set(m.scene.link_ids.tolist()) == scene_links
+    assert 500 <= m.scene.num_spheres <= 2000
+    assert (m.scene.radii > 0.0).all() and (m.scene.radii < 0.1).all()
 
 
-def test_spheres_cover_the_collision_meshes():
-    report = coverage_report(collision_meshes(URDF_PATH), _fits(), seed=987)  # fresh samples, not the fit's
-    assert report["inside_fraction"] >= MIN_INSIDE_FRACTION
-    assert report["worst_miss_mm"] <= MAX_MISS_MM
-    # The shipped report says what was measured when the file was written.
-    shipped = sphere_model().report
+def test_scene_set_covers_the_hulls_and_barely_protrudes():
+    """Fresh surface samples (not the fit's): the union holds all of each link's convex hull surface and reaches
+    less than 5 mm beyond it, the bound the acceptance of near-wall grasps rests on."""
+    hulls = {name: mesh.convex_hull for name, mesh in collision_meshes(URDF_PATH).items()}
+    report = coverage_report(hulls, _fits("scene"), seed=987)
+    assert report["inside_fraction"] == 1.0
+    assert report["worst_miss_mm"] == 0.0
+    assert report["worst_protrusion_mm"] < 5.0
+    shipped = sphere_model().report["scene"]
+    assert report["worst_protrusion_mm"] <= shipped["protrusion_bound_mm"] + 0.01  # mm; radii round up by 1 µm
+    assert shipped["worst_protrusion_mm"] == pytest.approx(report["worst_protrusion_mm"], abs=0.5)
+
+
+def test_self_set_covers_the_collision_meshes():
+    report = coverage_report(collision_meshes(URDF_PATH), _fits("self"), seed=987)
+    assert report["inside_fraction"] >= 0.995
+    assert report["worst_miss_mm"] <= 5.0
+    shipped = sphere_model().report["self"]
     assert abs(shipped["inside_fraction"] - report["inside_fraction"]) < 0.005
     assert shipped["worst_protrusion_mm"] == pytest.approx(report["worst_protrusion_mm"], abs=3.0)
 
 
 def test_self_collision_pairs_skip_same_and_adjacent_links():
     m = sphere_model()
+    own = m.self_set
     rigid_hand = {
         C.GEOMETRY_LINKS.index(n) for n in ("panda_link7", "panda_hand", "panda_leftfinger", "panda_rightfinger")
     }
     for i, j in m.self_pairs:
-        a, b = m.link_ids[i], m.link_ids[j]
+        a, b = own.link_ids[i], own.link_ids[j]
         assert a != b
         if a in rigid_hand and b in rigid_hand:
             pytest.fail(f"pair {i, j} is on the rigid link7/hand/finger body")
@@ -76,13 +92,18 @@ def test_refit_tool_for_another_robot(tmp_path):
 </robot>"""
     )
     out = tmp_path / "spheres.json"
-    spherize_main(["--urdf", str(urdf), "--max-spheres", "12", "--reference-q", "0", "0", "--out", str(out)])
+    spherize_main(["--urdf", str(urdf), "--max-self-spheres", "12", "--reference-q", "0", "0", "--out", str(out)])
     result = json.loads(out.read_text())
-    assert 3 <= len(result["spheres"]) <= 12
-    assert {s["link"] for s in result["spheres"]} == {"base", "arm", "tip"}
-    assert result["report"]["inside_fraction"] >= 0.99
+    assert 3 <= len(result["self_spheres"]) <= 12
+    assert {s["link"] for s in result["self_spheres"]} == {"base", "arm", "tip"}
+    assert result["report"]["self"]["inside_fraction"] >= 0.99
+    # The scene set: the moving links only, covering them and reaching at most the bound beyond them.
+    assert {s["link"] for s in result["spheres"]} == {"arm", "tip"}
+    scene = result["report"]["scene"]
+    assert scene["inside_fraction"] == 1.0
+    assert scene["worst_protrusion_mm"] <= scene["protrusion_bound_mm"] + 0.01 < 5.0
     # base and tip are two joints apart, so they are tested against each other; base-arm is adjacent.
-    links = [s["link"] for s in result["spheres"]]
+    links = [s["link"] for s in result["self_spheres"]]
     pair_links = {tuple(sorted((links[i], links[j]))) for i, j in result["self_collision_pairs"]}
     assert pair_links <= {("base", "tip")} and pair_links
 
@@ -90,4 +111,9 @@ def test_refit_tool_for_another_robot(tmp_path):
 def test_sphere_centers_bad_input():
     with pytest.raises(ValueError, match="`q`"):
         sphere_centers(torch.full((1, 7), float("nan")))
-    np.testing.assert_array_equal(sphere_centers(torch.zeros(2, 7)).shape, (2, sphere_model().num_spheres, 3))
+    np.testing.assert_array_equal(sphere_centers(torch.zeros(2, 7)).shape, (2, sphere_model().scene.num_spheres, 3))
+    np.testing.assert_array_equal(
+        sphere_centers(torch.zeros(2, 7), "self").shape, (2, sphere_model().self_set.num_spheres, 3)
+    )
+    with pytest.raises(ValueError, match="`which`"):
+        sphere_centers(torch.zeros(1, 7), "coarse")
