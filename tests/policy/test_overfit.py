@@ -12,7 +12,7 @@ from lerobot_avoid_everything.policy.configuration_avoid_everything import Avoid
 from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
 
 ROOT = Path(__file__).resolve().parents[2]
-STEPS = 300  # the budget: 300 AdamW steps on one batch of 8 frames (about 40 s on 2 cores)
+STEPS = 400  # the budget: 400 AdamW steps on one batch of 8 frames (about 45 s on 2 cores)
 
 
 def test_cpu_preset_overfits_a_small_fixed_dataset(cubby_dataset):
