@@ -1,10 +1,11 @@
-"""ROPE and DAgger at CPU scale: collision rate and reach error before and after fine-tuning (cf. Figure 3).
+"""ROPE and DAgger from the shipped CPU checkpoint: collisions, success and reaching before and after (cf. Figure 3).
 
 `python benchmarks/bench_finetune.py` rewrites the `finetune` section of benchmarks/RESULTS.md and writes
-`benchmarks/finetune_figure.png`. It generates a cubby dataset with the expert, pretrains the CPU preset on it
-with `lerobot-train`, fine-tunes copies with `python -m lerobot_avoid_everything.finetune` (ROPE at
-r = 0, 0.2, 0.5; conservative DAgger), and evaluates every checkpoint with the evaluation runner on the same
-held-out cubby problems (fresh scenes, fully observed, 70-step protocol).
+`benchmarks/finetune_figure.png`. It generates a cubby dataset with the expert (the fine-tuning's dataset
+states and, for DAgger, its mix), fine-tunes copies of the shipped checkpoint
+(`lerobot_avoid_everything/checkpoints/cpu_tabletop_cubby`) with `python -m lerobot_avoid_everything.finetune`
+(ROPE at r = 0, 0.2, 0.5; DAgger with the 5 mm and the 2 cm expert; 2 cm DAgger then ROPE), and evaluates every
+checkpoint with the evaluation runner on the same fresh cubby problems, fully observed and from the depth camera.
 """
 
 from __future__ import annotations
@@ -14,130 +15,206 @@ import json
 import os
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import machine, write_section  # noqa: E402
-from bench_eval import dataset, train  # noqa: E402
+from bench_eval import dataset  # noqa: E402
+from bench_shipped import wilson  # noqa: E402
 
+from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT  # noqa: E402
 from lerobot_avoid_everything.evaluation.runner import EvalSettings, evaluate  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
+EVAL_SEED = 90000  # the shipped section's problems: never in any training data
 
 
-def finetune(pretrained: Path, data: tuple[Path, str], out: Path, args: list[str]) -> tuple[Path, float]:
-    root, repo_id = data
-    cmd = [
-        sys.executable,
-        "-m",
-        "lerobot_avoid_everything.finetune",
-        f"--policy.path={pretrained}",
-        f"--dataset.repo_id={repo_id}",
-        f"--dataset.root={root}",
-        f"--output_dir={out}",
-        "--policy.device=cpu",
-        "--wandb.enable=false",
-        "--policy.push_to_hub=false",
-        *args,
-    ]
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "MUJOCO_GL": "egl"}
-    t0 = time.perf_counter()
-    subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
-    return out / "checkpoints" / "last" / "pretrained_model", time.perf_counter() - t0
+def finetune(pretrained: Path, data: tuple[Path, str], out: Path, args: list[str]) -> tuple[Path, float, float]:
+    """Fine-tune a copy; returns the checkpoint, the wall seconds and the expert's share of the DAgger wall time
+    (0 without DAgger). A finished run in `out` is reused."""
+    state_file = out / "finetune_state.json"
+    done = out / "bench_done.json"
+    if not done.exists():
+        root, repo_id = data
+        cmd = [
+            sys.executable,
+            "-m",
+            "lerobot_avoid_everything.finetune",
+            f"--policy.path={pretrained}",
+            f"--dataset.repo_id={repo_id}",
+            f"--dataset.root={root}",
+            f"--output_dir={out}",
+            "--policy.device=cpu",
+            "--wandb.enable=false",
+            "--policy.push_to_hub=false",
+            *args,
+        ]
+        env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "MUJOCO_GL": "egl"}
+        t0 = time.perf_counter()
+        r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        if r.returncode:
+            raise RuntimeError(f"fine-tuning failed ({' '.join(args)}):\n{r.stderr[-3000:]}")
+        done.write_text(json.dumps({"seconds": time.perf_counter() - t0}))
+    state = json.loads(state_file.read_text())
+    seconds = json.loads(done.read_text())["seconds"]
+    return out / "checkpoints" / "last" / "pretrained_model", seconds, float(state.get("expert_time_share", 0.0))
+
+
+def _dagger_log(out: Path) -> dict:
+    """Queries and answers of the DAgger rounds of a run (its log lines of phase "dagger"), summed."""
+    log = out / "finetune_log.json"
+    totals = {"expert_queries": 0, "relabelled_episodes": 0, "answered_from_inside_margin": 0}
+    if log.exists():
+        for e in json.loads(log.read_text()):
+            if e.get("phase") == "dagger":
+                for k in totals:
+                    totals[k] += int(e.get(k, 0))
+    return totals
+
+
+def _evaluate(ckpt: Path, obs_type: str, n: int, out: Path) -> dict:
+    s = EvalSettings(
+        methods=("policy",),
+        policy_path=str(ckpt),
+        family="cubby",
+        num_problems=n,
+        seed=EVAL_SEED,
+        obs_type=obs_type,
+        render_episodes=0,
+        output_dir=str(out),
+    )
+    return evaluate(s, progress=lambda m: None)["methods"]["policy"]
+
+
+def _rate(episodes: list[dict], key: str) -> str:
+    k, n = sum(bool(e[key]) for e in episodes), len(episodes)
+    lo, hi = wilson(k, n)
+    return f"{100 * k / n:.1f} [{lo:.1f}, {hi:.1f}]"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenes", type=int, default=30)
+    ap.add_argument("--checkpoint", type=Path, default=CPU_CHECKPOINT, help="the pretrained checkpoint")
+    ap.add_argument("--scenes", type=int, default=40)
     ap.add_argument("--problems-per-scene", type=int, default=4)
-    ap.add_argument("--pretrain-steps", type=int, default=1000)
-    ap.add_argument("--finetune-steps", type=int, default=150)
-    ap.add_argument("--eval-problems", type=int, default=24)
-    ap.add_argument("--reuse", type=Path, help="a folder of a previous run (cubby/ and pretrain/) to start from")
+    ap.add_argument("--finetune-steps", type=int, default=200)
+    ap.add_argument("--eval-problems", type=int, default=200)
+    ap.add_argument(
+        "--work", type=Path, default=Path("outputs/bench_finetune"), help="runs land here; a rerun reuses them"
+    )
     args = ap.parse_args()
-    rows, points = [], []
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        if args.reuse:  # the same dataset and pretrained checkpoint as an earlier run of this command
-            data = (args.reuse / "cubby", "local/bench_eval_cubby")
-            pretrained = args.reuse / "pretrain" / "checkpoints" / "last" / "pretrained_model"
-        else:
-            data = dataset(tmp / "cubby", args.scenes, args.problems_per_scene, seed=11)
-            pretrained = train(data, tmp / "pretrain", args.pretrain_steps)
-        common = [f"--steps={args.finetune_steps}", "--batch_size=32", f"--save_freq={args.finetune_steps}"]
-        variants = {"pretrained (no fine-tuning)": (pretrained, 0.0)}
-        for r in (0.0, 0.2, 0.5):
-            variants[f"ROPE r = {r}"] = finetune(
-                pretrained,
-                data,
-                tmp / f"rope_{r}",
-                [*common, "--method=rope", f"--rope.ratio={r}", "--rope.rollout_batch_size=128"],
+    work = args.work.resolve()
+    data = (work / "cubby", "local/bench_eval_cubby")
+    if not (data[0] / "meta" / "info.json").exists():
+        dataset(data[0], args.scenes, args.problems_per_scene, seed=11)
+    steps = args.finetune_steps
+    common = [f"--steps={steps}", "--batch_size=32", f"--save_freq={steps}"]
+    rope = ["--rope.rollout_batch_size=128"]
+    dagger = ["--dagger.rollouts_per_round=64", f"--dagger.steps_per_round={steps}", "--dagger.workers=2"]
+    recipes = {
+        "ROPE r = 0.0": ["--method=rope", "--rope.ratio=0.0", *rope],
+        "ROPE r = 0.2": ["--method=rope", "--rope.ratio=0.2", *rope],
+        "ROPE r = 0.5": ["--method=rope", "--rope.ratio=0.5", *rope],
+        "DAgger, 5 mm expert": ["--method=dagger", "--dagger.expert=default", *dagger],
+        "DAgger, 2 cm expert": ["--method=dagger", "--dagger.expert=conservative", *dagger],
+        # Twice the updates: the DAgger round's, then as many of ROPE (r = 0.2).
+        "DAgger 2 cm, then ROPE r = 0.2": [
+            "--method=dagger_rope",
+            "--dagger.expert=conservative",
+            *dagger,
+            "--rope.ratio=0.2",
+            *rope,
+            f"--steps={2 * steps}",
+        ],
+    }
+    runs = {"pretrained (shipped)": (args.checkpoint, 0.0, 0.0, None)}
+    for i, (name, extra) in enumerate(recipes.items()):
+        out = work / f"run_{i}"
+        print(f"fine-tuning: {name}", flush=True)
+        runs[name] = (*finetune(args.checkpoint, data, out, [*common, *extra]), out)
+    rows = {"scene": [], "depth": []}
+    points, queries = [], []
+    for i, (name, (ckpt, seconds, expert_share, out)) in enumerate(runs.items()):
+        for obs in rows:
+            ev_dir = work / "eval" / f"{i}_{obs}"
+            cache = ev_dir / "bench_summary.json"
+            if cache.exists():
+                result = json.loads(cache.read_text())
+            else:
+                print(f"evaluating: {name}, {obs}", flush=True)
+                result = _evaluate(ckpt, obs, args.eval_problems, ev_dir)
+                cache.write_text(json.dumps(result))
+            m, eps = result["summary"], result["episodes"]
+            rows[obs].append(
+                f"| {name} | {_rate(eps, 'success')} | {m['reached_pct']:.1f} | {_rate(eps, 'sphere_collision')} |"
+                f" {m['mesh_collision_pct']:.1f} | {m['position_error_cm']:.2f} | {m['orientation_error_deg']:.1f} |"
+                f" {seconds / 60:.1f} | {100 * expert_share:.0f} % |"
             )
-        variants["conservative DAgger"] = finetune(
-            pretrained,
-            data,
-            tmp / "dagger",
-            [
-                *common,
-                "--method=dagger",
-                "--dagger.expert=conservative",
-                "--dagger.rollouts_per_round=64",
-                f"--dagger.steps_per_round={args.finetune_steps}",
-                "--dagger.workers=2",
-            ],
-        )
-        for name, (ckpt, seconds) in variants.items():
-            s = EvalSettings(
-                methods=("policy",),
-                policy_path=str(ckpt),
-                family="cubby",
-                num_problems=args.eval_problems,
-                seed=5000,
-                obs_type="scene",
-                render_episodes=0,
-                output_dir=str(tmp / "ev" / name),
+            if obs == "scene":
+                points.append((name, m["sphere_collision_pct"], m["success_pct"]))
+        if out is not None and "DAgger" in name:
+            q = _dagger_log(out)
+            queries.append(
+                f"| {name} | {q['expert_queries']} | {q['relabelled_episodes']} | {q['answered_from_inside_margin']} |"
             )
-            summary = evaluate(s, progress=lambda m: None)["methods"]["policy"]["summary"]
-            points.append((name, summary["sphere_collision_pct"], summary["position_error_cm"]))
-            rows.append(
-                f"| {name} | {summary['success_pct']:.1f} | {summary['reached_pct']:.1f} |"
-                f" {summary['sphere_collision_pct']:.1f} | {summary['mesh_collision_pct']:.1f} |"
-                f" {summary['position_error_cm']:.2f} | {seconds / 60:.1f} |"
-            )
+    _figure(points)
+    header = (
+        "| checkpoint | success % [95 %] | reached % | collision % spheres [95 %] | collision % meshes |"
+        " position error cm | orientation error ° | fine-tune minutes | expert share of wall time |\n"
+        "|---|---|---|---|---|---|---|---|---|"
+    )
+    md = f"""## Fine-tuning: ROPE and DAgger from the shipped CPU checkpoint
+
+Machine: {machine()}. Command: `python benchmarks/bench_finetune.py --scenes {args.scenes} --problems-per-scene
+{args.problems_per_scene} --finetune-steps {args.finetune_steps} --eval-problems {args.eval_problems}`.
+Pretrained: the shipped CPU checkpoint (`lerobot_avoid_everything/checkpoints/cpu_tabletop_cubby`). Fine-tuning
+data: {args.scenes * args.problems_per_scene} expert cubby problems ({args.scenes} scenes, seed 11): ROPE's rollout starts, DAgger's rollout starts
+and mix. Each recipe: `python -m lerobot_avoid_everything.finetune --policy.path=<shipped> --steps={steps}
+--batch_size=32` with `--method=rope --rope.ratio=R --rope.rollout_batch_size=128`, or `--method=dagger
+--dagger.expert=default|conservative --dagger.rollouts_per_round=64 --dagger.steps_per_round={steps}` (one round; every
+state before each collision relabelled), or both (`--method=dagger_rope`, {2 * steps} updates). Evaluation: the runner
+on the same {args.eval_problems} fresh cubby problems (seed {EVAL_SEED}, as "shipped"), 70 steps; brackets: 95 % Wilson
+intervals. Paper anchor (third-party re-run of the official checkpoints, cubby): collisions 7.30 % → 0.84 %.
+Figure: `benchmarks/finetune_figure.png`.
+
+### Fully observed (scene primitives)
+
+{header}
+{chr(10).join(rows["scene"])}
+
+### From the depth camera
+
+{header}
+{chr(10).join(rows["depth"])}
+
+### DAgger's expert queries (one per state before a collision)
+
+| recipe | queries | answered (relabelled episodes) | answered from a start inside the margin |
+|---|---|---|---|
+{chr(10).join(queries)}
+"""
+    write_section("finetune", md)
+    print(md)
+
+
+def _figure(points: list[tuple[str, float, float]]) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for name, coll, err in points:
-        ax.scatter(err, coll, s=40)
-        ax.annotate(name, (err, coll), textcoords="offset points", xytext=(5, 3), fontsize=8)
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for name, coll, success in points:
+        ax.scatter(coll, success, s=40)
+        ax.annotate(name, (coll, success), textcoords="offset points", xytext=(5, 3), fontsize=8)
     ax.set(
-        xlabel="final position error, cm",
-        ylabel="collision rate %, sphere model",
-        title="CPU-scale fine-tuning (cubby, held-out problems)",
+        xlabel="collision rate %, sphere model",
+        ylabel="success %",
+        title="Fine-tuning the shipped CPU checkpoint (cubby, fresh problems, fully observed)",
     )
     fig.tight_layout()
     fig.savefig(HERE / "finetune_figure.png", dpi=100)
-    md = f"""## Fine-tuning: ROPE and DAgger at CPU scale
-
-Machine: {machine()}. Command: `python benchmarks/bench_finetune.py --scenes {args.scenes} --problems-per-scene {args.problems_per_scene} --pretrain-steps {args.pretrain_steps} --finetune-steps {args.finetune_steps} --eval-problems {args.eval_problems}`.
-Pretraining: `lerobot-train --config_path=configs/train_cpu.json` for {args.pretrain_steps} steps on the expert's
-cubby data{" (dataset and pretrained checkpoint reused from an earlier run: `--reuse`)" if args.reuse else ""}. Each fine-tune: `python -m lerobot_avoid_everything.finetune --policy.path=<pretrained>
---method=rope --rope.ratio=R --rope.rollout_batch_size=128 --steps={args.finetune_steps} --batch_size=32` (DAgger: `--method=dagger
---dagger.expert=conservative --dagger.rollouts_per_round=64`). Evaluation: the runner on {args.eval_problems}
-fresh cubby problems (seed 5000), fully observed, 70 steps. Figure: `benchmarks/finetune_figure.png`.
-
-| checkpoint | success % (AE) | reached % | collision % (spheres) | collision % (meshes) | position error cm | fine-tune minutes |
-|---|---|---|---|---|---|---|
-{chr(10).join(rows)}
-"""
-    write_section("finetune", md)
-    print(md)
-    print(json.dumps(points))
 
 
 if __name__ == "__main__":

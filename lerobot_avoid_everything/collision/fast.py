@@ -547,6 +547,11 @@ class PlannerCollisionChecker:
         self._T = np.empty((len(r.kin_parent), 3, 4))
         self._world = np.empty((len(r.spheres), 3))
 
+    @property
+    def scene(self) -> tuple[np.ndarray, np.ndarray]:
+        """The scene's `(cuboids (K, 10), cylinders (M, 9))` rows, as given."""
+        return self._scene[0], self._scene[1]
+
     def with_margin(self, margin: float) -> PlannerCollisionChecker:
         """The same scene and model at another margin (m)."""
         cuboids, cylinders, self_collision, scene_spheres = self._scene

@@ -42,6 +42,9 @@ class ExpertConfig:
     # set, shortcuts graze the margin and the spline's millimetre deviations failed 8 of 32 cubby problems
     # without it, 0 of 32 with 2 mm (8 scenes, seeds 0..7). The path stays valid at `margin`.
     smoothing_clearance: float = 0.002
+    # A start inside the margin but in no contact (DAgger's states before a collision) is first moved out of it
+    # along the clearance's gradient (`expert.escape`), then planned from; False refuses it (start_in_collision).
+    escape_start: bool = True
     joint_range_fraction: float = C.PLANNING_RANGE_FRACTION
     edge_resolution: float = 0.01  # rad (max over joints) between checked states along an edge
     shortcut_iterations: int = 300
@@ -85,6 +88,8 @@ class ExpertResult:
     smoothing_time: float
     # The time limit ended the planning before the check budget did: this plan depends on the machine's speed.
     time_capped: bool = False
+    # The start lay inside the margin and the trajectory first leaves it (`expert.escape`).
+    escaped: bool = False
 
 
 def _plannable(checker, start: np.ndarray, goals: np.ndarray, lo: np.ndarray, hi: np.ndarray):
@@ -188,15 +193,24 @@ def plan_path(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig) 
 
 def solve(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig, rng: np.random.Generator) -> ExpertResult:
     """Plan, shortcut and time-parameterise one problem. `checker`: `is_valid`, `valid_batch`, `motion_valid`,
-    its `margin` (m) and `with_margin(m)` (the same checker at another margin), as `PlannerCollisionChecker`."""
+    its `margin` (m) and `with_margin(m)` (the same checker at another margin), as `PlannerCollisionChecker`;
+    with its `scene` rows too, a start inside the margin but in no contact is first moved out of the margin
+    (`cfg.escape_start`)."""
     t0 = time.perf_counter()
     start, goals = np.asarray(start, dtype=np.float64), np.asarray(goals, dtype=np.float64)
-    path, reason, capped = plan_path(checker, start, goals, cfg)
+    escape, valid = None, None
+    if cfg.escape_start and hasattr(checker, "scene") and not checker.is_valid(start):
+        escape, valid, reason = _leave_margin(checker, start, cfg, rng)
+        if escape is None:
+            return ExpertResult(False, reason, None, time.perf_counter() - t0, 0.0)
+    path, reason, capped = plan_path(checker, start if escape is None else escape[-1], goals, cfg)
     t1 = time.perf_counter()
     if path is None:
         return ExpertResult(False, reason, None, t1 - t0, 0.0, capped)
     strict = checker.with_margin(checker.margin + cfg.smoothing_clearance) if cfg.smoothing_clearance else checker
     path = shortcut(path, strict, cfg.shortcut_iterations, cfg.edge_resolution, rng)
+    if escape is not None:
+        path = np.concatenate([escape[:-1], path])
     traj, reason = time_parameterize(
         path,
         1.0 / cfg.fps,
@@ -206,6 +220,20 @@ def solve(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig, rng:
         cfg.max_steps,
         cfg.edge_resolution,
         timing=cfg.timing,
+        valid=valid,
     )
     t2 = time.perf_counter()
-    return ExpertResult(traj is not None, reason, traj, t1 - t0, t2 - t1, capped)
+    return ExpertResult(traj is not None, reason, traj, t1 - t0, t2 - t1, capped, escape is not None)
+
+
+def _leave_margin(checker, start: np.ndarray, cfg: ExpertConfig, rng: np.random.Generator):
+    """`(escape waypoints, trajectory test, reason)` for a start inside the margin; waypoints None on failure."""
+    from lerobot_avoid_everything.expert import escape
+
+    lo, hi = C.joint_range(cfg.joint_range_fraction)
+    if not ((start >= lo) & (start <= hi)).all():
+        return None, None, "start_outside_joint_range"
+    if not checker.with_margin(0.0).is_valid(start):
+        return None, None, "start_in_collision"
+    target = checker.margin + cfg.smoothing_clearance
+    return escape.escape_path(checker, start, target, lo, hi, cfg.edge_resolution, rng)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numba
 import numpy as np
@@ -135,6 +136,7 @@ def time_parameterize(
     attempts: int = 5,
     safety: float = 0.95,
     timing: str = "cruise_stop",
+    valid: Callable[[np.ndarray], bool] | None = None,
 ) -> tuple[np.ndarray | None, str]:
     """A cubic spline through the path, timed near-optimally within the limits, sampled every `dt`.
 
@@ -143,7 +145,8 @@ def time_parameterize(
     input noise instead of creeping (benchmarks/RESULTS.md, "timing"). `time_profile` times it against `safety` × the limits (the margin
     absorbs the grid's discretisation). Every sample and every segment between samples is checked; where the
     spline leaves the free space, the path is densified so the spline hugs it more tightly, and fitting is
-    retried. Returns `(trajectory (T, 7), "ok")` or `(None, reason)`.
+    retried; `valid(trajectory)`, where given, replaces the checker's test of every sample and segment. Returns
+    `(trajectory (T, 7), "ok")` or `(None, reason)`.
     """
     from scipy.interpolate import CubicSpline
 
@@ -174,9 +177,12 @@ def time_parameterize(
         if not ((traj >= C.JOINT_LIMITS_LOWER) & (traj <= C.JOINT_LIMITS_UPPER)).all():
             waypoints = _densify(waypoints)
             continue
-        ok = checker.valid_batch(traj).all() and all(
-            checker.motion_valid(traj[k], traj[k + 1], resolution) for k in range(len(traj) - 1)
-        )
+        if valid is not None:
+            ok = valid(traj)
+        else:
+            ok = checker.valid_batch(traj).all() and all(
+                checker.motion_valid(traj[k], traj[k + 1], resolution) for k in range(len(traj) - 1)
+            )
         if ok:
             return traj, "ok"
         waypoints = _densify(waypoints)

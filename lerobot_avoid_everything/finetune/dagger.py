@@ -2,7 +2,7 @@
 
 The latest policy is rolled out from dataset states; for every rollout that collides, the expert plans from
 each state leading up to the collision to the same target in the same scene (the 5 mm expert or the
-conservative 2 cm one). Its demonstrations are written as a LeRobotDataset with the dataset builder's
+conservative 2 cm one; a state inside the expert's margin is first moved out of it, `expert.escape`). Its demonstrations are written as a LeRobotDataset with the dataset builder's
 features, so they can be pushed and reused, and are mixed into training. Expert calls run in worker processes.
 """
 
@@ -28,7 +28,8 @@ class DaggerConfig:
     rounds: int = 1
     rollouts_per_round: int = 32
     horizon: int = 50
-    states_per_collision: int = 4  # the last states before a collision relabelled (0: all of them)
+    # The last states before a collision relabelled; 0, the paper's choice: every state leading up to it.
+    states_per_collision: int = 0
     steps_per_round: int = 200  # policy updates on the mixed data after each round
     expert_time_limit: float = 0.1
     workers: int = 2
@@ -40,9 +41,12 @@ class DaggerConfig:
         for name in ("rounds", "rollouts_per_round", "horizon", "workers"):
             if getattr(self, name) < 1:
                 raise ValueError(f"`dagger.{name}` must be >= 1, got {getattr(self, name)}")
+        if self.states_per_collision < 0:
+            raise ValueError(f"`dagger.states_per_collision` must be >= 0 (0: all), got {self.states_per_collision}")
 
 
-def _solve_one(job: tuple) -> tuple[np.ndarray | None, str, float]:
+def _solve_one(job: tuple) -> tuple[np.ndarray | None, str, float, bool]:
+    """`(trajectory or None, reason, seconds, whether the start lay inside the margin and was left)`."""
     from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
     from lerobot_avoid_everything.expert.planner import ExpertConfig, solve
     from lerobot_avoid_everything.scenes.base import target_goals
@@ -53,9 +57,9 @@ def _solve_one(job: tuple) -> tuple[np.ndarray | None, str, float]:
     checker = PlannerCollisionChecker(cub, cyl, margin=cfg.margin)
     goals = target_goals(target, checker)
     if len(goals) == 0:
-        return None, "no_collision_free_ik", time.perf_counter() - t0
+        return None, "no_collision_free_ik", time.perf_counter() - t0, False
     r = solve(checker, start, goals, cfg, np.random.default_rng(seed))
-    return r.trajectory, r.reason, time.perf_counter() - t0
+    return r.trajectory, r.reason, time.perf_counter() - t0, r.escaped
 
 
 def relabel_jobs(policy, batch: dict[str, torch.Tensor], cfg: DaggerConfig, seed: int) -> tuple[list[tuple], dict]:
@@ -99,7 +103,7 @@ def write_relabelled(root: Path, repo_id: str, jobs: list[tuple], results: list,
     from lerobot_avoid_everything.data.writer import Episode, write_dataset
 
     episodes = []
-    for job, (traj, _, _) in zip(jobs, results, strict=True):
+    for job, (traj, *_) in zip(jobs, results, strict=True):
         if traj is None:
             continue
         _, target, cub, cyl, _, _ = job

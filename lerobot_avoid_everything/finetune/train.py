@@ -80,7 +80,8 @@ class Finetuner:
         self.optimizer, self.scheduler = make_optimizer_and_scheduler(cfg, self.policy)
         self.step = 0
         self.out = Path(cfg.output_dir)
-        self.state = {"dagger_rounds_done": 0, "dagger_datasets": [], "expert_s": 0.0, "dagger_wall_s": 0.0}
+        # expert_wall_s: wall time of the expert's queries (its workers run in parallel); run_wall_s: of the run.
+        self.state = {"dagger_rounds_done": 0, "dagger_datasets": [], "expert_wall_s": 0.0, "run_wall_s": 0.0}
         if cfg.resume:
             from lerobot.common.train_utils import load_training_state
 
@@ -168,16 +169,17 @@ class Finetuner:
             t0 = time.perf_counter()
             batch = next(self.loader([self.dataset], min(d.rollouts_per_round, len(self.dataset))))
             jobs, stats = relabel_jobs(self.policy, self.to_device(states_of(batch)), d, self.cfg.seed + 1000 * r)
+            t_expert = time.perf_counter()
             results, expert_s = run_expert(jobs, d.workers)
+            expert_wall_s = time.perf_counter() - t_expert
             root = self.out / "dagger" / f"round_{r:03d}"
             repo_id = f"local/dagger_round_{r:03d}"
             n = write_relabelled(root, repo_id, jobs, results, family, int(self.dataset.meta.fps))
             if n:
                 self.state["dagger_datasets"].append([str(root), repo_id])
             self.state["dagger_rounds_done"] = r + 1
-            self.state["expert_s"] += expert_s
-            self.state["dagger_wall_s"] += time.perf_counter() - t0
-            reasons = Counter(reason for _, reason, _ in results)
+            self.state["expert_wall_s"] += expert_wall_s
+            reasons = Counter(r[1] for r in results)
             self.record(
                 {
                     "phase": "dagger",
@@ -186,7 +188,10 @@ class Finetuner:
                     "expert_queries": len(jobs),
                     "relabelled_episodes": n,
                     "expert_outcomes": dict(reasons),
-                    "expert_s": expert_s,
+                    # answered queries whose start lay inside the expert's margin (moved out of it first)
+                    "answered_from_inside_margin": sum(1 for r in results if r[0] is not None and r[3]),
+                    "expert_s": expert_s,  # summed over the queries, as if one worker
+                    "expert_wall_s": expert_wall_s,
                     "round_wall_s": time.perf_counter() - t0,
                 }
             )
@@ -245,8 +250,9 @@ class Finetuner:
             while not self.out_of_budget():
                 self.update(next(data))
         self.stop_on_validation()
-        if self.state["dagger_wall_s"]:
-            self.state["expert_time_share"] = self.state["expert_s"] / max(self.state["dagger_wall_s"], 1e-9)
+        self.state["run_wall_s"] += time.perf_counter() - self.t0
+        if self.state["expert_wall_s"]:
+            self.state["expert_time_share"] = self.state["expert_wall_s"] / self.state["run_wall_s"]
         ckpt = self.save()
         (self.out / "finetune_log.json").write_text(json.dumps(self.log, indent=2))
         logging.info(f"checkpoint: {ckpt / 'pretrained_model'}")

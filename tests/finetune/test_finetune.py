@@ -120,7 +120,9 @@ def test_rope_finetunes_resumes_and_loads_in_lerobot_eval(
     assert json.loads((ev / "eval_info.json").read_text())["overall"]["n_episodes"] == 1
 
 
-def test_dagger_relabels_collisions_into_a_reusable_dataset(tiny_checkpoint, cubby_dataset, run_module, tmp_path):
+def test_conservative_dagger_relabels_collisions_into_a_reusable_dataset(
+    tiny_checkpoint, cubby_dataset, run_module, tmp_path
+):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
@@ -137,7 +139,8 @@ def test_dagger_relabels_collisions_into_a_reusable_dataset(tiny_checkpoint, cub
             "--batch_size=8",
             "--steps=2",
             "--method=dagger",
-            "--dagger.expert=default",
+            "--dagger.expert=conservative",
+            "--dagger.states_per_collision=3",
             "--dagger.rollouts_per_round=32",
             "--dagger.horizon=20",
             "--dagger.steps_per_round=2",
@@ -152,7 +155,8 @@ def test_dagger_relabels_collisions_into_a_reusable_dataset(tiny_checkpoint, cub
     assert r.returncode == 0, r.stderr[-3000:]
     (round_log,) = [e for e in _log(out) if e["phase"] == "dagger"]
     assert round_log["collided"] > 0 and round_log["expert_queries"] >= round_log["collided"]
-    assert round_log["relabelled_episodes"] > 0
+    # The 2 cm expert answers from the states before a collision, which lie inside its margin.
+    assert round_log["relabelled_episodes"] > 0 and round_log["answered_from_inside_margin"] > 0
     state = json.loads((out / "finetune_state.json").read_text())
     assert 0 < state["expert_time_share"] <= 1
     ((rel_root, rel_repo),) = state["dagger_datasets"]
