@@ -28,6 +28,7 @@ from lerobot_avoid_everything.evaluation.runner import EvalSettings, evaluate  #
 
 HERE = Path(__file__).resolve().parent
 EVAL_SEED = 90000  # the shipped section's problems: never in any training data
+LOW_LR = [f"--policy.{k}=1e-5" for k in ("optimizer_lr", "optimizer_warmup_start_lr", "optimizer_final_lr")]
 
 
 def finetune(pretrained: Path, data: tuple[Path, str], out: Path, args: list[str]) -> tuple[Path, float, float]:
@@ -127,6 +128,10 @@ def main() -> None:
             *rope,
             f"--steps={2 * steps}",
         ],
+        # The shipped run ended at its final learning rate, 1e-5; the recipes above restart the preset's schedule
+        # (warm-up from 1e-4 toward 1e-3). These two hold 1e-5 instead.
+        "ROPE r = 0.2, lr 1e-5": ["--method=rope", "--rope.ratio=0.2", *rope, *LOW_LR],
+        "DAgger, 2 cm expert, lr 1e-5": ["--method=dagger", "--dagger.expert=conservative", *dagger, *LOW_LR],
     }
     runs = {"pretrained (shipped)": (args.checkpoint, 0.0, 0.0, None)}
     for i, (name, extra) in enumerate(recipes.items()):
@@ -173,7 +178,10 @@ data: {args.scenes * args.problems_per_scene} expert cubby problems ({args.scene
 and mix. Each recipe: `python -m lerobot_avoid_everything.finetune --policy.path=<shipped> --steps={steps}
 --batch_size=32` with `--method=rope --rope.ratio=R --rope.rollout_batch_size=128`, or `--method=dagger
 --dagger.expert=default|conservative --dagger.rollouts_per_round=64 --dagger.steps_per_round={steps}` (one round; every
-state before each collision relabelled), or both (`--method=dagger_rope`, {2 * steps} updates). Evaluation: the runner
+state before each collision relabelled), or both (`--method=dagger_rope`, {2 * steps} updates). Learning rate: the
+checkpoint's preset schedule restarts (warm-up from 1e-4 toward 1e-3), except in the rows marked "lr 1e-5", which add
+`--policy.optimizer_lr=1e-5 --policy.optimizer_warmup_start_lr=1e-5 --policy.optimizer_final_lr=1e-5` (the shipped
+run's final rate, held). Evaluation: the runner
 on the same {args.eval_problems} fresh cubby problems (seed {EVAL_SEED}, as "shipped"), 70 steps; brackets: 95 % Wilson
 intervals. Paper anchor (third-party re-run of the official checkpoints, cubby): collisions 7.30 % → 0.84 %.
 Figure: `benchmarks/finetune_figure.png`.
@@ -204,14 +212,18 @@ def _figure(points: list[tuple[str, float, float]]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.5, 4.5))
-    for name, coll, success in points:
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for k, (name, coll, success) in enumerate(points):
         ax.scatter(coll, success, s=40)
-        ax.annotate(name, (coll, success), textcoords="offset points", xytext=(5, 3), fontsize=8)
+        # Labels alternate above and below their points, and stack where points coincide: recipes that barely
+        # move the checkpoint land on it.
+        same = sum(1 for _, c, s in points[:k] if (c, s) == (coll, success))
+        dy = (4 if k % 2 else -11) - 11 * same
+        ax.annotate(name, (coll, success), textcoords="offset points", xytext=(6, dy), fontsize=8)
     ax.set(
         xlabel="collision rate %, sphere model",
         ylabel="success %",
-        title="Fine-tuning the shipped CPU checkpoint (cubby, fresh problems, fully observed)",
+        title="Fine-tuning the shipped CPU checkpoint\n(cubby, the same fresh problems, fully observed)",
     )
     fig.tight_layout()
     fig.savefig(HERE / "finetune_figure.png", dpi=100)

@@ -71,8 +71,8 @@ def escape_path(
     )
     floor = float(clearance(start, cuboids, cylinders)[0]) - FLOOR_SLACK
     at_floor = checker.with_margin(max(floor, 0.0))
-    q = np.clip(np.asarray(start, dtype=np.float64), lower, upper)
-    path = [np.asarray(start, dtype=np.float64)]
+    q = np.asarray(start, dtype=np.float64)
+    path = [q]
     soft, hard, grad = _soft_clearance_and_gradient(q, cub, cyl)
     for _ in range(_MAX_ITERATIONS):
         if hard >= target:

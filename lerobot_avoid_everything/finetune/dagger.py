@@ -2,8 +2,9 @@
 
 The latest policy is rolled out from dataset states; for every rollout that collides, the expert plans from
 each state leading up to the collision to the same target in the same scene (the 5 mm expert or the
-conservative 2 cm one; a state inside the expert's margin is first moved out of it, `expert.escape`). Its demonstrations are written as a LeRobotDataset with the dataset builder's
-features, so they can be pushed and reused, and are mixed into training. Expert calls run in worker processes.
+conservative 2 cm one; a state inside the expert's margin is first moved out of it, `expert.escape`). Its
+demonstrations are written as a LeRobotDataset with the dataset builder's features, so they can be pushed and
+reused, and are mixed into training. Expert calls run in worker processes.
 """
 
 from __future__ import annotations

@@ -179,7 +179,7 @@ class Finetuner:
                 self.state["dagger_datasets"].append([str(root), repo_id])
             self.state["dagger_rounds_done"] = r + 1
             self.state["expert_wall_s"] += expert_wall_s
-            reasons = Counter(r[1] for r in results)
+            reasons = Counter(res[1] for res in results)
             self.record(
                 {
                     "phase": "dagger",
@@ -189,7 +189,7 @@ class Finetuner:
                     "relabelled_episodes": n,
                     "expert_outcomes": dict(reasons),
                     # answered queries whose start lay inside the expert's margin (moved out of it first)
-                    "answered_from_inside_margin": sum(1 for r in results if r[0] is not None and r[3]),
+                    "answered_from_inside_margin": sum(1 for res in results if res[0] is not None and res[3]),
                     "expert_s": expert_s,  # summed over the queries, as if one worker
                     "expert_wall_s": expert_wall_s,
                     "round_wall_s": time.perf_counter() - t0,
