@@ -99,7 +99,7 @@ def main() -> None:
     ap.add_argument("--checkpoint", type=Path, default=CPU_CHECKPOINT, help="the pretrained checkpoint")
     ap.add_argument("--scenes", type=int, default=40)
     ap.add_argument("--problems-per-scene", type=int, default=4)
-    ap.add_argument("--finetune-steps", type=int, default=200)
+    ap.add_argument("--finetune-steps", type=int, default=60)
     ap.add_argument("--eval-problems", type=int, default=200)
     ap.add_argument(
         "--work", type=Path, default=Path("outputs/bench_finetune"), help="runs land here; a rerun reuses them"
