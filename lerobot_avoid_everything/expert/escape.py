@@ -16,7 +16,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from lerobot_avoid_everything.collision.batched import sphere_clearances
+from lerobot_avoid_everything.collision.batched import scene_clearance, sphere_clearances
 
 # The start's clearance is the floor up to this slack (m): the compiled checker and the torch path compute the
 # same distances in a different order of operations.
@@ -35,7 +35,7 @@ def clearance(q: np.ndarray, cuboids: np.ndarray, cylinders: np.ndarray) -> np.n
     cub = torch.as_tensor(cuboids, dtype=torch.float64).expand(len(qs), -1, -1)
     cyl = torch.as_tensor(cylinders, dtype=torch.float64).expand(len(qs), -1, -1)
     with torch.no_grad():
-        return sphere_clearances(qs, cub, cyl).amin(dim=-1).numpy()
+        return scene_clearance(qs, cub, cyl).numpy()
 
 
 def _soft_clearance_and_gradient(q: np.ndarray, cuboids: torch.Tensor, cylinders: torch.Tensor):
@@ -69,11 +69,11 @@ def escape_path(
         torch.as_tensor(cuboids, dtype=torch.float64)[None],
         torch.as_tensor(cylinders, dtype=torch.float64)[None],
     )
-    floor = float(clearance(start, cuboids, cylinders)[0]) - FLOOR_SLACK
-    at_floor = checker.with_margin(max(floor, 0.0))
     q = np.asarray(start, dtype=np.float64)
     path = [q]
     soft, hard, grad = _soft_clearance_and_gradient(q, cub, cyl)
+    floor = hard - FLOOR_SLACK  # the start's clearance
+    at_floor = checker.with_margin(max(floor, 0.0))
     for _ in range(_MAX_ITERATIONS):
         if hard >= target:
             valid = trajectory_check(checker, at_floor, resolution)
