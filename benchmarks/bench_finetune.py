@@ -28,7 +28,14 @@ from lerobot_avoid_everything.evaluation.runner import EvalSettings, evaluate  #
 
 HERE = Path(__file__).resolve().parent
 EVAL_SEED = 90000  # the shipped section's problems: never in any training data
-LOW_LR = [f"--policy.{k}=1e-5" for k in ("optimizer_lr", "optimizer_warmup_start_lr", "optimizer_final_lr")]
+
+
+def held_lr(lr: str) -> list[str]:
+    """Flags that hold the learning rate at `lr` (no warm-up, no decay)."""
+    return [f"--policy.{k}={lr}" for k in ("optimizer_lr", "optimizer_warmup_start_lr", "optimizer_final_lr")]
+
+
+LOW_LR = held_lr("1e-5")
 
 
 def finetune(pretrained: Path, data: tuple[Path, str], out: Path, args: list[str]) -> tuple[Path, float, float]:
@@ -104,11 +111,21 @@ def main() -> None:
     ap.add_argument(
         "--work", type=Path, default=Path("outputs/bench_finetune"), help="runs land here; a rerun reuses them"
     )
+    ap.add_argument(
+        "--long",
+        type=int,
+        default=0,
+        metavar="N",
+        help="instead of the table: ROPE r = 0.2 and 0.5 held at lr 1e-4 for N updates, evaluated every N/3"
+        " (section finetune_long)",
+    )
     args = ap.parse_args()
     work = args.work.resolve()
     data = (work / "cubby", "local/bench_eval_cubby")
     if not (data[0] / "meta" / "info.json").exists():
         dataset(data[0], args.scenes, args.problems_per_scene, seed=11)
+    if args.long:
+        return long_runs(args, work, data)
     steps = args.finetune_steps
     common = [f"--steps={steps}", "--batch_size=32", f"--save_freq={steps}"]
     rope = ["--rope.rollout_batch_size=128"]
@@ -203,6 +220,82 @@ Figure: `benchmarks/finetune_figure.png`.
 {chr(10).join(queries)}
 """
     write_section("finetune", md)
+    print(md)
+
+
+def _evaluated(ckpt: Path, obs: str, n: int, ev_dir: Path, label: str) -> dict:
+    """The runner's result for a checkpoint, cached in `ev_dir`."""
+    cache = ev_dir / "bench_summary.json"
+    if cache.exists():
+        return json.loads(cache.read_text())
+    print(f"evaluating: {label}, {obs}", flush=True)
+    result = _evaluate(ckpt, obs, n, ev_dir)
+    cache.write_text(json.dumps(result))
+    return result
+
+
+def long_runs(args, work: Path, data: tuple[Path, str]) -> None:
+    """ROPE for `args.long` updates at a held 1e-4, r = 0.2 (the paper's) and 0.5, with its checkpoints along the way
+    evaluated fully observed and the last also from depth; the shipped checkpoint beside them."""
+    n = args.long
+    every = max(1, n // 3)
+    common = [f"--steps={n}", "--batch_size=32", f"--save_freq={every}", "--rope.rollout_batch_size=128"]
+    recipes = {f"ROPE r = {r}, lr 1e-4": [f"--rope.ratio={r}", *held_lr("1e-4")] for r in ("0.2", "0.5")}
+    header = (
+        "| checkpoint | updates | success % [95 %] | reached % | collision % spheres [95 %] | collision % meshes |"
+        " position error cm | orientation error ° | fine-tune minutes |\n|---|---|---|---|---|---|---|---|---|"
+    )
+    rows = {"scene": [], "depth": []}
+
+    def row(obs: str, label: str, updates: int, result: dict, minutes: float) -> None:
+        m, eps = result["summary"], result["episodes"]
+        rows[obs].append(
+            f"| {label} | {updates} | {_rate(eps, 'success')} | {m['reached_pct']:.1f} |"
+            f" {_rate(eps, 'sphere_collision')} | {m['mesh_collision_pct']:.1f} | {m['position_error_cm']:.2f} |"
+            f" {m['orientation_error_deg']:.1f} | {minutes:.1f} |"
+        )
+
+    for obs in rows:
+        row(
+            obs,
+            "pretrained (shipped)",
+            0,
+            _evaluated(
+                args.checkpoint, obs, args.eval_problems, work / "eval_long" / f"pretrained_{obs}", "pretrained"
+            ),
+            0.0,
+        )
+    for i, (name, extra) in enumerate(recipes.items()):
+        out = work / f"long_{i}"
+        print(f"fine-tuning: {name}, {n} updates", flush=True)
+        last, seconds, _ = finetune(args.checkpoint, data, out, [*common, "--method=rope", *extra])
+        digits = len(str(n))
+        for step in range(every, n + 1, every):
+            ckpt = out / "checkpoints" / f"{step:0{digits}d}" / "pretrained_model"
+            for obs in ("scene", "depth") if step == n else ("scene",):
+                ev = _evaluated(ckpt, obs, args.eval_problems, work / "eval_long" / f"{i}_{step}_{obs}", name)
+                row(obs, name, step, ev, seconds / 60 * step / n)
+    md = f"""## Fine-tuning for longer: ROPE held at lr 1e-4
+
+Machine: {machine()}. Command: `python benchmarks/bench_finetune.py --long {n} --eval-problems {args.eval_problems}`.
+The shipped CPU checkpoint fine-tuned with `python -m lerobot_avoid_everything.finetune --method=rope
+--rope.ratio=R --rope.rollout_batch_size=128 --steps={n} --batch_size=32` and the learning rate held at 1e-4
+(`--policy.optimizer_lr=1e-4 --policy.optimizer_warmup_start_lr=1e-4 --policy.optimizer_final_lr=1e-4`), on the
+fine-tuning data of the section above; its checkpoints every {every} updates are evaluated on the same
+{args.eval_problems} fresh cubby problems (seed {EVAL_SEED}), the last also from depth. Minutes: the run's wall time
+up to that checkpoint (pro rata). Brackets: 95 % Wilson intervals.
+
+### Fully observed (scene primitives)
+
+{header}
+{chr(10).join(rows["scene"])}
+
+### From the depth camera
+
+{header}
+{chr(10).join(rows["depth"])}
+"""
+    write_section("finetune_long", md)
     print(md)
 
 
