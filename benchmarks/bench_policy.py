@@ -25,26 +25,60 @@ import lerobot_avoid_everything.policy.network as network  # noqa: E402
 from lerobot_avoid_everything.policy import point_ops  # noqa: E402
 from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig  # noqa: E402
 from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy  # noqa: E402
+from lerobot_avoid_everything.policy.point_ops import gather_points  # noqa: E402
 from lerobot_avoid_everything.scenes import sample_scene_and_problems  # noqa: E402
 
 
+def _grouped_forward(fold_per_call: bool):
+    """`SetAbstraction.forward` as it was: the MLP over the grouped `(B·M·K, C + 3)` input, BatchNorm unfused
+    or folded again at every call."""
+
+    def forward(self, xyz, features, random_start):
+        num_centres = max(1, int(round(xyz.shape[1] * self.ratio)))
+        centres = gather_points(xyz, network.farthest_point_sample(xyz, num_centres, random_start))
+        nbr = network.ball_query(xyz, centres, self.radius, self.max_neighbors)
+        offsets = (gather_points(xyz, nbr) - centres[:, :, None]) / self.radius
+        grouped = torch.cat([gather_points(features, nbr), offsets], dim=-1)
+        mlp = network.fold_batchnorm(self.mlp) if fold_per_call and not self.training else self.mlp
+        x = mlp(grouped.reshape(-1, grouped.shape[-1]))
+        return centres, x.reshape(*nbr.shape, -1).amax(dim=2)
+
+    return forward
+
+
 @contextlib.contextmanager
+def _patched(set_abstraction_forward, fps=None, ball_query=None):
+    saved = network.SetAbstraction.forward, network.farthest_point_sample, network.ball_query
+    saved_copy = AvoidEverythingPolicy._inference_model
+    network.SetAbstraction.forward = set_abstraction_forward
+    network.farthest_point_sample = fps or network.farthest_point_sample
+    network.ball_query = ball_query or network.ball_query
+    AvoidEverythingPolicy._inference_model = lambda self: self.model  # autocast casts the weights at every call
+    try:
+        yield
+    finally:
+        network.SetAbstraction.forward, network.farthest_point_sample, network.ball_query = saved
+        AvoidEverythingPolicy._inference_model = saved_copy
+
+
 def straightforward():
-    """Swap the optimised point operators and the BatchNorm folding for their plain-torch fp32 forms."""
-    saved = network.farthest_point_sample, network.ball_query, network._folded_mlp
+    """The plain-torch fp32 forms: exact FPS loop, distance-matrix ball query, grouped MLP with BatchNorm."""
 
     def fps(points, n, random_start=False):
         B, N, _ = points.shape
         start = torch.randint(0, N, (B,)) if random_start else torch.zeros(B, dtype=torch.long)
         return point_ops._fps_torch(points.detach(), n, start)
 
-    network.farthest_point_sample = fps
-    network.ball_query = lambda p, c, r, k: point_ops._ball_query_torch(p.detach(), c.detach(), r, k, 512)
-    network._folded_mlp = lambda mlp, x: mlp(x)
-    try:
-        yield
-    finally:
-        network.farthest_point_sample, network.ball_query, network._folded_mlp = saved
+    def ball(p, c, r, k):
+        return point_ops._ball_query_torch(p.detach(), c.detach(), r, k, 512)
+
+    return _patched(_grouped_forward(fold_per_call=False), fps, ball)
+
+
+def former():
+    """The optimised path before the per-point first layer and the inference copy: QuickFPS and the numba ball
+    query, the grouped MLP with BatchNorm folded at each call, weights cast to bf16 by autocast at each call."""
+    return _patched(_grouped_forward(fold_per_call=True))
 
 
 def features(K: int = 40, M: int = 16, cloud: int | None = None) -> tuple[dict, dict]:
@@ -116,25 +150,64 @@ def bench_latency(batches: list[dict]) -> list[str]:
     ).eval()
     bf16.load_state_dict(fp32.state_dict())
     obs = [{k: v for k, v in b.items() if k != "action"} for b in batches]
-    with straightforward():
-        base_ms = median_ms(fp32.select_action, obs)
-        base_actions = torch.cat([fp32.select_action(b) for b in obs])
-    fast_ms = median_ms(fp32.select_action, obs)
-    fast_actions = torch.cat([fp32.select_action(b) for b in obs])
-    bf16_ms = median_ms(bf16.select_action, obs)
-    bf16_actions = torch.cat([bf16.select_action(b) for b in obs])
+    paths = (
+        (
+            "straightforward fp32 (torch FPS loop, distance-matrix ball query, grouped MLP, unfused BN), baseline",
+            fp32,
+            straightforward,
+        ),
+        ("former optimised fp32 (QuickFPS, numba ball query, grouped MLP, BN folded per call)", fp32, former),
+        ("former optimised + bf16 autocast (weights cast per call)", bf16, former),
+        ("optimised fp32 (first layer per point, folded inference copy)", fp32, contextlib.nullcontext),
+        (
+            "optimised + bf16 (`inference_precision=bfloat16`: bf16 weight copy, fp32 first layers)",
+            bf16,
+            contextlib.nullcontext,
+        ),
+    )
+    measured = []
+    for label, policy, ctx in paths:
+        with ctx():
+            ms = median_ms(policy.select_action, obs)
+            actions = torch.cat([policy.select_action(b) for b in obs])
+        measured.append((label, ms, actions))
+    base_ms, reference = measured[0][1], measured[3][2]
     q = torch.cat([b["observation.state"] for b in obs])
-    step = (fast_actions - q).abs().max().item()
-    # The optimised fp32 path picks another (equally farthest-first) FPS set, so its actions differ slightly too.
-    d_fast = (fast_actions - base_actions).abs().max().item()
-    d_bf16 = (bf16_actions - fast_actions).abs().max().item()
+    rows = [
+        f"| {label} | {ms:.1f} | {base_ms / ms:.2f}x | {(actions - reference).abs().max().item():.1e} |"
+        for label, ms, actions in measured
+    ]
+    # The straightforward path picks another (equally farthest-first) FPS set, so its actions differ more.
+    step = (reference - q).abs().max().item()
+    return [*rows, f"| (largest joint step in these actions: {step:.3f} rad; untrained weights) | | | |"]
+
+
+def profile_step(batches: list[dict], top: int = 12) -> list[str]:
+    """Operators of the full-size bf16 `select_action` at batch 1, by self CPU time (torch.profiler)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    inputs, outputs = features(cloud=4096)
+    torch.manual_seed(0)
+    cfg = AvoidEverythingConfig(
+        input_features=inputs,
+        output_features=outputs,
+        device="cpu",
+        deterministic=True,
+        inference_precision="bfloat16",
+    )
+    policy = AvoidEverythingPolicy(cfg).eval()
+    obs = [{k: v for k, v in b.items() if k != "action"} for b in batches]
+    for b in obs[:2]:
+        policy.select_action(b)
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for b in obs:
+            policy.select_action(b)
+    events = sorted(prof.key_averages(), key=lambda e: e.self_cpu_time_total, reverse=True)
+    total = sum(e.self_cpu_time_total for e in events)
     return [
-        f"| straightforward fp32 (torch FPS loop, distance-matrix ball query, unfused BN), baseline | {base_ms:.1f} | 1x | – |",
-        f"| optimised fp32 (QuickFPS, numba ball query, folded BN, channels-last GEMMs) | {fast_ms:.1f} |"
-        f" {base_ms / fast_ms:.2f}x | {d_fast:.1e} |",
-        f"| optimised + bf16 autocast (`inference_precision=bfloat16`) | {bf16_ms:.1f} | {base_ms / bf16_ms:.2f}x |"
-        f" {d_bf16:.1e} (vs optimised fp32) |",
-        f"| (largest joint step in these actions: {step:.3f} rad; untrained weights) | | | |",
+        f"| `{e.key}` | {e.self_cpu_time_total / len(obs) / 1000:.2f} | {100 * e.self_cpu_time_total / total:.1f} % |"
+        f" {e.count // len(obs)} |"
+        for e in events[:top]
     ]
 
 
@@ -186,7 +259,11 @@ def bench_training_rate(batches: list[dict], B: int = 32, steps: int = 10) -> li
     inputs, outputs = features()
     batch = {k: torch.cat([b[k] for b in batches[:B]]) for k in batches[0] if k != "observation.environment_state"}
     rows = []
-    for label, ctx in (("straightforward fp32, baseline", straightforward), ("optimised", contextlib.nullcontext)):
+    for label, ctx in (
+        ("straightforward fp32, baseline", straightforward),
+        ("former optimised (grouped MLP)", former),
+        ("optimised (first layer per point)", contextlib.nullcontext),
+    ):
         torch.manual_seed(0)
         cfg = AvoidEverythingConfig(
             input_features=inputs, output_features=outputs, device="cpu", **cpu_preset_overrides()
@@ -206,6 +283,34 @@ def bench_training_rate(batches: list[dict], B: int = 32, steps: int = 10) -> li
     return [f"| {label} | {r:.0f} | {r / base:.2f}x |" for label, r in rows]
 
 
+def bench_rollouts(n: int = 8) -> list[str]:
+    """Full-size rollouts through the evaluation runner (fully observed, 70 steps, `n` problems in one batch),
+    untrained weights (every episode runs all its steps): problems per minute, former path and optimised."""
+    import tempfile
+
+    from bench_eval import throughput
+    from lerobot.policies.factory import make_pre_post_processors
+
+    inputs, outputs = features()
+    torch.manual_seed(0)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for precision in ("float32", "bfloat16"):
+            ckpt = Path(tmp) / precision
+            cfg = AvoidEverythingConfig(
+                input_features=inputs, output_features=outputs, device="cpu", inference_precision=precision
+            )
+            AvoidEverythingPolicy(cfg).save_pretrained(ckpt)
+            for processor in make_pre_post_processors(cfg):
+                processor.save_pretrained(ckpt)
+            rates = []
+            for ctx in (former, contextlib.nullcontext):
+                with ctx():
+                    rates.append(throughput(ckpt, n, Path(tmp) / f"eval_{precision}_{len(rates)}"))
+            rows.append(f"| {precision} | {rates[0]:.1f} | {rates[1]:.1f} | {rates[1] / rates[0]:.2f}x |")
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--latency-samples", type=int, default=8)
@@ -218,8 +323,10 @@ def main() -> None:
         return
     batches = cubby_batches(max(32, args.latency_samples))
     latency = bench_latency(batches[: args.latency_samples])
+    prof = profile_step(batches[: args.latency_samples])
     memory = bench_memory()
     rate = bench_training_rate(batches)
+    rollouts = bench_rollouts()
     md = f"""## Policy: inference latency, training memory, CPU-preset training rate
 
 Machine: {machine()}. Command: `python benchmarks/bench_policy.py --latency-samples {args.latency_samples}`.
@@ -230,9 +337,15 @@ the same process.
 Full-size model (paper defaults, 25.8 M parameters), one `select_action` at batch 1, median over
 {args.latency_samples} inputs × 3 (goal: ≤ 25 ms; bf16 allowed while the action stays within 1e-3 rad of fp32):
 
-| path | ms per step | speed-up | max abs action difference, rad |
+| path | ms per step | speed-up | max abs action difference from optimised fp32, rad |
 |---|---|---|---|
 {chr(10).join(latency)}
+
+Profile of the optimised bf16 step (torch.profiler, per step, the {args.latency_samples} inputs above):
+
+| operator | self ms per step | share | calls per step |
+|---|---|---|---|
+{chr(10).join(prof)}
 
 Full-size training: memory per sample (slope of the peak resident set of a forward + backward between
 batch 2 and batch 8, fresh processes; goal ≤ 0.15 GB), and forward + backward time per sample at batch 8:
@@ -246,6 +359,13 @@ CPU preset (`configs/train_cpu.json`), batch 32, forward + backward + AdamW step
 | path | training samples/s | vs baseline |
 |---|---|---|
 {chr(10).join(rate)}
+
+Full-size rollouts in the evaluation runner (fully observed, 70-step protocol, 8 problems in one batch, untrained
+weights so that every episode runs all 70 steps; goal ≥ 30 problems per minute):
+
+| inference precision | former path, problems / minute | optimised, problems / minute | speed-up |
+|---|---|---|---|
+{chr(10).join(rollouts)}
 """
     write_section("policy", md)
     print(md)

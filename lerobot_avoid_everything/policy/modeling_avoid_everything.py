@@ -25,7 +25,7 @@ from lerobot_avoid_everything.geometry.sampling import sample_scene_surface
 from lerobot_avoid_everything.geometry.sdf import scene_sdf
 from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
 from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
-from lerobot_avoid_everything.policy.network import MPiFormer
+from lerobot_avoid_everything.policy.network import MPiFormer, inference_copy
 from lerobot_avoid_everything.policy.point_ops import farthest_point_sample, gather_points
 from lerobot_avoid_everything.robot.constants import EEF_FRAME, clamp_to_limits, normalize_joints, unnormalize_joints
 from lerobot_avoid_everything.robot.kinematics import frame_pose
@@ -182,11 +182,23 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
         T_gripper_target = rigid_inverse(frame_pose(q, EEF_FRAME)) @ T_base_target
         q_n = normalize_joints(q)
         low_precision = not self.training and self.config.inference_precision == "bfloat16"
+        model = self.model if self.training or torch.is_grad_enabled() else self._inference_model()
         with torch.autocast(q.device.type, dtype=torch.bfloat16, enabled=low_precision):
             random_start = not self.config.deterministic and self.training
-            delta = self.model(xyz, feats, q_n, T_base_target, T_gripper_target, random_start=random_start)
+            delta = model(xyz, feats, q_n, T_base_target, T_gripper_target, random_start=random_start)
         delta = delta.to(q.dtype)
         return unnormalize_joints((q_n + delta).clamp(-1.0, 1.0))
+
+    def _inference_model(self) -> MPiFormer:
+        """`network.inference_copy` of the model, rebuilt whenever a parameter or buffer changed (an optimiser
+        step, `load_state_dict`, `.to()`): kept out of the module tree, so never saved or trained."""
+        tensors = (*self.model.parameters(), *self.model.buffers())
+        key = (self.config.inference_precision, *((t.data_ptr(), t._version) for t in tensors))
+        cached = self.__dict__.get("_inference")
+        if cached is None or cached[0] != key:
+            dtype = torch.bfloat16 if self.config.inference_precision == "bfloat16" else torch.float32
+            cached = self.__dict__["_inference"] = (key, inference_copy(self.model, dtype))
+        return cached[1]
 
     # -- LeRobot interface -----------------------------------------------------------------------------------
     @torch.no_grad()

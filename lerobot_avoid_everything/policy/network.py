@@ -7,6 +7,7 @@ the policy's job (`modeling_avoid_everything.py`).
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import TYPE_CHECKING
 
@@ -32,8 +33,12 @@ class SetAbstraction(nn.Module):
     offsets of a 5 cm ball are ~50x smaller than the unit-scale point features beside them, and the first layer
     then sees almost no geometry.
 
-    The MLP runs channels-last as `Linear` on the flattened `(B·M·K, C)` neighbours: one GEMM per layer, which
-    the CPU's BLAS (and bf16 AMX under autocast) runs faster than 1x1 convolutions on `(B, C, M, K)`.
+    The first layer is linear in (feature ⊕ offset): `W [f_n, (p_n − c) / r] = W [f_n, p_n / r] − W_xyz c / r`,
+    so it runs once per point and once per centre, and only its output is gathered per (centre, neighbour): the
+    grouped input and its GEMM over `B·M·K` rows (16–64x the points) are never formed. It runs in fp32 even under
+    bf16 autocast (`p_n / r` reaches ~30 and the difference must keep millimetres). The later layers run
+    channels-last as `Linear` on the flattened `(B·M·K, C)` neighbours: one GEMM per layer, which the CPU's BLAS
+    (and bf16 AMX under autocast) runs faster than 1x1 convolutions on `(B, C, M, K)`.
     With `checkpoint`, the per-neighbour activations (most of the training memory) are recomputed in the
     backward pass instead of being kept; BatchNorm's running statistics then see each batch twice, which only
     doubles their effective momentum.
@@ -59,10 +64,24 @@ class SetAbstraction(nn.Module):
             width = w
         self.mlp = nn.Sequential(*layers)
 
-    def _pool(self, grouped: torch.Tensor) -> torch.Tensor:
-        B, M, K, C = grouped.shape
-        x = grouped.reshape(B * M * K, C)
-        x = self.mlp(x) if self.training else _folded_mlp(self.mlp, x)
+    def _first_layer(
+        self, xyz: torch.Tensor, features: torch.Tensor, centres: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """`(per point (B, N, w), per centre (B, M, w))`: the first layer is their difference at each pair."""
+        first = self.mlp[0]
+        with torch.autocast(xyz.device.type, enabled=False):
+            w = first.weight.float()
+            bias = None if first.bias is None else first.bias.float()
+            per_point = nn.functional.linear(torch.cat([features.float(), xyz.float() / self.radius], -1), w, bias)
+            per_centre = nn.functional.linear(centres.float() / self.radius, w[:, features.shape[-1] :])
+        return per_point, per_centre
+
+    def _pool(self, per_point: torch.Tensor, nbr: torch.Tensor, per_centre: torch.Tensor) -> torch.Tensor:
+        B, M, K = nbr.shape
+        N, w = per_point.shape[1:]
+        rows = (nbr + N * torch.arange(B, device=nbr.device)[:, None, None]).reshape(-1)
+        x = per_point.reshape(B * N, w).index_select(0, rows).reshape(B, M, K, w) - per_centre[:, :, None]
+        x = self.mlp[1:](x.reshape(B * M * K, w))
         return x.reshape(B, M, K, -1).amax(dim=2)
 
     def forward(
@@ -72,32 +91,49 @@ class SetAbstraction(nn.Module):
         centre_idx = farthest_point_sample(xyz, num_centres, random_start).to(xyz.device)
         centres = gather_points(xyz, centre_idx)  # (B, M, 3)
         nbr = ball_query(xyz, centres, self.radius, self.max_neighbors)  # (B, M, K)
-        offsets = (gather_points(xyz, nbr) - centres[:, :, None]) / self.radius
-        grouped = torch.cat([gather_points(features, nbr), offsets], dim=-1)
+        per_point, per_centre = self._first_layer(xyz, features, centres)
         if self.checkpoint and torch.is_grad_enabled():
-            return centres, torch.utils.checkpoint.checkpoint(self._pool, grouped, use_reentrant=False)
-        return centres, self._pool(grouped)  # (B, M, C)
+            pooled = torch.utils.checkpoint.checkpoint(self._pool, per_point, nbr, per_centre, use_reentrant=False)
+            return centres, pooled
+        return centres, self._pool(per_point, nbr, per_centre)  # (B, M, C)
 
 
-def _folded_mlp(mlp: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
-    """`mlp(x)` in eval mode with each BatchNorm folded into the Linear before it (one GEMM + ReLU per layer).
-
-    Folding costs a few small matrix products per call and keeps the checkpoint's parameters as trained.
-    """
+def fold_batchnorm(mlp: nn.Sequential) -> nn.Sequential:
+    """The eval-mode `mlp` with each BatchNorm folded into the Linear before it (a new module; one GEMM + ReLU
+    per layer, the same outputs up to rounding)."""
     layers = list(mlp)
-    i = 0
-    while i < len(layers):
-        lin = layers[i]
-        if i + 1 < len(layers) and isinstance(layers[i + 1], nn.BatchNorm1d):
-            bn = layers[i + 1]
-            scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)
-            bias = bn.bias - bn.running_mean * scale
-            x = torch.addmm(bias, x, (lin.weight * scale[:, None]).t()).relu_()
-            i += 3  # Linear, BatchNorm, ReLU
-        else:
-            x = lin(x)
-            i += 1
-    return x
+    for i, bn in enumerate(layers):
+        if not isinstance(bn, nn.BatchNorm1d):
+            continue
+        lin = layers[i - 1]
+        scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)
+        bias = bn.bias - bn.running_mean * scale
+        if lin.bias is not None:
+            bias = bias + lin.bias * scale
+        folded = nn.Linear(lin.in_features, lin.out_features, device=lin.weight.device)
+        folded.weight.data.copy_(lin.weight * scale[:, None])
+        folded.bias.data.copy_(bias)
+        layers[i - 1], layers[i] = folded, nn.Identity()
+    return nn.Sequential(*layers)
+
+
+@torch.no_grad()
+def inference_copy(model: MPiFormer, dtype: torch.dtype = torch.float32) -> MPiFormer:
+    """A frozen eval copy of `model` for repeated inference: BatchNorm folded once (`fold_batchnorm`), and with
+    `dtype=torch.bfloat16` the weights of every layer that autocast runs in bf16 stored in bf16, so that a call
+    does not cast 25 M weights again (LayerNorms and each set abstraction's fp32 first layer stay fp32)."""
+    copy_ = copy.deepcopy(model).eval().requires_grad_(False)
+    for sa in copy_.sa:
+        sa.mlp = fold_batchnorm(sa.mlp)
+    if dtype != torch.float32:
+        firsts = {id(sa.mlp[0]) for sa in copy_.sa}
+        for module in copy_.modules():
+            if isinstance(module, nn.Linear) and id(module) not in firsts:
+                module.to(dtype)
+            elif isinstance(module, nn.MultiheadAttention):
+                module.in_proj_weight.data = module.in_proj_weight.data.to(dtype)
+                module.in_proj_bias.data = module.in_proj_bias.data.to(dtype)
+    return copy_
 
 
 def sinusoidal_position_encoding(xyz: torch.Tensor, dim: int, max_octaves: float = 8.0) -> torch.Tensor:

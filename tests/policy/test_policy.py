@@ -163,7 +163,7 @@ def test_encoder_checkpointing_gives_the_same_loss_and_gradients(cubby_dataset, 
 
 
 def test_eval_folds_batchnorm_without_changing_the_output(tiny_overrides, scene_policy):
-    from lerobot_avoid_everything.policy.network import _folded_mlp
+    from lerobot_avoid_everything.policy.network import fold_batchnorm
 
     sa = scene_policy(**tiny_overrides).model.sa[1]
     for m in sa.mlp:  # non-trivial running statistics and affine parameters
@@ -171,7 +171,43 @@ def test_eval_folds_batchnorm_without_changing_the_output(tiny_overrides, scene_
             m.running_mean.uniform_(-1, 1), m.running_var.uniform_(0.5, 2), m.weight.data.uniform_(0.5, 2)
     sa.eval()
     x = torch.randn(50, sa.mlp[0].in_features)
-    torch.testing.assert_close(_folded_mlp(sa.mlp, x), sa.mlp(x), rtol=1e-4, atol=1e-5)
+    folded = fold_batchnorm(sa.mlp)
+    assert not any(isinstance(m, torch.nn.BatchNorm1d) for m in folded)
+    torch.testing.assert_close(folded(x), sa.mlp(x), rtol=1e-4, atol=1e-5)
+
+
+def test_set_abstraction_equals_the_grouped_mlp(tiny_overrides, scene_policy):
+    """The first layer run per point and per centre gives the MLP over (neighbour feature ⊕ offset / r), the
+    appendix's grouping, in training and in eval."""
+    from lerobot_avoid_everything.policy.network import ball_query, farthest_point_sample, gather_points
+
+    torch.manual_seed(0)
+    sa = scene_policy(**tiny_overrides).model.sa[0]
+    xyz, feats = torch.rand(2, 300, 3) * 1.2, torch.randn(2, 300, sa.mlp[0].in_features - 3)
+    centres = gather_points(xyz, farthest_point_sample(xyz, round(300 * sa.ratio)))
+    nbr = ball_query(xyz, centres, sa.radius, sa.max_neighbors)
+    grouped = torch.cat([gather_points(feats, nbr), (gather_points(xyz, nbr) - centres[:, :, None]) / sa.radius], -1)
+    for train in (True, False):
+        sa.train(train)
+        expected = sa.mlp(grouped.reshape(-1, grouped.shape[-1])).reshape(*nbr.shape, -1).amax(dim=2)
+        got_centres, got = sa(xyz, feats, random_start=False)
+        torch.testing.assert_close(got_centres, centres)
+        torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-5)
+
+
+def test_inference_copy_follows_the_weights(cubby_dataset, tiny_overrides, scene_policy):
+    """select_action runs a frozen folded copy; it must give the model's own eval output and be rebuilt when the
+    weights change (an optimiser step, a load)."""
+    policy = scene_policy(**tiny_overrides, deterministic=True).eval()
+    batch = _batch(cubby_dataset)
+    with torch.enable_grad():  # the model itself, not the copy
+        direct = policy.predict_action_chunk.__wrapped__(policy, batch)
+    torch.testing.assert_close(policy.select_action(batch), direct[:, 0], rtol=1e-5, atol=1e-6)
+    before = policy.select_action(batch)
+    with torch.no_grad():
+        policy.model.head.bias.add_(0.5)
+    assert (policy.select_action(batch) - before).abs().max() > 1e-3
+    assert not any(k.startswith("_inference") for k in policy.state_dict())
 
 
 def test_bf16_inference_stays_close_to_fp32(cubby_dataset, tiny_overrides, scene_policy):
