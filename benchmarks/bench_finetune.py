@@ -22,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import machine, write_section  # noqa: E402
 from bench_eval import dataset  # noqa: E402
 from bench_shipped import wilson  # noqa: E402
+from lerobot.common.train_utils import get_step_checkpoint_dir  # noqa: E402
 
 from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT  # noqa: E402
 from lerobot_avoid_everything.evaluation.runner import EvalSettings, evaluate  # noqa: E402
@@ -116,9 +117,9 @@ def main() -> None:
         type=int,
         default=0,
         metavar="N",
-        help="instead of the table: ROPE r = 0.2 and 0.5 held at lr 1e-4 for N updates, evaluated every N/3"
-        " (section finetune_long)",
+        help="instead of the table: ROPE held at lr 1e-4 for N updates, evaluated every N/3 (section finetune_long)",
     )
+    ap.add_argument("--long-ratios", nargs="+", default=["0.5"], help="ROPE's r for --long")
     args = ap.parse_args()
     work = args.work.resolve()
     data = (work / "cubby", "local/bench_eval_cubby")
@@ -235,12 +236,11 @@ def _evaluated(ckpt: Path, obs: str, n: int, ev_dir: Path, label: str) -> dict:
 
 
 def long_runs(args, work: Path, data: tuple[Path, str]) -> None:
-    """ROPE for `args.long` updates at a held 1e-4, r = 0.2 (the paper's) and 0.5, with its checkpoints along the way
+    """ROPE for `args.long` updates at a held 1e-4 (r from `args.long_ratios`), its checkpoints along the way
     evaluated fully observed and the last also from depth; the shipped checkpoint beside them."""
     n = args.long
     every = max(1, n // 3)
     common = [f"--steps={n}", "--batch_size=32", f"--save_freq={every}", "--rope.rollout_batch_size=128"]
-    recipes = {f"ROPE r = {r}, lr 1e-4": [f"--rope.ratio={r}", *held_lr("1e-4")] for r in ("0.2", "0.5")}
     header = (
         "| checkpoint | updates | success % [95 %] | reached % | collision % spheres [95 %] | collision % meshes |"
         " position error cm | orientation error ° | fine-tune minutes |\n|---|---|---|---|---|---|---|---|---|"
@@ -265,19 +265,21 @@ def long_runs(args, work: Path, data: tuple[Path, str]) -> None:
             ),
             0.0,
         )
-    for i, (name, extra) in enumerate(recipes.items()):
-        out = work / f"long_{i}"
+    for r in args.long_ratios:
+        name, out = f"ROPE r = {r}, lr 1e-4", work / f"long_r{r}_{n}"
         print(f"fine-tuning: {name}, {n} updates", flush=True)
-        last, seconds, _ = finetune(args.checkpoint, data, out, [*common, "--method=rope", *extra])
-        digits = len(str(n))
+        _, seconds, _ = finetune(
+            args.checkpoint, data, out, [*common, "--method=rope", f"--rope.ratio={r}", *held_lr("1e-4")]
+        )
         for step in range(every, n + 1, every):
-            ckpt = out / "checkpoints" / f"{step:0{digits}d}" / "pretrained_model"
+            ckpt = get_step_checkpoint_dir(out, n, step) / "pretrained_model"
             for obs in ("scene", "depth") if step == n else ("scene",):
-                ev = _evaluated(ckpt, obs, args.eval_problems, work / "eval_long" / f"{i}_{step}_{obs}", name)
+                ev = _evaluated(ckpt, obs, args.eval_problems, work / "eval_long" / f"{out.name}_{step}_{obs}", name)
                 row(obs, name, step, ev, seconds / 60 * step / n)
     md = f"""## Fine-tuning for longer: ROPE held at lr 1e-4
 
-Machine: {machine()}. Command: `python benchmarks/bench_finetune.py --long {n} --eval-problems {args.eval_problems}`.
+Machine: {machine()}. Command: `python benchmarks/bench_finetune.py --long {n} --long-ratios {" ".join(args.long_ratios)}
+--eval-problems {args.eval_problems}`.
 The shipped CPU checkpoint fine-tuned with `python -m lerobot_avoid_everything.finetune --method=rope
 --rope.ratio=R --rope.rollout_batch_size=128 --steps={n} --batch_size=32` and the learning rate held at 1e-4
 (`--policy.optimizer_lr=1e-4 --policy.optimizer_warmup_start_lr=1e-4 --policy.optimizer_final_lr=1e-4`), on the

@@ -179,11 +179,12 @@ def bench_latency(batches: list[dict]) -> list[str]:
     ]
     # The straightforward path picks another (equally farthest-first) FPS set, so its actions differ more.
     step = (reference - q).abs().max().item()
-    return [*rows, f"| (largest joint step in these actions: {step:.3f} rad; untrained weights) | | | |"]
+    faster = "float32" if measured[3][1] <= measured[4][1] else "bfloat16"
+    return [*rows, f"| (largest joint step in these actions: {step:.3f} rad; untrained weights) | | | |"], faster
 
 
-def profile_step(batches: list[dict], top: int = 12) -> list[str]:
-    """Operators of the full-size bf16 `select_action` at batch 1, by self CPU time (torch.profiler)."""
+def profile_step(batches: list[dict], precision: str, top: int = 12) -> list[str]:
+    """Operators of the full-size `select_action` at batch 1, by self CPU time (torch.profiler)."""
     from torch.profiler import ProfilerActivity, profile
 
     inputs, outputs = features(cloud=4096)
@@ -193,7 +194,7 @@ def profile_step(batches: list[dict], top: int = 12) -> list[str]:
         output_features=outputs,
         device="cpu",
         deterministic=True,
-        inference_precision="bfloat16",
+        inference_precision=precision,
     )
     policy = AvoidEverythingPolicy(cfg).eval()
     obs = [{k: v for k, v in b.items() if k != "action"} for b in batches]
@@ -283,7 +284,7 @@ def bench_training_rate(batches: list[dict], B: int = 32, steps: int = 10) -> li
     return [f"| {label} | {r:.0f} | {r / base:.2f}x |" for label, r in rows]
 
 
-def bench_rollouts(n: int = 8) -> list[str]:
+def bench_rollouts(precision: str, n: int = 8) -> list[str]:
     """Full-size rollouts through the evaluation runner (fully observed, 70 steps, `n` problems in one batch),
     untrained weights (every episode runs all its steps): problems per minute, former path and optimised."""
     import tempfile
@@ -295,19 +296,18 @@ def bench_rollouts(n: int = 8) -> list[str]:
     torch.manual_seed(0)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for precision in ("float32", "bfloat16"):
-            ckpt = Path(tmp) / precision
-            cfg = AvoidEverythingConfig(
-                input_features=inputs, output_features=outputs, device="cpu", inference_precision=precision
-            )
-            AvoidEverythingPolicy(cfg).save_pretrained(ckpt)
-            for processor in make_pre_post_processors(cfg):
-                processor.save_pretrained(ckpt)
-            rates = []
-            for ctx in (former, contextlib.nullcontext):
-                with ctx():
-                    rates.append(throughput(ckpt, n, Path(tmp) / f"eval_{precision}_{len(rates)}"))
-            rows.append(f"| {precision} | {rates[0]:.1f} | {rates[1]:.1f} | {rates[1] / rates[0]:.2f}x |")
+        ckpt = Path(tmp) / precision
+        cfg = AvoidEverythingConfig(
+            input_features=inputs, output_features=outputs, device="cpu", inference_precision=precision
+        )
+        AvoidEverythingPolicy(cfg).save_pretrained(ckpt)
+        for processor in make_pre_post_processors(cfg):
+            processor.save_pretrained(ckpt)
+        rates = []
+        for ctx in (former, contextlib.nullcontext):
+            with ctx():
+                rates.append(throughput(ckpt, n, Path(tmp) / f"eval_{len(rates)}"))
+        rows.append(f"| {precision} | {rates[0]:.1f} | {rates[1]:.1f} | {rates[1] / rates[0]:.2f}x |")
     return rows
 
 
@@ -322,11 +322,11 @@ def main() -> None:
         _memory_probe(args.memory_probe[0], bool(args.memory_probe[1]), bool(args.memory_probe[2]))
         return
     batches = cubby_batches(max(32, args.latency_samples))
-    latency = bench_latency(batches[: args.latency_samples])
-    prof = profile_step(batches[: args.latency_samples])
+    latency, faster = bench_latency(batches[: args.latency_samples])
+    prof = profile_step(batches[: args.latency_samples], faster)
     memory = bench_memory()
     rate = bench_training_rate(batches)
-    rollouts = bench_rollouts()
+    rollouts = bench_rollouts(faster)
     md = f"""## Policy: inference latency, training memory, CPU-preset training rate
 
 Machine: {machine()}. Command: `python benchmarks/bench_policy.py --latency-samples {args.latency_samples}`.
@@ -341,7 +341,8 @@ Full-size model (paper defaults, 25.8 M parameters), one `select_action` at batc
 |---|---|---|---|
 {chr(10).join(latency)}
 
-Profile of the optimised bf16 step (torch.profiler, per step, the {args.latency_samples} inputs above):
+Profile of the optimised step at the faster precision on this machine ({faster}; torch.profiler, per step, the
+{args.latency_samples} inputs above):
 
 | operator | self ms per step | share | calls per step |
 |---|---|---|---|
@@ -360,8 +361,8 @@ CPU preset (`configs/train_cpu.json`), batch 32, forward + backward + AdamW step
 |---|---|---|
 {chr(10).join(rate)}
 
-Full-size rollouts in the evaluation runner (fully observed, 70-step protocol, 8 problems in one batch, untrained
-weights so that every episode runs all 70 steps; goal ≥ 30 problems per minute):
+Full-size rollouts in the evaluation runner at the faster precision (fully observed, 70-step protocol, 8 problems
+in one batch, untrained weights so that every episode runs all 70 steps; goal ≥ 30 problems per minute):
 
 | inference precision | former path, problems / minute | optimised, problems / minute | speed-up |
 |---|---|---|---|

@@ -6,13 +6,12 @@
 delivers frames: camera = joint read + newest depth frame, cloud = back-projection, workspace crop, robot
 self-filter and downsampling to 4,096 points, model = the policy's `select_action` with its processors, send =
 the safety checks and the franky command. Weights are untrained (latency does not depend on them). The
-baseline, in the same process, is the full-size model in fp32 on the former network path (`bench_policy.former`).
+baseline, in the same process, is the full-size model in fp32.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import sys
 import tempfile
@@ -92,29 +91,19 @@ def main() -> None:
 
     work = Path(tempfile.mkdtemp(prefix="bench_real_"))
     files = camera_files(work)
-    from bench_policy import former
-
-    full, full_bf16 = (
-        save_policy(work / "full", {}),
-        save_policy(work / "full_bf16", {"inference_precision": "bfloat16"}),
-    )
-    # (name, checkpoint, path): the former network path (grouped first layer, weights cast per call) is the baseline.
-    variants = (
-        ("full model, fp32, former path (baseline)", full, former),
-        ("full model, bf16, former path", full_bf16, former),
-        ("full model, fp32", full, contextlib.nullcontext),
-        ("full model, bf16", full_bf16, contextlib.nullcontext),
-        ("CPU preset, fp32", save_policy(work / "cpu", cpu_preset_overrides()), contextlib.nullcontext),
-    )
+    variants = {
+        "full model, fp32 (baseline)": save_policy(work / "full", {}),
+        "full model, bf16 autocast": save_policy(work / "full_bf16", {"inference_precision": "bfloat16"}),
+        "CPU preset, fp32": save_policy(work / "cpu", cpu_preset_overrides()),
+    }
     results = {}
     with FrankaSimPeer(HOST):
-        for name, path, ctx in variants:
+        for name, path in variants.items():
             print(f"== {name}", flush=True)
-            with ctx():
-                results[name] = run_variant(path, files, args.seconds)
+            results[name] = run_variant(path, files, args.seconds)
             print(json.dumps(results[name]["latency_ms"]["tick"]), flush=True)
 
-    base = results["full model, fp32, former path (baseline)"]["latency_ms"]["tick"]["mean"]
+    base = results["full model, fp32 (baseline)"]["latency_ms"]["tick"]["mean"]
     rows = []
     for name, s in results.items():
         lat = s["latency_ms"]
@@ -123,15 +112,14 @@ def main() -> None:
             f"| {name} | {cells} | {lat['tick']['mean']:.1f} / {lat['tick']['p95']:.1f} | "
             f"{base / lat['tick']['mean']:.2f}x | {1e3 / lat['tick']['mean']:.1f} | {s['achieved_rate_hz']:.1f} |"
         )
-    full_hz = 1e3 / min(results[k]["latency_ms"]["tick"]["mean"] for k in results if k.startswith("full model"))
+    full_hz = 1e3 / base
     md = f"""## real
 
 Machine: {machine()}. Command: `python benchmarks/bench_real.py --seconds {args.seconds:g}`.
 
 The reach loop (`python -m lerobot_avoid_everything.real.reach`) at a 25 Hz target against franka-sim through
 franky, 640x480 replayed depth frame, cloud of 4,096 points, untrained weights. Mean / p95 per stage (ms);
-"speed-up" is the mean tick against the full fp32 model's on the former network path (`bench_policy.former`:
-grouped first layers, BatchNorm folded and weights cast at every call); "Hz" is 1000 / mean tick (what the stages allow)
+"speed-up" is the mean tick against the full fp32 model's; "Hz" is 1000 / mean tick (what the stages allow)
 and the rate the paced loop achieved.
 
 | variant | camera | cloud | model | send | tick | speed-up | Hz (tick) | Hz (achieved) |
@@ -139,7 +127,7 @@ and the rate the paced loop achieved.
 {chr(10).join(rows)}
 
 Goal: the full model at ≥ 25 Hz camera to command on this 2-core machine. **{"Met" if full_hz >= 25 else "Not met"}**:
-the full model's fastest tick allows {full_hz:.1f} Hz; the model stage dominates (see the `policy` section for
+the full model's tick allows {full_hz:.1f} Hz in fp32; the model stage dominates (see the `policy` section for
 where its time goes). Camera and send are small because the camera publishes from its own thread and franky
 streams targets asynchronously; a real RealSense adds its own exposure and USB latency before the frame exists.
 franka-sim's 1 kHz physics and libfranka's 1 kHz control thread run on the same 2 cores here, so the model is

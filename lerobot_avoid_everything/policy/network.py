@@ -122,7 +122,7 @@ def inference_copy(model: MPiFormer, dtype: torch.dtype = torch.float32) -> MPiF
     """A frozen eval copy of `model` for repeated inference: BatchNorm folded once (`fold_batchnorm`), and with
     `dtype=torch.bfloat16` the weights of every layer that autocast runs in bf16 stored in bf16, so that a call
     does not cast 25 M weights again (LayerNorms and each set abstraction's fp32 first layer stay fp32)."""
-    copy_ = copy.deepcopy(model).eval().requires_grad_(False)
+    copy_ = copy.deepcopy(model).eval()
     for sa in copy_.sa:
         sa.mlp = fold_batchnorm(sa.mlp)
     if dtype != torch.float32:
@@ -133,7 +133,7 @@ def inference_copy(model: MPiFormer, dtype: torch.dtype = torch.float32) -> MPiF
             elif isinstance(module, nn.MultiheadAttention):
                 module.in_proj_weight.data = module.in_proj_weight.data.to(dtype)
                 module.in_proj_bias.data = module.in_proj_bias.data.to(dtype)
-    return copy_
+    return copy_.requires_grad_(False)
 
 
 def sinusoidal_position_encoding(xyz: torch.Tensor, dim: int, max_octaves: float = 8.0) -> torch.Tensor:
