@@ -160,14 +160,7 @@ def main() -> None:
     points, queries = [], []
     for i, (name, (ckpt, seconds, expert_share, out)) in enumerate(runs.items()):
         for obs in rows:
-            ev_dir = work / "eval" / f"{i}_{obs}"
-            cache = ev_dir / "bench_summary.json"
-            if cache.exists():
-                result = json.loads(cache.read_text())
-            else:
-                print(f"evaluating: {name}, {obs}", flush=True)
-                result = _evaluate(ckpt, obs, args.eval_problems, ev_dir)
-                cache.write_text(json.dumps(result))
+            result = _evaluated(ckpt, obs, args.eval_problems, work / "eval" / f"{i}_{obs}", name)
             m, eps = result["summary"], result["episodes"]
             rows[obs].append(
                 f"| {name} | {_rate(eps, 'success')} | {m['reached_pct']:.1f} | {_rate(eps, 'sphere_collision')} |"
