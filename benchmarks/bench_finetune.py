@@ -6,6 +6,8 @@ states and, for DAgger, its mix), fine-tunes copies of the shipped checkpoint
 (`lerobot_avoid_everything/checkpoints/cpu_tabletop_cubby`) with `python -m lerobot_avoid_everything.finetune`
 (ROPE at r = 0, 0.2, 0.5; DAgger with the 5 mm and the 2 cm expert; 2 cm DAgger then ROPE), and evaluates every
 checkpoint with the evaluation runner on the same fresh cubby problems, fully observed and from the depth camera.
+`--long N` instead fine-tunes with ROPE for N updates at a held learning rate of 1e-4 (`--long-ratios`), evaluates
+the checkpoints every N/3 updates and rewrites the `finetune_long` section.
 """
 
 from __future__ import annotations
