@@ -110,7 +110,9 @@ def fold_batchnorm(mlp: nn.Sequential) -> nn.Sequential:
         bias = bn.bias - bn.running_mean * scale
         if lin.bias is not None:
             bias = bias + lin.bias * scale
-        folded = nn.Linear(lin.in_features, lin.out_features, device=lin.weight.device)
+        # skip_init: a default-initialised Linear would draw from the global RNG, which the policy's obstacle
+        # sampling also draws from.
+        folded = nn.utils.skip_init(nn.Linear, lin.in_features, lin.out_features, device=lin.weight.device)
         folded.weight.data.copy_(lin.weight * scale[:, None])
         folded.bias.data.copy_(bias)
         layers[i - 1], layers[i] = folded, nn.Identity()

@@ -202,7 +202,10 @@ def test_inference_copy_follows_the_weights(cubby_dataset, tiny_overrides, scene
     batch = _batch(cubby_dataset)
     with torch.enable_grad():  # the model itself, not the copy
         direct = policy.predict_action_chunk.__wrapped__(policy, batch)
+    rng = torch.get_rng_state()
     torch.testing.assert_close(policy.select_action(batch), direct[:, 0], rtol=1e-5, atol=1e-6)
+    # Building the copy draws nothing from the global RNG (a non-deterministic policy samples obstacles from it).
+    assert torch.equal(torch.get_rng_state(), rng)
     before = policy.select_action(batch)
     with torch.no_grad():
         policy.model.head.bias.add_(0.5)
