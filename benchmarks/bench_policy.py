@@ -294,7 +294,6 @@ def bench_rollouts(precision: str, n: int = 8) -> list[str]:
 
     inputs, outputs = features()
     torch.manual_seed(0)
-    rows = []
     with tempfile.TemporaryDirectory() as tmp:
         ckpt = Path(tmp) / precision
         cfg = AvoidEverythingConfig(
@@ -307,8 +306,7 @@ def bench_rollouts(precision: str, n: int = 8) -> list[str]:
         for ctx in (former, contextlib.nullcontext):
             with ctx():
                 rates.append(throughput(ckpt, n, Path(tmp) / f"eval_{len(rates)}"))
-        rows.append(f"| {precision} | {rates[0]:.1f} | {rates[1]:.1f} | {rates[1] / rates[0]:.2f}x |")
-    return rows
+    return [f"| {precision} | {rates[0]:.1f} | {rates[1]:.1f} | {rates[1] / rates[0]:.2f}x |"]
 
 
 def main() -> None:
