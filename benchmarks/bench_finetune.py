@@ -7,7 +7,7 @@ states and, for DAgger, its mix), fine-tunes copies of the shipped checkpoint
 (ROPE at r = 0, 0.2, 0.5; DAgger with the 5 mm and the 2 cm expert; 2 cm DAgger then ROPE), and evaluates every
 checkpoint with the evaluation runner on the same fresh cubby problems, fully observed and from the depth camera.
 `--long N` instead fine-tunes with ROPE for N updates at a held learning rate of 1e-4 (`--long-ratios`), evaluates
-the checkpoints every N/3 updates and rewrites the `finetune_long` section.
+the checkpoints every N/3 updates and rewrites the section `finetune_long_<scenes>_scenes`.
 """
 
 from __future__ import annotations
@@ -119,7 +119,7 @@ def main() -> None:
         type=int,
         default=0,
         metavar="N",
-        help="instead of the table: ROPE held at lr 1e-4 for N updates, evaluated every N/3 (section finetune_long)",
+        help="instead of the table: ROPE held at lr 1e-4 for N updates, evaluated every N/3 (section finetune_long_<scenes>_scenes)",
     )
     ap.add_argument("--long-ratios", nargs="+", default=["0.5"], help="ROPE's r for --long")
     args = ap.parse_args()
@@ -271,16 +271,16 @@ def long_runs(args, work: Path, data: tuple[Path, str]) -> None:
             for obs in ("scene", "depth") if step == n else ("scene",):
                 ev = _evaluated(ckpt, obs, args.eval_problems, work / "eval_long" / f"{out.name}_{step}_{obs}", name)
                 row(obs, name, step, ev, seconds / 60 * step / n)
-    md = f"""## Fine-tuning for longer: ROPE held at lr 1e-4
+    md = f"""## Fine-tuning for longer: ROPE held at lr 1e-4, rollouts from {args.scenes} scenes
 
 Machine: {machine()}. Command: `python benchmarks/bench_finetune.py --long {n} --long-ratios {" ".join(args.long_ratios)}
---eval-problems {args.eval_problems}`.
+--scenes {args.scenes} --problems-per-scene {args.problems_per_scene} --eval-problems {args.eval_problems}`.
 The shipped CPU checkpoint fine-tuned with `python -m lerobot_avoid_everything.finetune --method=rope
 --rope.ratio=R --rope.rollout_batch_size=128 --steps={n} --batch_size=32` and the learning rate held at 1e-4
-(`--policy.optimizer_lr=1e-4 --policy.optimizer_warmup_start_lr=1e-4 --policy.optimizer_final_lr=1e-4`), on the
-fine-tuning data of the section above; its checkpoints every {every} updates are evaluated on the same
-{args.eval_problems} fresh cubby problems (seed {EVAL_SEED}), the last also from depth. Minutes: the run's wall time
-up to that checkpoint (pro rata). Brackets: 95 % Wilson intervals.
+(`--policy.optimizer_lr=1e-4 --policy.optimizer_warmup_start_lr=1e-4 --policy.optimizer_final_lr=1e-4`), from
+{args.scenes * args.problems_per_scene} expert cubby problems ({args.scenes} scenes, seed 11; ROPE's rollout starts). Its
+checkpoints every {every} updates are evaluated on the same {args.eval_problems} fresh cubby problems (seed {EVAL_SEED}),
+the last also from depth. Minutes: the run's wall time up to that checkpoint (pro rata). Brackets: 95 % Wilson intervals.
 
 ### Fully observed (scene primitives)
 
@@ -292,7 +292,7 @@ up to that checkpoint (pro rata). Brackets: 95 % Wilson intervals.
 {header}
 {chr(10).join(rows["depth"])}
 """
-    write_section("finetune_long", md)
+    write_section(f"finetune_long_{args.scenes}_scenes", md)
     print(md)
 
 
