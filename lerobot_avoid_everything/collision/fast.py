@@ -400,6 +400,107 @@ def _motion_valid(
     return 1
 
 
+@_jit
+def _edge_bisection(
+    q0,
+    q1,
+    segments,
+    kin_parent,
+    kin_origin,
+    kin_joint,
+    frame_of_link,
+    scene,
+    clusters,
+    link_clusters,
+    link_bounds,
+    check_order,
+    prims,
+    kind,
+    margin,
+    spheres,
+    link_start,
+    self_bounds,
+    pair_groups,
+    pair_list,
+):
+    """OMPL's `DiscreteMotionValidator::checkMotion(s1, s2)` on the segment q0 -> q1 cut into `segments`: q1,
+    then the midpoints of a breadth-first bisection of states 1 .. segments - 1, interpolated as OMPL's
+    `RealVectorStateSpace` does. Returns (1 valid, 0 collision, -1 non-finite) and the states checked, so that
+    a planner counting its validity checks stops where it would with per-state callbacks."""
+    T = np.empty((kin_parent.shape[0], 3, 4))
+    world = np.empty((spheres.shape[0], 3))
+    q = np.empty(q0.shape[0])
+    r = _config_valid(
+        q1,
+        kin_parent,
+        kin_origin,
+        kin_joint,
+        frame_of_link,
+        scene,
+        clusters,
+        link_clusters,
+        link_bounds,
+        check_order,
+        prims,
+        kind,
+        margin,
+        spheres,
+        link_start,
+        self_bounds,
+        pair_groups,
+        pair_list,
+        T,
+        world,
+    )
+    checks = 1
+    if r != 1 or segments < 2:
+        return r, checks
+    # A FIFO of (first, last) index ranges; each range is pushed once, so `segments` slots suffice.
+    lo = np.empty(segments, dtype=np.int64)
+    hi = np.empty(segments, dtype=np.int64)
+    lo[0], hi[0] = 1, segments - 1
+    head, tail = 0, 1
+    while head < tail:
+        a, b = lo[head], hi[head]
+        head += 1
+        mid = (a + b) // 2
+        t = mid / segments
+        for j in range(q0.shape[0]):
+            q[j] = q0[j] + (q1[j] - q0[j]) * t
+        r = _config_valid(
+            q,
+            kin_parent,
+            kin_origin,
+            kin_joint,
+            frame_of_link,
+            scene,
+            clusters,
+            link_clusters,
+            link_bounds,
+            check_order,
+            prims,
+            kind,
+            margin,
+            spheres,
+            link_start,
+            self_bounds,
+            pair_groups,
+            pair_list,
+            T,
+            world,
+        )
+        checks += 1
+        if r != 1:
+            return r, checks
+        if a < mid:
+            lo[tail], hi[tail] = a, mid - 1
+            tail += 1
+        if b > mid:
+            lo[tail], hi[tail] = mid + 1, b
+            tail += 1
+    return 1, checks
+
+
 def _rotation_rows(quats: np.ndarray) -> np.ndarray:
     """Rotation matrices of wxyz quaternions `(N, 4)`, row-major `(N, 9)` float64 (once per scene)."""
     import torch
@@ -592,6 +693,16 @@ class PlannerCollisionChecker:
         if r < 0:
             self._raise_nonfinite("q1")
         return r == 1
+
+    def edge_checks(self, q0: np.ndarray, q1: np.ndarray, segments: int) -> tuple[bool, int]:
+        """The segment q0 -> q1 cut into `segments`, checked in the order of OMPL's discrete motion validator
+        (end state first, then bisection): (valid, states checked). The planner's edge test, in one call."""
+        if q0.shape != (DOF,) or q1.shape != (DOF,) or q0.dtype != np.float64 or q1.dtype != np.float64:
+            raise ValueError(f"`q0` and `q1` must be float64 arrays of shape (7,), got {q0.shape} and {q1.shape}")
+        r, checks = _edge_bisection(q0, q1, int(segments), *self._args)
+        if r < 0:
+            self._raise_nonfinite("q0" if not np.isfinite(q0).all() else "q1")
+        return r == 1, checks
 
 
 def sphere_centers_numpy(q: np.ndarray, which: str = "scene") -> np.ndarray:

@@ -17,6 +17,7 @@ are caught and reported as failures.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import asdict, dataclass
 
@@ -132,6 +133,34 @@ def _termination(cfg: ExpertConfig, checks: list[int]):
     return ob.plannerOrTerminationCondition(ob.PlannerTerminationCondition(lambda: checks[0] >= budget), cap)
 
 
+@functools.cache
+def _edge_validator_class():
+    """The validator's class, built on first use: OMPL is imported only when planning."""
+    import ompl.base as ob
+
+    class EdgeValidator(ob.MotionValidator):
+        """OMPL's discrete motion validator in one call per edge (`checker.edge_checks`): the same states in
+        the same order, counted in `checks`, so plans and the check budget are those of per-state callbacks,
+        without a Python call per state."""
+
+        def __init__(self, si, space, checker, checks: list[int]):
+            super().__init__(si)
+            self._space, self._checker, self._checks = space, checker, checks
+            self._q0, self._q1 = np.empty(C.DOF), np.empty(C.DOF)
+
+        def checkMotion(self, s1, s2, *last_valid) -> bool:  # noqa: N802 (OMPL's name)
+            if last_valid:
+                raise NotImplementedError("checkMotion with a last valid state is not used by the planners here")
+            for i in range(C.DOF):
+                self._q0[i] = s1[i]
+                self._q1[i] = s2[i]
+            ok, n = self._checker.edge_checks(self._q0, self._q1, self._space.validSegmentCount(s1, s2))
+            self._checks[0] += n
+            return ok
+
+    return EdgeValidator
+
+
 def plan_path(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig) -> tuple[np.ndarray | None, str, bool]:
     """An OMPL path `(N, 7)` from `start` to any of `goals` (or None), the reason, and whether the time limit
     rather than the check budget ended the planning."""
@@ -166,6 +195,8 @@ def plan_path(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig) 
     si.setStateValidityChecker(valid)
     # OMPL's resolution is a fraction of the space's extent; convert from rad per joint (conservatively).
     si.setStateValidityCheckingResolution(cfg.edge_resolution / space.getMaximumExtent())
+    if hasattr(checker, "edge_checks"):
+        si.setMotionValidator(_edge_validator_class()(si, space, checker, checks))
     si.setup()
     pdef = ob.ProblemDefinition(si)
     pdef.addStartState(_state(space, start))

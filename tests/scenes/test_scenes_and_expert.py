@@ -93,3 +93,62 @@ def test_trajectory_timing_sets_which_ends_are_at_rest():
     assert steps["rest"][0] < 0.03 and steps["rest"][-1] < 0.03
     assert steps["cruise"][0] > 0.06 and steps["cruise"][-1] > 0.06
     assert steps["cruise_stop"][0] > 0.06 and steps["cruise_stop"][-1] < 0.03
+
+
+class _PerStateChecker:
+    """The checker without its edge test: the planner falls back to OMPL's validator, one callback per state."""
+
+    def __init__(self, checker):
+        self._checker = checker
+
+    def __getattr__(self, name):
+        if name == "edge_checks":
+            raise AttributeError(name)
+        return getattr(self._checker, name)
+
+
+@pytest.mark.parametrize("planner", ["bitstar", "rrtconnect"])
+def test_edge_validator_plans_what_per_state_callbacks_plan(planner):
+    """One call per edge must change nothing a user sees: the same paths, stopped by the same check budget."""
+    from lerobot_avoid_everything.expert.planner import plan_path
+
+    scene, problems = sample_scene_and_problems("cubby", np.random.default_rng(3), 3)
+    checker = PlannerCollisionChecker(*scene.arrays(), margin=0.005)
+    # The check budget, not the time cap, must end planning for plans to be reproducible.
+    cfg = ExpertConfig(planner=planner, time_limit=30.0, seed=7)
+    planned = 0
+    for p in problems:
+        per_state = plan_path(_PerStateChecker(checker), p.start, p.goals, cfg)
+        per_edge = plan_path(checker, p.start, p.goals, cfg)
+        assert per_state[1] == per_edge[1]
+        if per_state[0] is not None:
+            planned += 1
+            np.testing.assert_array_equal(per_state[0], per_edge[0])
+    assert planned >= 1
+
+
+def test_edge_checks_visit_states_in_ompl_order():
+    """End state first, then breadth-first bisection; the count is the states checked up to the first collision."""
+    rng = np.random.default_rng(0)
+    scene, _ = sample_scene_and_problems("cubby", rng, 1)
+    checker = PlannerCollisionChecker(*scene.arrays(), margin=0.005)
+    lo, hi = C.joint_range(0.95)
+    collided = 0
+    for _ in range(200):
+        q0, q1 = rng.uniform(lo, hi), rng.uniform(lo, hi)
+        n = int(rng.integers(1, 60))
+        order = [n]
+        ranges = [(1, n - 1)] if n >= 2 else []
+        while ranges:
+            a, b = ranges.pop(0)
+            mid = (a + b) // 2
+            order.append(mid)
+            ranges += [r for r in ((a, mid - 1), (mid + 1, b)) if r[0] <= r[1]]
+        expected = (True, len(order))
+        for k, step in enumerate(order):
+            if not checker.is_valid(q0 + (q1 - q0) * (step / n)):
+                expected = (False, k + 1)
+                break
+        collided += not expected[0]
+        assert checker.edge_checks(q0, q1, n) == expected
+    assert 20 <= collided <= 180
