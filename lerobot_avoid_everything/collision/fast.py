@@ -138,18 +138,6 @@ def _prim_sdf(prims, i, kind, x, y, z):
 
 
 @_inline
-def _sphere_world(T, frame_of_link, spheres, link_start, world):
-    """Every self-set sphere centre in the base frame, into `world (S, 3)`."""
-    for link in range(frame_of_link.shape[0]):
-        f = frame_of_link[link]
-        for s in range(link_start[link], link_start[link + 1]):
-            x, y, z = _apply(T, f, spheres[s, 0], spheres[s, 1], spheres[s, 2])
-            world[s, 0] = x
-            world[s, 1] = y
-            world[s, 2] = z
-
-
-@_inline
 def _cluster_hit(T, f, scene, cluster, prims, kind, i, margin):
     """True when a sphere of cluster row `cluster` [x, y, z, bound radius, first sphere, end] nears primitive i."""
     cx, cy, cz = _apply(T, f, cluster[0], cluster[1], cluster[2])
@@ -172,12 +160,16 @@ def _scene_hit(T, frame_of_link, scene, clusters, link_clusters, link_bounds, ch
         bx, by, bz = _apply(T, f, link_bounds[link, 0], link_bounds[link, 1], link_bounds[link, 2])
         br = link_bounds[link, 3]
         for i in range(prims.shape[0]):
-            # prims[i, 15] is the primitive's bounding radius
+            # prims[i, 15] is the primitive's bounding radius, prims[i, 16:19] the half sizes of its axis-aligned
+            # box: the sphere test is cheap, the box test prunes the thin slabs (shelves, walls) that it passes.
             dx = bx - prims[i, 0]
             dy = by - prims[i, 1]
             dz = bz - prims[i, 2]
             reach = br + prims[i, 15] + margin
             if dx * dx + dy * dy + dz * dz > reach * reach:
+                continue
+            reach = br + margin
+            if abs(dx) > prims[i, 16] + reach or abs(dy) > prims[i, 17] + reach or abs(dz) > prims[i, 18] + reach:
                 continue
             if _prim_sdf(prims, i, kind, bx, by, bz) > br + margin:
                 continue
@@ -188,25 +180,53 @@ def _scene_hit(T, frame_of_link, scene, clusters, link_clusters, link_bounds, ch
 
 
 @_inline
-def _self_hit(T, frame_of_link, spheres, self_bounds, pair_groups, pair_list, world):
-    """True when a listed sphere pair overlaps: link-pair bounding spheres first, then that pair's spheres."""
+def _self_hit(T, frame_of_link, spheres, link_start, self_bounds, pair_groups, pair_list, run_end, world):
+    """True when a listed sphere pair overlaps. Link-pair bounding spheres first; then, per sphere of the first
+    link, its distance to the second link's bound, which skips its pairs (`run_end`) when it cannot reach."""
+    S = spheres.shape[0]
+    for link in range(frame_of_link.shape[0]):
+        if self_bounds[link, 3] > 0.0:
+            x, y, z = _apply(T, frame_of_link[link], self_bounds[link, 0], self_bounds[link, 1], self_bounds[link, 2])
+            world[S + link, 0] = x
+            world[S + link, 1] = y
+            world[S + link, 2] = z
     for g in range(pair_groups.shape[0]):
         la = pair_groups[g, 0]
         lb = pair_groups[g, 1]
-        fa = frame_of_link[la]
-        fb = frame_of_link[lb]
-        ax, ay, az = _apply(T, fa, self_bounds[la, 0], self_bounds[la, 1], self_bounds[la, 2])
-        cx, cy, cz = _apply(T, fb, self_bounds[lb, 0], self_bounds[lb, 1], self_bounds[lb, 2])
         reach = self_bounds[la, 3] + self_bounds[lb, 3]
-        if (ax - cx) ** 2 + (ay - cy) ** 2 + (az - cz) ** 2 > reach * reach:
+        d2 = (
+            (world[S + la, 0] - world[S + lb, 0]) ** 2
+            + (world[S + la, 1] - world[S + lb, 1]) ** 2
+            + (world[S + la, 2] - world[S + lb, 2]) ** 2
+        )
+        if d2 > reach * reach:
             continue
-        for k in range(pair_groups[g, 2], pair_groups[g, 3]):
+        for link in (la, lb):
+            f = frame_of_link[link]
+            for s in range(link_start[link], link_start[link + 1]):
+                x, y, z = _apply(T, f, spheres[s, 0], spheres[s, 1], spheres[s, 2])
+                world[s, 0] = x
+                world[s, 1] = y
+                world[s, 2] = z
+        rb = self_bounds[lb, 3]
+        k = pair_groups[g, 2]
+        while k < pair_groups[g, 3]:
             i = pair_list[k, 0]
+            rr = spheres[i, 3] + rb
+            d2 = (
+                (world[i, 0] - world[S + lb, 0]) ** 2
+                + (world[i, 1] - world[S + lb, 1]) ** 2
+                + (world[i, 2] - world[S + lb, 2]) ** 2
+            )
+            if d2 > rr * rr:
+                k = run_end[k]
+                continue
             j = pair_list[k, 1]
             rr = spheres[i, 3] + spheres[j, 3]
             d2 = (world[i, 0] - world[j, 0]) ** 2 + (world[i, 1] - world[j, 1]) ** 2 + (world[i, 2] - world[j, 2]) ** 2
             if d2 < rr * rr:
                 return True
+            k += 1
     return False
 
 
@@ -230,10 +250,11 @@ def _config_valid(
     self_bounds,
     pair_groups,
     pair_list,
+    run_end,
     T,
     world,
 ):
-    """1 valid, 0 collision, -1 non-finite `q`; `T` (F, 3, 4) and `world` (self-set S, 3) are workspaces."""
+    """1 valid, 0 collision, -1 non-finite `q`; `T` (F, 3, 4) and `world` (self-set S + links, 3) are workspaces."""
     for j in range(q.shape[0]):
         if not math.isfinite(q[j]):
             return -1
@@ -242,8 +263,7 @@ def _config_valid(
         return 0
     if pair_groups.shape[0] == 0:
         return 1
-    _sphere_world(T, frame_of_link, spheres, link_start, world)
-    if _self_hit(T, frame_of_link, spheres, self_bounds, pair_groups, pair_list, world):
+    if _self_hit(T, frame_of_link, spheres, link_start, self_bounds, pair_groups, pair_list, run_end, world):
         return 0
     return 1
 
@@ -268,10 +288,11 @@ def _batch_valid(
     self_bounds,
     pair_groups,
     pair_list,
+    run_end,
     out,
 ):
     T = np.empty((kin_parent.shape[0], 3, 4))
-    world = np.empty((spheres.shape[0], 3))
+    world = np.empty((spheres.shape[0] + frame_of_link.shape[0], 3))
     for n in range(qs.shape[0]):
         out[n] = _config_valid(
             qs[n],
@@ -292,6 +313,7 @@ def _batch_valid(
             self_bounds,
             pair_groups,
             pair_list,
+            run_end,
             T,
             world,
         )
@@ -319,6 +341,7 @@ def _motion_valid(
     self_bounds,
     pair_groups,
     pair_list,
+    run_end,
 ):
     """Check the straight joint-space segment q0 -> q1 at `resolution` (rad, max-norm), q0 excluded.
 
@@ -326,7 +349,7 @@ def _motion_valid(
     anywhere along the edge is found after few checks.
     """
     T = np.empty((kin_parent.shape[0], 3, 4))
-    world = np.empty((spheres.shape[0], 3))
+    world = np.empty((spheres.shape[0] + frame_of_link.shape[0], 3))
     q = np.empty(q0.shape[0])
     span = 0.0
     for j in range(q0.shape[0]):
@@ -351,6 +374,7 @@ def _motion_valid(
         self_bounds,
         pair_groups,
         pair_list,
+        run_end,
         T,
         world,
     )
@@ -392,6 +416,7 @@ def _motion_valid(
             self_bounds,
             pair_groups,
             pair_list,
+            run_end,
             T,
             world,
         )
@@ -422,13 +447,14 @@ def _edge_bisection(
     self_bounds,
     pair_groups,
     pair_list,
+    run_end,
 ):
     """OMPL's `DiscreteMotionValidator::checkMotion(s1, s2)` on the segment q0 -> q1 cut into `segments`: q1,
     then the midpoints of a breadth-first bisection of states 1 .. segments - 1, interpolated as OMPL's
     `RealVectorStateSpace` does. Returns (1 valid, 0 collision, -1 non-finite) and the states checked, so that
     a planner counting its validity checks stops where it would with per-state callbacks."""
     T = np.empty((kin_parent.shape[0], 3, 4))
-    world = np.empty((spheres.shape[0], 3))
+    world = np.empty((spheres.shape[0] + frame_of_link.shape[0], 3))
     q = np.empty(q0.shape[0])
     r = _config_valid(
         q1,
@@ -449,6 +475,7 @@ def _edge_bisection(
         self_bounds,
         pair_groups,
         pair_list,
+        run_end,
         T,
         world,
     )
@@ -486,6 +513,7 @@ def _edge_bisection(
             self_bounds,
             pair_groups,
             pair_list,
+            run_end,
             T,
             world,
         )
@@ -511,10 +539,11 @@ def _rotation_rows(quats: np.ndarray) -> np.ndarray:
 
 
 def pack_primitives(cuboids: np.ndarray, cylinders: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Scene rows -> `(P, 16)` float64 [centre, R row-major, half sizes (or r, h/2, 0), bounding radius], kinds."""
+    """Scene rows -> `(P, 19)` float64 [centre, R row-major, half sizes (or r, h/2, 0), bounding radius, half
+    sizes of the axis-aligned bounding box], kinds (0 box, 1 cylinder)."""
     cub = cuboids[(cuboids != 0).any(-1)]
     cyl = cylinders[(cylinders != 0).any(-1)]
-    prims = np.zeros((len(cub) + len(cyl), 16))
+    prims = np.zeros((len(cub) + len(cyl), 19))
     kind = np.zeros(len(prims), dtype=np.int64)
     if len(cub):
         prims[: len(cub), :3] = cub[:, :3]
@@ -529,6 +558,14 @@ def pack_primitives(cuboids: np.ndarray, cylinders: np.ndarray) -> tuple[np.ndar
         prims[k:, 13] = 0.5 * cyl[:, 8]
         prims[k:, 15] = np.hypot(cyl[:, 7], 0.5 * cyl[:, 8])
         kind[k:] = 1
+    R = np.abs(prims[:, 3:12].reshape(-1, 3, 3))
+    prims[: len(cub), 16:19] = np.einsum("pij,pj->pi", R[: len(cub)], prims[: len(cub), 12:15])
+    if len(cyl):
+        # A disc of radius r normal to axis a spans r * sqrt(1 - a_i^2) along world axis i.
+        axis = R[len(cub) :, :, 2]
+        prims[len(cub) :, 16:19] = axis * prims[len(cub) :, 13:14] + prims[len(cub) :, 12:13] * np.sqrt(
+            np.clip(1.0 - axis**2, 0.0, 1.0)
+        )
     return prims, kind
 
 
@@ -585,6 +622,12 @@ class _RobotArrays:
                 groups.append((link_pair[start, 0], link_pair[start, 1], start, k))
                 start = k
         self.pair_groups = np.array(groups, dtype=np.int64).reshape(-1, 4)
+        # run_end[k]: the end of the run of pairs k belongs to (same group, same first sphere).
+        self.run_end = np.empty(len(self.pair_list), dtype=np.int64)
+        for _, _, a, b in groups:
+            for k in range(b - 1, a - 1, -1):
+                same = k + 1 < b and self.pair_list[k + 1, 0] == self.pair_list[k, 0]
+                self.run_end[k] = self.run_end[k + 1] if same else k + 1
 
     @classmethod
     def get(cls, scene: SphereSet | None = None) -> _RobotArrays:
@@ -644,9 +687,10 @@ class PlannerCollisionChecker:
             r.self_bounds,
             pair_groups,
             r.pair_list,
+            r.run_end,
         )
         self._T = np.empty((len(r.kin_parent), 3, 4))
-        self._world = np.empty((len(r.spheres), 3))
+        self._world = np.empty((len(r.spheres) + len(r.frame_of_link), 3))
 
     @property
     def scene(self) -> tuple[np.ndarray, np.ndarray]:
