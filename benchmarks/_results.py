@@ -64,3 +64,23 @@ def cpu_preset_overrides() -> dict:
     kw = {k: v for k, v in preset.items() if k not in ("type", "device", "push_to_hub")}
     kw["sa_widths"] = tuple(tuple(w) for w in kw["sa_widths"])
     return kw
+
+
+def former_module(path: str, rev: str, name: str):
+    """The module at `path` as it was at commit `rev`, imported under `name` from a copy of its source: the
+    former implementation, run as the baseline beside the current one in the same process."""
+    import importlib.util
+    import tempfile
+
+    r = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=ROOT, capture_output=True, text=True, check=False)
+    if r.returncode:
+        raise RuntimeError(f"the baseline needs the repository's history ({rev}:{path}): {r.stderr.strip()}")
+    # A real file, so that numba can cache the former kernels too.
+    folder = Path(tempfile.gettempdir()) / f"lae_former_{rev}"
+    folder.mkdir(exist_ok=True)
+    file = folder / f"{name}.py"
+    file.write_text(r.stdout)
+    spec = importlib.util.spec_from_file_location(name, file)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -18,7 +18,8 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _results import machine, write_section  # noqa: E402
+from _results import former_module, machine, write_section  # noqa: E402
+from bench_foundation import FORMER_CHECKER  # noqa: E402
 
 from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker  # noqa: E402
 from lerobot_avoid_everything.expert import ExpertConfig, path_length, solve  # noqa: E402
@@ -26,10 +27,14 @@ from lerobot_avoid_everything.scenes import FAMILIES, sample_scene_and_problems 
 
 
 def family_row(family: str, n_problems: int, n_reference: int, time_limit: float, seed: int = 0) -> str:
+    """One family's row: the expert on its checker with one call per edge, and the former expert (per-state
+    callbacks, the former checker) on the same problems with the same seeds."""
+    former = former_module("lerobot_avoid_everything/collision/fast.py", FORMER_CHECKER, "former_fast")
     cfg = ExpertConfig(time_limit=time_limit)
     reference = ExpertConfig(planner="bitstar", time_limit=20.0)
-    solved = attempted = 0
-    busy = 0.0
+    solved = attempted = same = 0
+    busy = former_busy = 0.0
+    former_solved = 0
     failures: dict[str, int] = {}
     ratios = []
     scene_index = 0
@@ -38,21 +43,32 @@ def family_row(family: str, n_problems: int, n_reference: int, time_limit: float
         scene_index += 1
         scene, problems = sample_scene_and_problems(family, rng, 4)
         checker = PlannerCollisionChecker(*scene.arrays(), margin=cfg.margin)
-        for p in problems[: n_problems - attempted]:
+        former_checker = former.PlannerCollisionChecker(*scene.arrays(), margin=cfg.margin)
+        for k, p in enumerate(problems[: n_problems - attempted]):
             attempted += 1
-            r = solve(checker, p.start, p.goals, cfg, rng)
+            r = solve(checker, p.start, p.goals, cfg, np.random.default_rng([seed, scene_index, k]))
+            old = solve(former_checker, p.start, p.goals, cfg, np.random.default_rng([seed, scene_index, k]))
             busy += r.planning_time + r.smoothing_time
+            former_busy += old.planning_time + old.smoothing_time
+            former_solved += old.success
+            same += r.reason == old.reason and (
+                r.trajectory is None if old.trajectory is None else np.array_equal(r.trajectory, old.trajectory)
+            )
             if not r.success:
                 failures[r.reason] = failures.get(r.reason, 0) + 1
                 continue
             solved += 1
             if len(ratios) < n_reference:
-                ref = solve(checker, p.start, p.goals, reference, rng)
+                ref = solve(checker, p.start, p.goals, reference, np.random.default_rng([seed, scene_index, k]))
                 if ref.success:
                     ratios.append(path_length(r.trajectory) / path_length(ref.trajectory))
     ratio = f"{np.mean(ratios):.3f} (n = {len(ratios)})" if ratios else "–"
     reasons = ", ".join(f"{k} {v}" for k, v in sorted(failures.items())) or "–"
-    return f"| {family} | {solved}/{attempted} ({100 * solved / attempted:.0f} %) | {solved / busy:.2f} | {ratio} | {reasons} |"
+    rate, former_rate = solved / busy, former_solved / former_busy
+    return (
+        f"| {family} | {solved}/{attempted} ({100 * solved / attempted:.0f} %) | {rate:.2f} | {former_rate:.2f} |"
+        f" {rate / former_rate:.2f}x | {same}/{attempted} | {ratio} | {reasons} |"
+    )
 
 
 def loader_rows(tmp: Path) -> list[str]:
@@ -92,11 +108,15 @@ def main() -> None:
 Machine: {machine()}. Command: `python benchmarks/bench_data.py --problems {args.problems} --reference-problems {args.reference_problems} --time-limit {args.time_limit}`.
 Default expert: {d.planner}, {d.time_limit} s, margin {d.margin} m, {d.shortcut_iterations} shortcut iterations,
 {d.fps} fps, at most {d.max_steps} steps. Rates are solved problems per second of planning + smoothing on one
-core (scene and target sampling excluded). Path length ratio: the default expert's joint-space length over a
-20 s BIT* run (same shortcutting and smoothing) on the same solved problems.
+core (scene and target sampling excluded). The former expert, on the same problems with the same seeds: OMPL's own
+motion validator calling back into Python for every state, and the checker of commit {FORMER_CHECKER} (imported from
+the repository's history); now OMPL's validator order runs inside the compiled checker, one call per edge, with the
+validity checks counted as before, so the check budget stops planning at the same point. Same trajectories: equal
+outcome and bit-identical trajectory. Path length ratio: the default expert's joint-space length over a 20 s BIT*
+run (same shortcutting and smoothing) on the same solved problems.
 
-| family | solved | solved / core-second | path length vs 20 s BIT* | failures |
-|---|---|---|---|---|
+| family | solved | solved / core-second | former expert, solved / core-second | ratio | same trajectories as the former | path length vs 20 s BIT* | failures |
+|---|---|---|---|---|---|---|---|
 {chr(10).join(rows)}
 
 | training-side loading (contract features, no point clouds in the loader) | samples/s |

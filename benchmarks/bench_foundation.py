@@ -4,7 +4,8 @@
 Everything runs on one thread ("per core"). Baselines, in the same process:
 - FK: frankik's C++ forward kinematics (one configuration per call), and the project's compiled (numba) FK;
 - sampling: a per-scene, per-primitive loop over trimesh's sampler (the way the reference code builds clouds);
-- collision: the batched torch path against the planner path on the same scene and configurations.
+- collision: the batched torch path, and the former planner path (from the repository's history), against the
+  planner path on the same scene and configurations.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _results import machine, rate, write_section  # noqa: E402
+from _results import former_module, machine, rate, write_section  # noqa: E402
 
 from lerobot_avoid_everything.collision.batched import scene_collision, self_collision  # noqa: E402
 from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker, _fk, _RobotArrays  # noqa: E402
@@ -26,6 +27,9 @@ from lerobot_avoid_everything.robot import constants as C  # noqa: E402
 from lerobot_avoid_everything.robot.kinematics import link_poses  # noqa: E402
 from lerobot_avoid_everything.robot.spheres import sphere_model  # noqa: E402
 from lerobot_avoid_everything.scenes.base import yaw_quaternion  # noqa: E402
+
+# The checker before the edge validator and the pruned tests: the baseline of the collision rows.
+FORMER_CHECKER = "09c3a96"
 
 
 def objects_scene(rng: np.random.Generator, n_cuboids: int, n_cylinders: int) -> tuple[np.ndarray, np.ndarray]:
@@ -116,31 +120,47 @@ def bench_sampling(rng: np.random.Generator) -> list[str]:
     return rows
 
 
+def _planner_rates(checker, mixed: np.ndarray, free: np.ndarray) -> tuple[float, float, float, float]:
+    """Configurations/s of a planner checker: random batch, free batch, one `is_valid` call each; edges/s."""
+    return (
+        rate(lambda: checker.valid_batch(mixed), len(mixed)),
+        rate(lambda: checker.valid_batch(free), len(free)),
+        rate(lambda: [checker.is_valid(q) for q in mixed[:2000]], 2000),
+        rate(lambda: [checker.motion_valid(free[i], free[i + 1], 0.05) for i in range(200)], 200),
+    )
+
+
 def bench_collision(rng: np.random.Generator) -> tuple[list[str], float]:
     cub, cyl = objects_scene(rng, 20, 10)
     checker = PlannerCollisionChecker(cub, cyl, margin=0.005)
+    former = former_module("lerobot_avoid_everything/collision/fast.py", FORMER_CHECKER, "former_fast")
+    former_checker = former.PlannerCollisionChecker(cub, cyl, margin=0.005)
     qs = rng.uniform(C.JOINT_LIMITS_LOWER, C.JOINT_LIMITS_UPPER, (400_000, 7))
     valid = checker.valid_batch(qs)
+    if not np.array_equal(valid, former_checker.valid_batch(qs)):
+        raise AssertionError("the planner path's verdicts differ from the former path's")
     free = qs[valid][:100_000]
     mixed = qs[:100_000]
     rows = []
-    fast_mixed = rate(lambda: checker.valid_batch(mixed), len(mixed))
-    fast_free = rate(lambda: checker.valid_batch(free), len(free))
-    single = rate(lambda: [checker.is_valid(q) for q in mixed[:2000]], 2000)
-    edges = rate(lambda: [checker.motion_valid(free[i], free[i + 1], 0.05) for i in range(200)], 200)
+    fast_mixed, fast_free, single, edges = _planner_rates(checker, mixed, free)
+    old_mixed, old_free, old_single, old_edges = _planner_rates(former_checker, mixed, free)
     B = 1000
     qt = torch.as_tensor(mixed[:B], dtype=torch.float32)  # the training / metrics dtype
     cubt = torch.as_tensor(cub)[None].expand(B, -1, -1)
     cylt = torch.as_tensor(cyl)[None].expand(B, -1, -1)
     with torch.no_grad():
         torch_rate = rate(lambda: scene_collision(qt, cubt, cylt, 0.005) | self_collision(qt), B)
-    rows += [
-        f"| planner path, batch of random configurations ({100 * valid.mean():.0f} % valid) | {fast_mixed:,.0f} | {fast_mixed / torch_rate:.0f}x |",
-        f"| planner path, batch of collision-free configurations (no early exit) | {fast_free:,.0f} | {fast_free / torch_rate:.0f}x |",
-        f"| planner path, one `is_valid` call per configuration (Python loop) | {single:,.0f} | {single / torch_rate:.0f}x |",
-        f"| planner path, `motion_valid` edges between free configurations (0.05 rad) | {edges:,.0f} edges/s | – |",
-        f"| batched torch path (scene + self), B = {B}, float32, baseline | {torch_rate:,.0f} | 1x |",
+    cases = [
+        (f"batch of random configurations ({100 * valid.mean():.0f} % valid)", fast_mixed, old_mixed, ""),
+        ("batch of collision-free configurations (no early exit)", fast_free, old_free, ""),
+        ("one `is_valid` call per configuration (Python loop)", single, old_single, ""),
+        ("`motion_valid` edges between free configurations (0.05 rad)", edges, old_edges, " edges/s"),
     ]
+    for what, new, old, unit in cases:
+        rows.append(
+            f"| planner path, {what} | {new:,.0f}{unit} | {old:,.0f}{unit} | {new / old:.2f}x | {new / torch_rate:.0f}x |"
+        )
+    rows.append(f"| batched torch path (scene + self), B = {B}, float32, baseline | {torch_rate:,.0f} | – | – | 1x |")
     return rows, float(valid.mean())
 
 
@@ -163,15 +183,20 @@ Machine: {machine()}, measured on 1 thread. Command: `python benchmarks/bench_fo
 |---|---|---|
 {chr(10).join(sampling_rows)}
 
-| collision, 30 primitives (20 boxes, 10 cylinders), {m.scene.num_spheres:,} scene spheres, {len(m.self_pairs):,} self pairs, 5 mm margin | configurations/s | ratio to torch |
-|---|---|---|
+| collision, 30 primitives (20 boxes, 10 cylinders), {m.scene.num_spheres:,} scene spheres, {len(m.self_pairs):,} self pairs, 5 mm margin | configurations/s | former planner path ({FORMER_CHECKER}) | ratio to former | ratio to torch |
+|---|---|---|---|---|
 {chr(10).join(collision_rows)}
 
-The planner-path goal is 1,000,000 configurations/s per core; it is not reached. The scene test is a three-level
-hierarchy (link bound, clusters of about 16 scene spheres, spheres), so the scene set's 1,261 spheres cost
-little away from obstacles; the old 60-sphere model's rate beside it is in "collision_model". Closing the gap
-needs SIMD over several configurations at once (VAMP's approach) or a pruned self-collision pair list (1,176
-pairs behind 39 link-pair bounds); both are open.
+Both planner paths give the same verdict on all 400,000 random configurations (the benchmark checks it). The
+former path is `collision/fast.py` at commit {FORMER_CHECKER}, imported from the repository's history. The
+planner path tests per link its bounding sphere against each primitive's, then against the primitive's
+axis-aligned box (which prunes the shelves and walls whose bounding spheres are large), then its SDF, then the
+link's clusters of about 16 scene spheres, then their spheres. Self-collision puts each link's bound in the base
+frame once per configuration (the former path did it once per link pair, 39 times) and tests a sphere against the
+other link's bound before its pairs. The goal of 1,000,000 configurations/s per core is not reached. What is
+left is per link and per primitive (about 300 bound tests per configuration here) and the forward kinematics.
+SIMD over configurations (VAMP's approach) did not vectorise under numba: its loop vectoriser leaves the
+four-lane loops scalar, and the SLP vectoriser that does pack them is off by default (`NUMBA_SLP_VECTORIZE`).
 """
     write_section("foundation", md)
     print(md)

@@ -4,9 +4,11 @@ DAgger asks the expert for a demonstration from every state leading up to a poli
 and those states are by construction near obstacles: inside the conservative expert's 2 cm, often inside the
 default 5 mm. Such a start is first moved out of the margin by ascending the sphere model's clearance to the
 scene in joint space (a soft minimum over the spheres, so that two walls at once pull the arm along the gap
-rather than against one of them), then planned from as any other. The trajectory's contract, checked on its
-final samples by `trajectory_check`: no state closer to the scene than the start, and once a state is clear of
-the margin, every later state and segment keeps the margin.
+rather than against one of them), then planned from as any other. A goal inside the margin (a target whose every
+collision-free IK solution is near an obstacle, as in tight cubbies) is the mirror case: the way out of the margin
+from the goal, reversed, ends the trajectory. The trajectory's contract, checked on its final samples by
+`trajectory_check`: no state closer to the scene than the start, or than the goal on the way in, and between
+leaving the margin and entering it again every state and segment keeps the margin.
 """
 
 from __future__ import annotations
@@ -55,9 +57,9 @@ def escape_path(
     upper: np.ndarray,
     resolution: float,
     rng: np.random.Generator,
-) -> tuple[np.ndarray | None, Callable[[np.ndarray], bool] | None, str]:
-    """Waypoints `(K, 7)` from `start` to a configuration at least `target` (m) clear of the scene, the test of
-    a trajectory through them (`trajectory_check` at `checker` and the start's clearance), and the reason.
+) -> tuple[np.ndarray | None, object | None, str]:
+    """Waypoints `(K, 7)` from `start` to a configuration at least `target` (m) clear of the scene, `checker` at
+    the start's clearance (the floor that every segment keeps, for `trajectory_check`), and the reason.
 
     `checker` as `PlannerCollisionChecker` (its scene, `margin`, `with_margin`); every segment is checked at
     the start's clearance (self-collision included), every waypoint stays in `[lower, upper]` (rad). Where the
@@ -76,8 +78,7 @@ def escape_path(
     at_floor = checker.with_margin(max(floor, 0.0))
     for _ in range(_MAX_ITERATIONS):
         if hard >= target:
-            valid = trajectory_check(checker, at_floor, resolution)
-            return _straighten(np.array(path), at_floor, resolution), valid, "ok"
+            return _straighten(np.array(path), at_floor, resolution), at_floor, "ok"
         scale = np.abs(grad).max()
         if not scale > 0:
             break
@@ -124,19 +125,25 @@ def _straighten(path: np.ndarray, checker, resolution: float) -> np.ndarray:
     return np.array(out)
 
 
-def trajectory_check(checker, floor_checker, resolution: float) -> Callable[[np.ndarray], bool]:
-    """The escape's contract on a sampled trajectory `(T, 7)`: every state and segment valid for
-    `floor_checker` (the start's clearance), and from the first state valid for `checker` (the margin) on,
-    every state and segment valid for `checker`."""
+def trajectory_check(checker, start_floor, goal_floor, resolution: float) -> Callable[[np.ndarray], bool]:
+    """The escapes' contract on a sampled trajectory `(T, 7)`: between the first and the last state valid for
+    `checker` (the margin), every state and segment valid for `checker`; before the first, every state and segment
+    valid for `start_floor` (the start's clearance), after the last for `goal_floor` (the goal's). A floor of None:
+    that end keeps the margin."""
 
     def valid(traj: np.ndarray) -> bool:
         at_margin = checker.valid_batch(traj)
-        if not at_margin.any() or not floor_checker.valid_batch(traj).all():
+        if not at_margin.any():
             return False
-        first = int(np.argmax(at_margin))
+        first = int(np.argmax(at_margin)) if start_floor is not None else 0
+        last = len(traj) - 1 - int(np.argmax(at_margin[::-1])) if goal_floor is not None else len(traj) - 1
+        for k in range(len(traj)):
+            c = start_floor if k < first else goal_floor if k > last else checker
+            if not (at_margin[k] if c is checker else c.is_valid(traj[k])):
+                return False
         for k in range(len(traj) - 1):
-            c = checker if k >= first else floor_checker
-            if (k >= first and not at_margin[k]) or not c.motion_valid(traj[k], traj[k + 1], resolution):
+            c = start_floor if k < first else goal_floor if k >= last else checker
+            if not c.motion_valid(traj[k], traj[k + 1], resolution):
                 return False
         return True
 

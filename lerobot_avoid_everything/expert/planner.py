@@ -44,7 +44,9 @@ class ExpertConfig:
     # without it, 0 of 32 with 2 mm (8 scenes, seeds 0..7). The path stays valid at `margin`.
     smoothing_clearance: float = 0.002
     # A start inside the margin but in no contact (DAgger's states before a collision) is first moved out of it
-    # along the clearance's gradient (`expert.escape`), then planned from; False refuses it (start_in_collision).
+    # along the clearance's gradient (`expert.escape`), then planned from; goals all inside the margin (targets
+    # near walls, for the 2 cm expert) are reached by the same way out, reversed. False refuses both
+    # (start_in_collision; no goal survives the margin).
     escape_start: bool = True
     joint_range_fraction: float = C.PLANNING_RANGE_FRACTION
     edge_resolution: float = 0.01  # rad (max over joints) between checked states along an edge
@@ -91,6 +93,8 @@ class ExpertResult:
     time_capped: bool = False
     # The start lay inside the margin and the trajectory first leaves it (`expert.escape`).
     escaped: bool = False
+    # Every goal lay inside the margin and the trajectory ends by entering it (the escape from the goal, reversed).
+    approached: bool = False
 
 
 def _plannable(checker, start: np.ndarray, goals: np.ndarray, lo: np.ndarray, hi: np.ndarray):
@@ -225,16 +229,19 @@ def plan_path(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig) 
 def solve(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig, rng: np.random.Generator) -> ExpertResult:
     """Plan, shortcut and time-parameterise one problem. `checker`: `is_valid`, `valid_batch`, `motion_valid`,
     its `margin` (m) and `with_margin(m)` (the same checker at another margin), as `PlannerCollisionChecker`;
-    with its `scene` rows too, a start inside the margin but in no contact is first moved out of the margin
-    (`cfg.escape_start`)."""
+    with its `scene` rows too, a start inside the margin but in no contact is first moved out of the margin, and
+    goals all inside it are reached from outside it (`cfg.escape_start`)."""
     t0 = time.perf_counter()
     start, goals = np.asarray(start, dtype=np.float64), np.asarray(goals, dtype=np.float64)
-    escape, valid = None, None
-    if cfg.escape_start and hasattr(checker, "scene") and not checker.is_valid(start):
-        escape, valid, reason = _leave_margin(checker, start, cfg, rng)
-        if escape is None:
-            return ExpertResult(False, reason, None, time.perf_counter() - t0, 0.0)
-    path, reason, capped = plan_path(checker, start if escape is None else escape[-1], goals, cfg)
+    (escape, start_floor), (approach, goal_floor), goals, reason = _ends(checker, start, goals, cfg, rng)
+    if reason:
+        return ExpertResult(False, reason, None, time.perf_counter() - t0, 0.0)
+    path, reason, capped = plan_path(
+        checker,
+        start if escape is None else escape[-1],
+        goals if approach is None else approach[:1],
+        cfg,
+    )
     t1 = time.perf_counter()
     if path is None:
         return ExpertResult(False, reason, None, t1 - t0, 0.0, capped)
@@ -242,6 +249,13 @@ def solve(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig, rng:
     path = shortcut(path, strict, cfg.shortcut_iterations, cfg.edge_resolution, rng)
     if escape is not None:
         path = np.concatenate([escape[:-1], path])
+    if approach is not None:
+        path = np.concatenate([path, approach[1:]])
+    valid = None
+    if escape is not None or approach is not None:
+        from lerobot_avoid_everything.expert.escape import trajectory_check
+
+        valid = trajectory_check(checker, start_floor, goal_floor, cfg.edge_resolution)
     traj, reason = time_parameterize(
         path,
         1.0 / cfg.fps,
@@ -254,12 +268,33 @@ def solve(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig, rng:
         valid=valid,
     )
     t2 = time.perf_counter()
-    return ExpertResult(traj is not None, reason, traj, t1 - t0, t2 - t1, capped, escape is not None)
+    return ExpertResult(
+        traj is not None, reason, traj, t1 - t0, t2 - t1, capped, escape is not None, approach is not None
+    )
+
+
+def _ends(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig, rng: np.random.Generator):
+    """The ends inside the margin: `((escape, start floor), (approach, goal floor), goals kept, reason)`; an
+    escape or approach of None where that end keeps the margin; a reason where the problem cannot be planned."""
+    escapes = cfg.escape_start and hasattr(checker, "scene")
+    escape, start_floor = None, None
+    if escapes and not checker.is_valid(start):
+        escape, start_floor, reason = _leave_margin(checker, start, cfg, rng)
+        if escape is None:
+            return (None, None), (None, None), goals, reason
+    clear = checker.valid_batch(goals) if len(goals) else np.zeros(0, dtype=bool)
+    if clear.any() or len(goals) == 0:
+        return (escape, start_floor), (None, None), goals[clear], None
+    if not escapes:
+        return (None, None), (None, None), goals, "goal_inside_margin"
+    approach, goal_floor, reason = _approach(checker, goals, cfg, rng)
+    return (escape, start_floor), (approach, goal_floor), goals, None if approach is not None else reason
 
 
 def _leave_margin(checker, start: np.ndarray, cfg: ExpertConfig, rng: np.random.Generator):
-    """`(escape waypoints, trajectory test, reason)` for a start inside the margin; waypoints None on failure."""
-    from lerobot_avoid_everything.expert import escape
+    """`(escape waypoints, checker at the start's clearance, reason)` for a start inside the margin; waypoints
+    None on failure."""
+    from lerobot_avoid_everything.expert.escape import escape_path
 
     lo, hi = C.joint_range(cfg.joint_range_fraction)
     if not ((start >= lo) & (start <= hi)).all():
@@ -267,4 +302,26 @@ def _leave_margin(checker, start: np.ndarray, cfg: ExpertConfig, rng: np.random.
     if not checker.with_margin(0.0).is_valid(start):
         return None, None, "start_in_collision"
     target = checker.margin + cfg.smoothing_clearance
-    return escape.escape_path(checker, start, target, lo, hi, cfg.edge_resolution, rng)
+    return escape_path(checker, start, target, lo, hi, cfg.edge_resolution, rng)
+
+
+def _approach(checker, goals: np.ndarray, cfg: ExpertConfig, rng: np.random.Generator):
+    """`(waypoints into the margin ending at a goal, checker at that goal's clearance, reason)` when every goal
+    lies inside the margin: the way out of the margin from the first goal in range and in no contact that has
+    one, reversed; waypoints None when none has."""
+    from lerobot_avoid_everything.expert.escape import escape_path
+
+    lo, hi = C.joint_range(cfg.joint_range_fraction)
+    goals = goals[((goals >= lo) & (goals <= hi)).all(axis=1)]
+    if len(goals) == 0:
+        return None, None, "goal_outside_joint_range"
+    goals = goals[checker.with_margin(0.0).valid_batch(goals)]
+    if len(goals) == 0:
+        return None, None, "goal_in_collision"
+    target = checker.margin + cfg.smoothing_clearance
+    reason = "goal_escape_stuck"
+    for g in goals:
+        path, floor, reason = escape_path(checker, g, target, lo, hi, cfg.edge_resolution, rng)
+        if path is not None:
+            return path[::-1].copy(), floor, "ok"
+    return None, None, reason

@@ -2,7 +2,8 @@
 
 The latest policy is rolled out from dataset states; for every rollout that collides, the expert plans from
 each state leading up to the collision to the same target in the same scene (the 5 mm expert or the
-conservative 2 cm one; a state inside the expert's margin is first moved out of it, `expert.escape`). Its
+conservative 2 cm one; a state inside the expert's margin is first moved out of it, and a target whose
+solutions all lie inside it is entered from outside it, `expert.escape`). Its
 demonstrations are written as a LeRobotDataset with the dataset builder's features, so they can be pushed and
 reused, and are mixed into training. Expert calls run in worker processes.
 """
@@ -46,8 +47,9 @@ class DaggerConfig:
             raise ValueError(f"`dagger.states_per_collision` must be >= 0 (0: all), got {self.states_per_collision}")
 
 
-def _solve_one(job: tuple) -> tuple[np.ndarray | None, str, float, bool]:
-    """`(trajectory or None, reason, seconds, whether the start lay inside the margin and was left)`."""
+def _solve_one(job: tuple) -> tuple[np.ndarray | None, str, float, bool, bool]:
+    """`(trajectory or None, reason, seconds, whether the start lay inside the margin and was left, whether the
+    goal lay inside it and was entered)`."""
     from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
     from lerobot_avoid_everything.expert.planner import ExpertConfig, solve
     from lerobot_avoid_everything.scenes.base import target_goals
@@ -57,10 +59,14 @@ def _solve_one(job: tuple) -> tuple[np.ndarray | None, str, float, bool]:
     cfg = ExpertConfig(**expert_kw)
     checker = PlannerCollisionChecker(cub, cyl, margin=cfg.margin)
     goals = target_goals(target, checker)
+    if len(goals) == 0 and cfg.escape_start:
+        # No solution clear of the margin (targets near walls, for the 2 cm expert): the expert reaches one in
+        # no contact from outside its margin (`expert.planner.solve`).
+        goals = target_goals(target, checker.with_margin(0.0))
     if len(goals) == 0:
-        return None, "no_collision_free_ik", time.perf_counter() - t0, False
+        return None, "no_collision_free_ik", time.perf_counter() - t0, False, False
     r = solve(checker, start, goals, cfg, np.random.default_rng(seed))
-    return r.trajectory, r.reason, time.perf_counter() - t0, r.escaped
+    return r.trajectory, r.reason, time.perf_counter() - t0, r.escaped, r.approached
 
 
 def relabel_jobs(policy, batch: dict[str, torch.Tensor], cfg: DaggerConfig, seed: int) -> tuple[list[tuple], dict]:

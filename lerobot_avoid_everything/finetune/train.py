@@ -190,6 +190,8 @@ class Finetuner:
                     "expert_outcomes": dict(reasons),
                     # answered queries whose start lay inside the expert's margin (moved out of it first)
                     "answered_from_inside_margin": sum(1 for res in results if res[0] is not None and res[3]),
+                    # answered queries whose every goal lay inside the margin (entered from outside it)
+                    "answered_into_margin": sum(1 for res in results if res[0] is not None and res[4]),
                     "expert_s": expert_s,  # summed over the queries, as if one worker
                     "expert_wall_s": expert_wall_s,
                     "round_wall_s": time.perf_counter() - t0,

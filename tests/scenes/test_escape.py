@@ -59,3 +59,31 @@ def test_a_start_in_contact_is_still_refused(shelf_case):
     assert not checker.with_margin(0.0).is_valid(q_in_wall)
     r = solve(checker, q_in_wall, goals, CFG, np.random.default_rng(0))
     assert not r.success and r.reason == "start_in_collision" and not r.escaped
+
+
+def test_conservative_expert_reaches_a_goal_1cm_off_a_shelf_from_outside_its_margin(shelf_case):
+    """The mirror case: every solution of the target lies inside the 2 cm margin (a tight shelf grasp). The
+    expert keeps its margin up to the last waypoints and enters it only on the way in, never nearer the scene
+    than the goal."""
+    case, checker, _ = shelf_case
+    c_goal = clearance(case.q, case.cuboids, case.cylinders)[0]
+    start = C.NEUTRAL_CONFIG
+    assert checker.is_valid(start) and not checker.is_valid(case.q)
+
+    r = solve(checker, start, case.q[None], CFG, np.random.default_rng(0))
+
+    assert r.success, r.reason
+    assert r.approached and not r.escaped
+    traj = r.trajectory
+    np.testing.assert_allclose(traj[-1], case.q, atol=1e-6)
+    c = clearance(traj, case.cuboids, case.cylinders)
+    assert c.min() >= c_goal - 1e-5  # never nearer the scene than the goal
+    last = len(c) - 1 - int(np.argmax(c[::-1] >= CONSERVATIVE))
+    assert len(c) - 4 <= last < len(c) - 1  # the margin is entered only within the last waypoints ...
+    assert (c[: last + 1] >= CONSERVATIVE).all()  # ... and kept until then, segments included
+    assert all(checker.motion_valid(traj[k], traj[k + 1], CFG.edge_resolution) for k in range(last))
+    # With the escapes switched off there is no goal to plan to.
+    refused = solve(
+        checker, start, case.q[None], ExpertConfig(margin=CONSERVATIVE, escape_start=False), np.random.default_rng(0)
+    )
+    assert not refused.success and refused.reason == "goal_inside_margin"
