@@ -6,6 +6,7 @@ states and, for DAgger, its mix), fine-tunes copies of the shipped checkpoint
 (`lerobot_avoid_everything/checkpoints/cpu_tabletop_cubby`) with `python -m lerobot_avoid_everything.finetune`
 (ROPE at r = 0, 0.2, 0.5; DAgger with the 5 mm and the 2 cm expert; 2 cm DAgger then ROPE), and evaluates every
 checkpoint with the evaluation runner on the same fresh cubby problems, fully observed and from the depth camera.
+`--queries N` instead tallies DAgger's expert queries from N rollouts (section `dagger_queries`).
 `--long N` instead fine-tunes with ROPE for N updates at a held learning rate of 1e-4 (`--long-ratios`), evaluates
 the checkpoints every N/3 updates and rewrites the section `finetune_long_<scenes>_scenes`.
 """
@@ -28,6 +29,7 @@ from lerobot.common.train_utils import get_step_checkpoint_dir  # noqa: E402
 
 from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT  # noqa: E402
 from lerobot_avoid_everything.evaluation.runner import EvalSettings, evaluate  # noqa: E402
+from lerobot_avoid_everything.finetune.dagger import EXPERTS  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 EVAL_SEED = 90000  # the shipped section's problems: never in any training data
@@ -122,6 +124,14 @@ def main() -> None:
         help="instead of the table: ROPE held at lr 1e-4 for N updates, evaluated every N/3 (section finetune_long_<scenes>_scenes)",
     )
     ap.add_argument("--long-ratios", nargs="+", default=["0.5"], help="ROPE's r for --long")
+    ap.add_argument(
+        "--queries",
+        type=int,
+        default=0,
+        metavar="N",
+        help="instead of the table: DAgger's expert queries from N rollouts of the shipped checkpoint, each expert's"
+        " answers (section dagger_queries)",
+    )
     args = ap.parse_args()
     work = args.work.resolve()
     data = (work / "cubby", "local/bench_eval_cubby")
@@ -129,6 +139,8 @@ def main() -> None:
         dataset(data[0], args.scenes, args.problems_per_scene, seed=11)
     if args.long:
         return long_runs(args, work, data)
+    if args.queries:
+        return query_table(args, data)
     steps = args.finetune_steps
     common = [f"--steps={steps}", "--batch_size=32", f"--save_freq={steps}"]
     rope = ["--rope.rollout_batch_size=128"]
@@ -293,6 +305,57 @@ the last also from depth. Minutes: the run's wall time up to that checkpoint (pr
 {chr(10).join(rows["depth"])}
 """
     write_section(f"finetune_long_{args.scenes}_scenes", md)
+    print(md)
+
+
+def query_table(args, data: tuple[Path, str]) -> None:
+    """The expert queries of one DAgger round from the shipped checkpoint's rollouts (every state before each
+    collision), answered by the 5 mm and the 2 cm expert: outcomes, starts inside the margin, goals inside it."""
+    from collections import Counter
+
+    import torch
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_avoid_everything.finetune.dagger import DaggerConfig, relabel_jobs, run_expert, states_of
+    from lerobot_avoid_everything.policy.loading import load_policy
+
+    root, repo_id = data
+    dataset = LeRobotDataset(repo_id, root=root)
+    loader = torch.utils.data.DataLoader(
+        dataset, batch_size=args.queries, shuffle=True, generator=torch.Generator().manual_seed(0)
+    )
+    batch = states_of(next(iter(loader)))
+    policy, _, _ = load_policy(str(args.checkpoint))
+    rows = []
+    for expert in ("default", "conservative"):
+        cfg = DaggerConfig(expert=expert, rollouts_per_round=args.queries)
+        with torch.no_grad():
+            jobs, stats = relabel_jobs(policy, batch, cfg, seed=0)
+        t0 = time.perf_counter()
+        results, expert_s = run_expert(jobs, 2)
+        wall = time.perf_counter() - t0
+        answered = [r for r in results if r[0] is not None]
+        refusals = Counter(r[1] for r in results if r[0] is None)
+        rows.append(
+            f"| {expert} ({int(1000 * EXPERTS[expert])} mm) | {stats['rollouts']} | {stats['collided']} | {len(jobs)} |"
+            f" {len(answered)} ({100 * len(answered) / max(len(jobs), 1):.0f} %) | {sum(r[3] for r in answered)} |"
+            f" {sum(r[4] for r in answered)} | {', '.join(f'{k} {v}' for k, v in refusals.most_common()) or '–'} |"
+            f" {expert_s / max(len(jobs), 1):.2f} | {wall / 60:.1f} |"
+        )
+    md = f"""## DAgger's expert queries from the shipped checkpoint
+
+Machine: {machine()}. Command: `python benchmarks/bench_finetune.py --queries {args.queries}`.
+{args.queries} states of the fine-tuning data above (seed 0), rolled out by the shipped checkpoint for 50 steps;
+every state before each collision is a query (`finetune.dagger.relabel_jobs`), answered in 2 worker processes.
+Inside the margin: answered queries whose start lay inside the expert's margin (moved out of it first). Into the
+margin: answered queries whose every goal lay inside it (the target's IK solutions all nearer an obstacle than the
+margin; before the goal-side approach these were refused as `no_collision_free_ik`).
+
+| expert | rollouts | collided | queries | answered | from inside the margin | into the margin | refused | expert s / query | wall minutes |
+|---|---|---|---|---|---|---|---|---|---|
+{chr(10).join(rows)}
+"""
+    write_section("dagger_queries", md)
     print(md)
 
 

@@ -3,11 +3,14 @@
 A sampling planner asks "is this configuration valid?" millions of times, one configuration at a time, so this
 path avoids torch entirely: the forward kinematics of the description and the sphere model are compiled once
 (numba, cached on disk), the scene is packed into flat arrays once per checker, and each query runs a
-three-level test that stops at the first collision: a link's bounding sphere against each primitive, then the
-bounding spheres of that link's clusters of scene spheres (about 16 each, `robot.spheres.cluster_spheres`), then the spheres of a cluster that
-comes close. A sphere's centre is moved to the base frame only when its cluster is reached, so the thousand-odd
-spheres of the scene set cost little where the arm is far from everything. Self-collision tests the self set's
-pairs. Same model and same answers as `collision.batched` (tests compare the two).
+three-level test that stops at the first collision: a link's bounding sphere against each primitive (its
+bounding sphere, then its axis-aligned box, then its SDF), then the bounding spheres of that link's clusters of
+scene spheres (about 16 each, `robot.spheres.cluster_spheres`), then the spheres of a cluster that comes close.
+A sphere's centre is moved to the base frame only when its cluster is reached, so the thousand-odd spheres of
+the scene set cost little where the arm is far from everything. Self-collision tests the self set's pairs behind
+link-pair bounds and, per sphere, the other link's bound. Edges are checked in van der Corput order
+(`motion_valid`) or in OMPL's discrete motion validator's order with the states counted (`edge_checks`, the
+expert's edge test). Same model and same answers as `collision.batched` (tests compare the two).
 """
 
 from __future__ import annotations
