@@ -6,6 +6,7 @@ import os
 import platform
 import re
 import subprocess
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -82,5 +83,7 @@ def former_module(path: str, rev: str, name: str):
     file.write_text(r.stdout)
     spec = importlib.util.spec_from_file_location(name, file)
     module = importlib.util.module_from_spec(spec)
+    # Registered before it runs: numba's cache finds a function's module by name when it loads the function.
+    sys.modules[name] = module
     spec.loader.exec_module(module)
     return module

@@ -26,6 +26,7 @@ from lerobot_avoid_everything.geometry.transforms import quaternion_to_matrix  #
 from lerobot_avoid_everything.robot import constants as C  # noqa: E402
 from lerobot_avoid_everything.robot.kinematics import link_poses  # noqa: E402
 from lerobot_avoid_everything.robot.spheres import sphere_model  # noqa: E402
+from lerobot_avoid_everything.scenes import sample_scene_and_problems  # noqa: E402
 from lerobot_avoid_everything.scenes.base import yaw_quaternion  # noqa: E402
 
 # The checker before the edge validator and the pruned tests: the baseline of the collision rows.
@@ -161,6 +162,21 @@ def bench_collision(rng: np.random.Generator) -> tuple[list[str], float]:
             f"| planner path, {what} | {new:,.0f}{unit} | {old:,.0f}{unit} | {new / old:.2f}x | {new / torch_rate:.0f}x |"
         )
     rows.append(f"| batched torch path (scene + self), B = {B}, float32, baseline | {torch_rate:,.0f} | – | – | 1x |")
+    # The expert's scenes are shelves and boxes: large thin primitives, where the box test matters most.
+    scene, _ = sample_scene_and_problems("cubby", rng, 1)
+    cub, cyl = scene.arrays()
+    checker = PlannerCollisionChecker(cub, cyl, margin=0.005)
+    former_checker = former.PlannerCollisionChecker(cub, cyl, margin=0.005)
+    valid = checker.valid_batch(qs)
+    if not np.array_equal(valid, former_checker.valid_batch(qs)):
+        raise AssertionError("the planner path's verdicts differ from the former path's (cubby)")
+    free, mixed = qs[valid][:100_000], qs[:100_000]
+    new, old = _planner_rates(checker, mixed, free), _planner_rates(former_checker, mixed, free)
+    n_prims = int((np.abs(cub).sum(1) > 0).sum() + (np.abs(cyl).sum(1) > 0).sum())
+    for what, a, b in zip(("random configurations", "collision-free configurations"), new[:2], old[:2], strict=True):
+        rows.append(
+            f"| planner path, a cubby scene ({n_prims} primitives), {what} | {a:,.0f} | {b:,.0f} | {a / b:.2f}x | – |"
+        )
     return rows, float(valid.mean())
 
 
@@ -187,16 +203,18 @@ Machine: {machine()}, measured on 1 thread. Command: `python benchmarks/bench_fo
 |---|---|---|---|---|
 {chr(10).join(collision_rows)}
 
-Both planner paths give the same verdict on all 400,000 random configurations (the benchmark checks it). The
-former path is `collision/fast.py` at commit {FORMER_CHECKER}, imported from the repository's history. The
-planner path tests per link its bounding sphere against each primitive's, then against the primitive's
-axis-aligned box (which prunes the shelves and walls whose bounding spheres are large), then its SDF, then the
-link's clusters of about 16 scene spheres, then their spheres. Self-collision puts each link's bound in the base
-frame once per configuration (the former path did it once per link pair, 39 times) and tests a sphere against the
-other link's bound before its pairs. The goal of 1,000,000 configurations/s per core is not reached. What is
-left is per link and per primitive (about 300 bound tests per configuration here) and the forward kinematics.
-SIMD over configurations (VAMP's approach) did not vectorise under numba: its loop vectoriser leaves the
-four-lane loops scalar, and the SLP vectoriser that does pack them is off by default (`NUMBA_SLP_VECTORIZE`).
+Both planner paths give the same verdict on all 400,000 random configurations, in both scenes (the benchmark
+checks it). The former path is `collision/fast.py` at commit {FORMER_CHECKER}, imported from the repository's
+history. The planner path tests per link its bounding sphere against each primitive's, then against the
+primitive's axis-aligned box (which prunes the shelves and walls whose bounding spheres are large: the cubby
+rows), then its SDF, then the link's clusters of about 16 scene spheres, then their spheres. Self-collision puts
+each link's bound in the base frame once per configuration (the former path did it once per link pair, 39 times)
+and tests a sphere against the other link's bound before its pairs. The goal of 1,000,000 configurations/s per
+core is not reached. In the 30-primitive scene a free configuration costs about 0.35 µs of forward kinematics,
+0.6 µs of self-collision and 1.1 µs of scene tests, mostly the 300 link-against-primitive bound tests. Tried and
+dropped, no faster here: a four-lane SIMD version over configurations (numba's loop vectoriser leaves such short
+lane loops scalar; its SLP vectoriser, which packs them, is off by default, `NUMBA_SLP_VECTORIZE`), a
+vectorised any-primitive-near pass per link, and bounds around chains of links.
 """
     write_section("foundation", md)
     print(md)
