@@ -31,7 +31,9 @@ def family_row(family: str, n_problems: int, n_reference: int, time_limit: float
     callbacks, the former checker) on the same problems with the same seeds."""
     former = former_module("lerobot_avoid_everything/collision/fast.py", FORMER_CHECKER, "former_fast")
     cfg = ExpertConfig(time_limit=time_limit)
-    reference = ExpertConfig(planner="bitstar", time_limit=20.0)
+    # 20 s of BIT*: the time limit alone decides (no check budget), or the reference would stop where the expert does.
+    reference = ExpertConfig(planner="bitstar", time_limit=20.0, check_budget=None)
+    _warm_up(former)
     solved = attempted = same = 0
     busy = former_busy = 0.0
     former_solved = 0
@@ -69,6 +71,16 @@ def family_row(family: str, n_problems: int, n_reference: int, time_limit: float
         f"| {family} | {solved}/{attempted} ({100 * solved / attempted:.0f} %) | {rate:.2f} | {former_rate:.2f} |"
         f" {rate / former_rate:.2f}x | {same}/{attempted} | {ratio} | {reasons} |"
     )
+
+
+def _warm_up(former) -> None:
+    """Compile (or load from numba's cache) both checkers' kernels, so that no timed problem pays for it."""
+    cub, cyl = sample_scene_and_problems("tabletop", np.random.default_rng(0), 1)[0].arrays()
+    q = np.zeros((2, 7))
+    for c in (PlannerCollisionChecker(cub, cyl), former.PlannerCollisionChecker(cub, cyl)):
+        c.valid_batch(q), c.is_valid(q[0]), c.motion_valid(q[0], q[1] + 0.1)
+        if hasattr(c, "edge_checks"):
+            c.edge_checks(q[0], q[1] + 0.1, 4)
 
 
 def loader_rows(tmp: Path) -> list[str]:
