@@ -200,6 +200,9 @@ def plan_path(checker, start: np.ndarray, goals: np.ndarray, cfg: ExpertConfig) 
     # OMPL's resolution is a fraction of the space's extent; convert from rad per joint (conservatively).
     si.setStateValidityCheckingResolution(cfg.edge_resolution / space.getMaximumExtent())
     if hasattr(checker, "edge_checks"):
+        # Compiled on first use (or loaded from numba's cache) here, not inside the time-capped planning, where
+        # the compile would end the first plan of a process early and make it differ from a rerun.
+        checker.edge_checks(np.asarray(start, dtype=np.float64), np.asarray(start, dtype=np.float64), 1)
         si.setMotionValidator(_edge_validator_class()(si, space, checker, checks))
     si.setup()
     pdef = ob.ProblemDefinition(si)
