@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import platform
 import re
@@ -67,9 +68,10 @@ def cpu_preset_overrides() -> dict:
     return kw
 
 
+@functools.cache
 def former_module(path: str, rev: str, name: str):
-    """The module at `path` as it was at commit `rev`, imported under `name` from a copy of its source: the
-    former implementation, run as the baseline beside the current one in the same process."""
+    """The module at `path` as it was at commit `rev`, imported under `name` from a copy of its source (once per
+    process): the former implementation, run as the baseline beside the current one in the same process."""
     import importlib.util
     import tempfile
 

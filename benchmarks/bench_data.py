@@ -26,14 +26,12 @@ from lerobot_avoid_everything.expert import ExpertConfig, path_length, solve  # 
 from lerobot_avoid_everything.scenes import FAMILIES, sample_scene_and_problems  # noqa: E402
 
 
-def family_row(family: str, n_problems: int, n_reference: int, time_limit: float, seed: int = 0) -> str:
+def family_row(family: str, former, n_problems: int, n_reference: int, time_limit: float, seed: int = 0) -> str:
     """One family's row: the expert on its checker with one call per edge, and the former expert (per-state
-    callbacks, the former checker) on the same problems with the same seeds."""
-    former = former_module("lerobot_avoid_everything/collision/fast.py", FORMER_CHECKER, "former_fast")
+    callbacks, the checker of the `former` module) on the same problems with the same seeds."""
     cfg = ExpertConfig(time_limit=time_limit)
     # 20 s of BIT*: the time limit alone decides (no check budget), or the reference would stop where the expert does.
     reference = ExpertConfig(planner="bitstar", time_limit=20.0, check_budget=None)
-    _warm_up(former)
     solved = attempted = same = 0
     busy = former_busy = 0.0
     former_solved = 0
@@ -74,13 +72,12 @@ def family_row(family: str, n_problems: int, n_reference: int, time_limit: float
 
 
 def _warm_up(former) -> None:
-    """Compile (or load from numba's cache) both checkers' kernels, so that no timed problem pays for it."""
-    cub, cyl = sample_scene_and_problems("tabletop", np.random.default_rng(0), 1)[0].arrays()
-    q = np.zeros((2, 7))
-    for c in (PlannerCollisionChecker(cub, cyl), former.PlannerCollisionChecker(cub, cyl)):
-        c.valid_batch(q), c.is_valid(q[0]), c.motion_valid(q[0], q[1] + 0.1)
-        if hasattr(c, "edge_checks"):
-            c.edge_checks(q[0], q[1] + 0.1, 4)
+    """One untimed tabletop problem with each checker: numba kernels compiled (or loaded from its cache) and the
+    smoothing's first-use costs paid, so that no timed problem of the first family pays for them."""
+    scene, problems = sample_scene_and_problems("tabletop", np.random.default_rng(0), 1)
+    for checker_class in (PlannerCollisionChecker, former.PlannerCollisionChecker):
+        checker = checker_class(*scene.arrays(), margin=ExpertConfig().margin)
+        solve(checker, problems[0].start, problems[0].goals, ExpertConfig(), np.random.default_rng(0))
 
 
 def loader_rows(tmp: Path) -> list[str]:
@@ -111,7 +108,9 @@ def main() -> None:
     ap.add_argument("--time-limit", type=float, default=ExpertConfig().time_limit)
     args = ap.parse_args()
     torch.set_num_threads(1)
-    rows = [family_row(f, args.problems, args.reference_problems, args.time_limit) for f in FAMILIES]
+    former = former_module("lerobot_avoid_everything/collision/fast.py", FORMER_CHECKER, "former_fast")
+    _warm_up(former)
+    rows = [family_row(f, former, args.problems, args.reference_problems, args.time_limit) for f in FAMILIES]
     with tempfile.TemporaryDirectory() as tmp:
         load = loader_rows(Path(tmp))
     d = ExpertConfig(time_limit=args.time_limit)
