@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -43,18 +44,26 @@ def held_lr(lr: str) -> list[str]:
 LOW_LR = held_lr("1e-5")
 
 
-def finetune(pretrained: Path, data: tuple[Path, str], out: Path, args: list[str]) -> tuple[Path, float, float]:
+def finetune(
+    pretrained: Path, data: tuple[Path, str], out: Path, args: list[str], resume: bool = False
+) -> tuple[Path, float, float]:
     """Fine-tune a copy; returns the checkpoint, the wall seconds and the expert's share of the DAgger wall time
-    (0 without DAgger). A finished run in `out` is reused."""
+    (0 without DAgger). A finished run in `out` is reused. With `resume`, `pretrained` is a checkpoint of the run in
+    `out`, which goes on from it (LeRobot's `--resume`: its optimizer, schedule and step count)."""
     state_file = out / "finetune_state.json"
     done = out / "bench_done.json"
     if not done.exists():
         root, repo_id = data
+        start = (
+            [f"--config_path={pretrained / 'train_config.json'}", "--resume=true"]
+            if resume
+            else [f"--policy.path={pretrained}"]
+        )
         cmd = [
             sys.executable,
             "-m",
             "lerobot_avoid_everything.finetune",
-            f"--policy.path={pretrained}",
+            *start,
             f"--dataset.repo_id={repo_id}",
             f"--dataset.root={root}",
             f"--output_dir={out}",
@@ -124,6 +133,15 @@ def main() -> None:
         help="instead of the table: ROPE held at lr 1e-4 for N updates, evaluated every N/3 (section finetune_long_<scenes>_scenes)",
     )
     ap.add_argument("--long-ratios", nargs="+", default=["0.5"], help="ROPE's r for --long")
+    ap.add_argument("--long-every", type=int, default=0, metavar="K", help="--long: evaluate every K updates")
+    ap.add_argument(
+        "--long-from",
+        type=int,
+        default=0,
+        metavar="M",
+        help="--long: go on from the finished M-update run in --work (resumed, its updates counted) instead of"
+        " starting over",
+    )
     ap.add_argument(
         "--queries",
         type=int,
@@ -242,11 +260,23 @@ def _evaluated(ckpt: Path, obs: str, n: int, ev_dir: Path, label: str) -> dict:
     return result
 
 
+def _extended(shorter: Path, out: Path, data: tuple[Path, str], flags: list[str]) -> float:
+    """A finished shorter run copied to `out` and resumed from its last checkpoint for the updates in `flags`;
+    returns the wall seconds of both parts."""
+    before = json.loads((shorter / "bench_done.json").read_text())["seconds"]
+    if not out.exists():
+        shutil.copytree(shorter, out, symlinks=True)
+        (out / "bench_done.json").unlink()
+    last = (shorter / "checkpoints" / "last").resolve().name
+    _, seconds, _ = finetune(out / "checkpoints" / last / "pretrained_model", data, out, flags, resume=True)
+    return before + seconds
+
+
 def long_runs(args, work: Path, data: tuple[Path, str]) -> None:
     """ROPE for `args.long` updates at a held 1e-4 (r from `args.long_ratios`), its checkpoints along the way
     evaluated fully observed and the last also from depth; the shipped checkpoint beside them."""
     n = args.long
-    every = max(1, n // 3)
+    every = args.long_every or max(1, n // 3)
     common = [f"--steps={n}", "--batch_size=32", f"--save_freq={every}", "--rope.rollout_batch_size=128"]
     header = (
         "| checkpoint | updates | success % [95 %] | reached % | collision % spheres [95 %] | collision % meshes |"
@@ -275,18 +305,31 @@ def long_runs(args, work: Path, data: tuple[Path, str]) -> None:
     for r in args.long_ratios:
         name, out = f"ROPE r = {r}, lr 1e-4", work / f"long_r{r}_{n}"
         print(f"fine-tuning: {name}, {n} updates", flush=True)
-        _, seconds, _ = finetune(
-            args.checkpoint, data, out, [*common, "--method=rope", f"--rope.ratio={r}", *held_lr("1e-4")]
-        )
+        flags = [*common, "--method=rope", f"--rope.ratio={r}", *held_lr("1e-4")]
+        if args.long_from:
+            seconds = _extended(work / f"long_r{r}_{args.long_from}", out, data, flags)
+        else:
+            _, seconds, _ = finetune(args.checkpoint, data, out, flags)
         for step in range(every, n + 1, every):
             ckpt = get_step_checkpoint_dir(out, n, step) / "pretrained_model"
-            for obs in ("scene", "depth") if step == n else ("scene",):
-                ev = _evaluated(ckpt, obs, args.eval_problems, work / "eval_long" / f"{out.name}_{step}_{obs}", name)
+            # The shorter run's checkpoints are the same files: their evaluations are reused.
+            run = f"long_r{r}_{args.long_from}" if step <= args.long_from else out.name
+            for obs in ("scene", "depth") if step in (n, args.long_from) else ("scene",):
+                ev = _evaluated(ckpt, obs, args.eval_problems, work / "eval_long" / f"{run}_{step}_{obs}", name)
                 row(obs, name, step, ev, seconds / 60 * step / n)
+    extra = (f" --long-every {args.long_every}" if args.long_every else "") + (
+        f" --long-from {args.long_from}" if args.long_from else ""
+    )
+    resumed = (
+        f"\nThe first {args.long_from} updates are the finished {args.long_from}-update run's, resumed from its last"
+        " checkpoint (`--resume=true`: optimizer state, schedule and step count; ROPE's rollouts start afresh)."
+        if args.long_from
+        else ""
+    )
     md = f"""## Fine-tuning for longer: ROPE held at lr 1e-4, rollouts from {args.scenes} scenes
 
 Machine: {machine()}. Command: `python benchmarks/bench_finetune.py --long {n} --long-ratios {" ".join(args.long_ratios)}
---scenes {args.scenes} --problems-per-scene {args.problems_per_scene} --eval-problems {args.eval_problems}`.
+--scenes {args.scenes} --problems-per-scene {args.problems_per_scene} --eval-problems {args.eval_problems}{extra}`.{resumed}
 The shipped CPU checkpoint fine-tuned with `python -m lerobot_avoid_everything.finetune --method=rope
 --rope.ratio=R --rope.rollout_batch_size=128 --steps={n} --batch_size=32` and the learning rate held at 1e-4
 (`--policy.optimizer_lr=1e-4 --policy.optimizer_warmup_start_lr=1e-4 --policy.optimizer_final_lr=1e-4`), from
