@@ -9,6 +9,7 @@ a generated dataset through LeRobot's `LeRobotDataset` and a torch DataLoader.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import tempfile
 import time
@@ -22,13 +23,30 @@ from _results import former_module, machine, write_section  # noqa: E402
 from bench_foundation import FORMER_CHECKER  # noqa: E402
 
 from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker  # noqa: E402
-from lerobot_avoid_everything.expert import ExpertConfig, path_length, solve  # noqa: E402
+from lerobot_avoid_everything.expert import ExpertConfig, path_length, planner, solve  # noqa: E402
 from lerobot_avoid_everything.scenes import FAMILIES, sample_scene_and_problems  # noqa: E402
 
+# The shortcut loop before its geometry was compiled (the former expert's smoothing).
+FORMER_SHORTCUT = "a6b2094"
 
-def family_row(family: str, former, n_problems: int, n_reference: int, time_limit: float, seed: int = 0) -> str:
+
+@contextlib.contextmanager
+def former_expert(former_trajectory):
+    """`solve` shortcutting with the former loop while the block runs (the planner module's own name for it)."""
+    current = planner.shortcut
+    planner.shortcut = former_trajectory.shortcut
+    try:
+        yield
+    finally:
+        planner.shortcut = current
+
+
+def family_row(
+    family: str, former, former_trajectory, n_problems: int, n_reference: int, time_limit: float, seed: int = 0
+) -> str:
     """One family's row: the expert on its checker with one call per edge, and the former expert (per-state
-    callbacks, the checker of the `former` module) on the same problems with the same seeds."""
+    callbacks, the checker of the `former` module, the shortcut loop of `former_trajectory`) on the same problems
+    with the same seeds."""
     cfg = ExpertConfig(time_limit=time_limit)
     # 20 s of BIT*: the time limit alone decides (no check budget), or the reference would stop where the expert does.
     reference = ExpertConfig(planner="bitstar", time_limit=20.0, check_budget=None)
@@ -47,7 +65,8 @@ def family_row(family: str, former, n_problems: int, n_reference: int, time_limi
         for k, p in enumerate(problems[: n_problems - attempted]):
             attempted += 1
             r = solve(checker, p.start, p.goals, cfg, np.random.default_rng([seed, scene_index, k]))
-            old = solve(former_checker, p.start, p.goals, cfg, np.random.default_rng([seed, scene_index, k]))
+            with former_expert(former_trajectory):
+                old = solve(former_checker, p.start, p.goals, cfg, np.random.default_rng([seed, scene_index, k]))
             busy += r.planning_time + r.smoothing_time
             former_busy += old.planning_time + old.smoothing_time
             former_solved += old.success
@@ -71,13 +90,17 @@ def family_row(family: str, former, n_problems: int, n_reference: int, time_limi
     )
 
 
-def _warm_up(former) -> None:
+def _warm_up(former, former_trajectory) -> None:
     """One untimed tabletop problem with each checker: numba kernels compiled (or loaded from its cache) and the
     smoothing's first-use costs paid, so that no timed problem of the first family pays for them."""
     scene, problems = sample_scene_and_problems("tabletop", np.random.default_rng(0), 1)
-    for checker_class in (PlannerCollisionChecker, former.PlannerCollisionChecker):
+    for checker_class, context in (
+        (PlannerCollisionChecker, contextlib.nullcontext()),
+        (former.PlannerCollisionChecker, former_expert(former_trajectory)),
+    ):
         checker = checker_class(*scene.arrays(), margin=ExpertConfig().margin)
-        solve(checker, problems[0].start, problems[0].goals, ExpertConfig(), np.random.default_rng(0))
+        with context:
+            solve(checker, problems[0].start, problems[0].goals, ExpertConfig(), np.random.default_rng(0))
 
 
 def loader_rows(tmp: Path) -> list[str]:
@@ -109,8 +132,14 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     former = former_module("lerobot_avoid_everything/collision/fast.py", FORMER_CHECKER, "former_fast")
-    _warm_up(former)
-    rows = [family_row(f, former, args.problems, args.reference_problems, args.time_limit) for f in FAMILIES]
+    former_trajectory = former_module(
+        "lerobot_avoid_everything/expert/trajectory.py", FORMER_SHORTCUT, "former_trajectory"
+    )
+    _warm_up(former, former_trajectory)
+    rows = [
+        family_row(f, former, former_trajectory, args.problems, args.reference_problems, args.time_limit)
+        for f in FAMILIES
+    ]
     with tempfile.TemporaryDirectory() as tmp:
         load = loader_rows(Path(tmp))
     d = ExpertConfig(time_limit=args.time_limit)
@@ -120,9 +149,10 @@ Machine: {machine()}. Command: `python benchmarks/bench_data.py --problems {args
 Default expert: {d.planner}, {d.time_limit} s, margin {d.margin} m, {d.shortcut_iterations} shortcut iterations,
 {d.fps} fps, at most {d.max_steps} steps. Rates are solved problems per second of planning + smoothing on one
 core (scene and target sampling excluded). The former expert, on the same problems with the same seeds: OMPL's own
-motion validator calling back into Python for every state, and the checker of commit {FORMER_CHECKER} (imported from
-the repository's history); now OMPL's validator order runs inside the compiled checker, one call per edge, with the
-validity checks counted as before, so the check budget stops planning at the same point. Same trajectories: equal
+motion validator calling back into Python for every state, the checker of commit {FORMER_CHECKER} and the shortcut
+loop of commit {FORMER_SHORTCUT} (both imported from the repository's history); now OMPL's validator order runs inside
+the compiled checker, one call per edge, with the validity checks counted as before, so the check budget stops
+planning at the same point, and a shortcut try's geometry is compiled (the same random draws, cheaper). Same trajectories: equal
 outcome and bit-identical trajectory. Path length ratio: the default expert's joint-space length over a 20 s BIT*
 run (same shortcutting and smoothing) on the same solved problems.
 

@@ -34,6 +34,7 @@ from lerobot_avoid_everything.finetune.dagger import EXPERTS  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 EVAL_SEED = 90000  # the shipped section's problems: never in any training data
+FIGURE_DATA = HERE / "finetune_figure.json"  # what the figure shows, kept so that each mode redraws its part
 
 
 def held_lr(lr: str) -> list[str]:
@@ -206,7 +207,7 @@ def main() -> None:
             queries.append(
                 f"| {name} | {q['expert_queries']} | {q['relabelled_episodes']} | {q['answered_from_inside_margin']} |"
             )
-    _figure(points)
+    _figure(recipes=points)
     header = (
         "| checkpoint | success % [95 %] | reached % | collision % spheres [95 %] | collision % meshes |"
         " position error cm | orientation error ° | fine-tune minutes | expert share of wall time |\n"
@@ -306,6 +307,7 @@ def long_runs(args, work: Path, data: tuple[Path, str]) -> None:
         name, out = f"ROPE r = {r}, lr 1e-4", work / f"long_r{r}_{n}"
         print(f"fine-tuning: {name}, {n} updates", flush=True)
         flags = [*common, "--method=rope", f"--rope.ratio={r}", *held_lr("1e-4")]
+        curve = []
         if args.long_from:
             seconds = _extended(work / f"long_r{r}_{args.long_from}", out, data, flags)
         else:
@@ -317,6 +319,10 @@ def long_runs(args, work: Path, data: tuple[Path, str]) -> None:
             for obs in ("scene", "depth") if step in (n, args.long_from) else ("scene",):
                 ev = _evaluated(ckpt, obs, args.eval_problems, work / "eval_long" / f"{run}_{step}_{obs}", name)
                 row(obs, name, step, ev, seconds / 60 * step / n)
+                if obs == "scene":
+                    m = ev["summary"]
+                    curve.append((step, m["sphere_collision_pct"], m["success_pct"]))
+        _figure(long=(f"{name}, rollouts from {args.scenes} scenes", curve))
     extra = (f" --long-every {args.long_every}" if args.long_every else "") + (
         f" --long-from {args.long_from}" if args.long_from else ""
     )
@@ -402,24 +408,51 @@ margin; before the goal-side approach these were refused as `no_collision_free_i
     print(md)
 
 
-def _figure(points: list[tuple[str, float, float]]) -> None:
+def _figure(recipes: list | None = None, long: tuple[str, list] | None = None) -> None:
+    """Redraw `finetune_figure.png` from `finetune_figure.json`, first replacing its recipe points
+    `[(name, collision %, success %)]` (the table) or one long run's curve `(label, [(updates, collision %,
+    success %)])`: each mode of the benchmark updates its own part and the figure shows both."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 5))
+    data = json.loads(FIGURE_DATA.read_text()) if FIGURE_DATA.exists() else {"recipes": [], "long": {}}
+    if recipes is not None:
+        data["recipes"] = [list(p) for p in recipes]
+    if long is not None:
+        data["long"][long[0]] = [list(p) for p in long[1]]
+    FIGURE_DATA.write_text(json.dumps(data, indent=1) + "\n")
+
+    fig, ax = plt.subplots(figsize=(9, 6))
+    points = data["recipes"]
+    placed: list[tuple[float, float]] = []
     for k, (name, coll, success) in enumerate(points):
-        ax.scatter(coll, success, s=40)
-        # Labels alternate above and below their points, and stack where points coincide: recipes that barely
-        # move the checkpoint land on it.
-        same = sum(1 for _, c, s in points[:k] if (c, s) == (coll, success))
-        dy = (4 if k % 2 else -11) - 11 * same
-        ax.annotate(name, (coll, success), textcoords="offset points", xytext=(6, dy), fontsize=8)
+        ax.scatter(coll, success, s=120 if k == 0 else 40, marker="*" if k == 0 else "o", color=f"C{k + 2}", zorder=3)
+        # A label moves down past the labels already placed nearby (in data units: ~0.7 success points per line):
+        # recipes that barely move the checkpoint land on it or next to each other.
+        y = success + 0.3
+        while any(abs(coll - px) < 6 and abs(y - py) < 0.7 for px, py in placed):
+            y -= 0.7
+        placed.append((coll, y))
+        ax.annotate(name, (coll, success), xytext=(coll + 0.5, y), fontsize=8)
+    for label, curve in data["long"].items():
+        # From the shipped checkpoint (the table's first point), through each evaluated checkpoint.
+        start = [(0, *points[0][1:])] if points else []
+        u, c, s = zip(*(start + curve), strict=True)
+        (line,) = ax.plot(c, s, "-", marker=".", alpha=0.6, label=label)
+        for x, y, updates in zip(c[1:], s[1:], u[1:], strict=True):
+            ax.annotate(
+                str(updates), (x, y), textcoords="offset points", xytext=(-8, 5), fontsize=7, color=line.get_color()
+            )
+    if points:
+        ax.axvline(points[0][1] / 2, color="grey", linestyle=":", label="half the shipped collision rate (goal)")
+    ax.legend(fontsize=8, loc="lower left", title="curves: updates at each checkpoint", title_fontsize=8)
     ax.set(
         xlabel="collision rate %, sphere model",
         ylabel="success %",
-        title="Fine-tuning the shipped CPU checkpoint\n(cubby, the same fresh problems, fully observed)",
+        title="Fine-tuning the shipped CPU checkpoint: the recipes at 60 updates, ROPE r = 0.5 for longer\n"
+        "(cubby, the same 200 fresh problems, fully observed)",
     )
     fig.tight_layout()
     fig.savefig(HERE / "finetune_figure.png", dpi=100)

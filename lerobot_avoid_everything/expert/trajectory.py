@@ -21,29 +21,63 @@ def path_length(path: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
 
 
+def _two_indices(rng: np.random.Generator, n: int) -> tuple[int, int]:
+    """Two distinct indices of `range(n)`, ascending: the draws of `sorted(rng.choice(n, 2, replace=False))`
+    (NumPy's Floyd sampling, then its one-draw shuffle of the pair), bit for bit, at a fifth of the cost."""
+    a = int(rng.integers(n - 1))
+    b = int(rng.integers(n))
+    if b == a:
+        b = n - 1
+    rng.integers(2)  # the shuffle's draw: the order is sorted away, the stream must still advance
+    return (a, b) if a < b else (b, a)
+
+
+@numba.njit(cache=True)
+def _shortcut_candidate(pts: np.ndarray, i: int, j: int, u_i: float, u_j: float):
+    """The points `a` on segment i and `b` on segment j at fractions `u_i`, `u_j`, and whether the straight
+    a -> b is shorter than the path between them (by more than 1e-9 rad, so that a straight run stays put)."""
+    a = pts[i] + u_i * (pts[i + 1] - pts[i])
+    b = pts[j] + u_j * (pts[j + 1] - pts[j])
+    old = np.sqrt(np.sum((pts[i + 1] - a) ** 2)) + np.sqrt(np.sum((b - pts[j]) ** 2))
+    for k in range(i + 1, j):
+        old += np.sqrt(np.sum((pts[k + 1] - pts[k]) ** 2))
+    return a, b, np.sqrt(np.sum((b - a) ** 2)) < old - 1e-9
+
+
+@numba.njit(cache=True)
+def _splice(pts: np.ndarray, n: int, i: int, j: int, a: np.ndarray, b: np.ndarray) -> int:
+    """`pts[:n]` becomes `[*pts[:i + 1], a, b, *pts[j + 1:n]]` in place; returns its new length."""
+    tail = pts[j + 1 : n].copy()
+    pts[i + 1], pts[i + 2] = a, b
+    pts[i + 3 : i + 3 + len(tail)] = tail
+    return i + 3 + len(tail)
+
+
 def shortcut(path: np.ndarray, checker, iterations: int, resolution: float, rng: np.random.Generator) -> np.ndarray:
     """Random shortcutting: join two states of the path when the straight segment between them is valid.
 
-    Besides waypoints, the endpoints may be points part-way along segments, which lets corners be cut.
+    Besides waypoints, the endpoints may be points part-way along segments, which lets corners be cut. The
+    path lives in one array with room for every iteration (a shortcut adds at most one point), and the geometry
+    of a try is compiled: the Python loop keeps only the random draws and the checker's `motion_valid`.
     """
-    pts = [p.copy() for p in path]
+    n = len(path)
+    pts = np.empty((n + iterations, path.shape[1]))
+    pts[:n] = path
     for _ in range(iterations):
-        if len(pts) < 3:
+        if n < 3:
             break
-        i, j = sorted(rng.choice(len(pts) - 1, 2, replace=False))
-        if j == i:
-            continue
-        a = pts[i] + rng.uniform() * (pts[i + 1] - pts[i])
-        b = pts[j] + rng.uniform() * (pts[j + 1] - pts[j])
-        old = path_length(np.array([a, *pts[i + 1 : j + 1], b]))
-        if np.linalg.norm(b - a) < old - 1e-9 and checker.motion_valid(a, b, resolution):
-            pts = [*pts[: i + 1], a, b, *pts[j + 1 :]]
+        i, j = _two_indices(rng, n - 1)
+        a, b, shorter = _shortcut_candidate(pts, i, j, rng.random(), rng.random())
+        if shorter and checker.motion_valid(a, b, resolution):
+            n = _splice(pts, n, i, j, a, b)
     # Drop repeated states (zero-length segments break the spline's parameterisation).
-    out = [pts[0]]
-    for p in pts[1:]:
-        if np.linalg.norm(p - out[-1]) > 1e-6:
-            out.append(p)
-    return np.array(out)
+    keep = np.ones(n, dtype=bool)
+    last = pts[0]
+    for k in range(1, n):
+        keep[k] = np.linalg.norm(pts[k] - last) > 1e-6
+        if keep[k]:
+            last = pts[k]
+    return pts[:n][keep]
 
 
 @numba.njit(cache=True)

@@ -152,3 +152,50 @@ def test_edge_checks_visit_states_in_ompl_order():
         collided += not expected[0]
         assert checker.edge_checks(q0, q1, n) == expected
     assert 20 <= collided <= 180
+
+
+def _reference_shortcut(path, checker, iterations, resolution, rng):
+    """The straightforward loop the compiled shortcut replaced (NumPy's `choice`, a list of states)."""
+    from lerobot_avoid_everything.expert.trajectory import path_length
+
+    pts = [p.copy() for p in path]
+    for _ in range(iterations):
+        if len(pts) < 3:
+            break
+        i, j = sorted(rng.choice(len(pts) - 1, 2, replace=False))
+        a = pts[i] + rng.uniform() * (pts[i + 1] - pts[i])
+        b = pts[j] + rng.uniform() * (pts[j + 1] - pts[j])
+        old = path_length(np.array([a, *pts[i + 1 : j + 1], b]))
+        if np.linalg.norm(b - a) < old - 1e-9 and checker.motion_valid(a, b, resolution):
+            pts = [*pts[: i + 1], a, b, *pts[j + 1 :]]
+    out = [pts[0]]
+    for p in pts[1:]:
+        if np.linalg.norm(p - out[-1]) > 1e-6:
+            out.append(p)
+    return np.array(out)
+
+
+def test_shortcut_makes_the_reference_loops_paths():
+    """The same seed, the same shortcut path, bit for bit, and the generator left in the same state: the
+    expert's trajectories do not change with the compiled shortcut."""
+    from lerobot_avoid_everything.expert.planner import plan_path
+    from lerobot_avoid_everything.expert.trajectory import shortcut
+
+    cfg = ExpertConfig()
+    compared = 0
+    for family in ("cubby", "tabletop"):
+        scene, problems = sample_scene_and_problems(family, np.random.default_rng(4), 3)
+        checker = PlannerCollisionChecker(*scene.arrays(), margin=cfg.margin)
+        for k, p in enumerate(problems):
+            path = plan_path(checker, p.start, p.goals, cfg)[0]
+            if path is None:
+                continue
+            # A short path too: three states, where the loop stops once the two segments are one.
+            for start in (path, path[:3]):
+                fast, slow = np.random.default_rng(k), np.random.default_rng(k)
+                ours = shortcut(start, checker, cfg.shortcut_iterations, cfg.edge_resolution, fast)
+                reference = _reference_shortcut(start, checker, cfg.shortcut_iterations, cfg.edge_resolution, slow)
+                np.testing.assert_array_equal(ours, reference)
+                assert fast.bit_generator.state == slow.bit_generator.state
+                compared += 1
+    assert compared >= 4
