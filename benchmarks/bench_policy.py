@@ -19,8 +19,9 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _results import cpu_preset_overrides, machine, write_section  # noqa: E402
+from _results import cpu_preset_overrides, former_module, machine, write_section  # noqa: E402
 
+import lerobot_avoid_everything.policy.modeling_avoid_everything as modeling  # noqa: E402
 import lerobot_avoid_everything.policy.network as network  # noqa: E402
 from lerobot_avoid_everything.policy import point_ops  # noqa: E402
 from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig  # noqa: E402
@@ -46,6 +47,21 @@ def _grouped_forward(fold_per_call: bool):
     return forward
 
 
+# The collision loss before it skipped the scene rows that are padding in every scene of the batch.
+FORMER_SDF = "a6b2094"
+
+
+@contextlib.contextmanager
+def former_loss():
+    """The loss's `scene_sdf` as of commit `FORMER_SDF` (every padding row measured, then masked)."""
+    saved = modeling.scene_sdf
+    modeling.scene_sdf = former_module("lerobot_avoid_everything/geometry/sdf.py", FORMER_SDF, "former_sdf").scene_sdf
+    try:
+        yield
+    finally:
+        modeling.scene_sdf = saved
+
+
 @contextlib.contextmanager
 def _patched(set_abstraction_forward, fps=None, ball_query=None):
     saved = network.SetAbstraction.forward, network.farthest_point_sample, network.ball_query
@@ -55,14 +71,16 @@ def _patched(set_abstraction_forward, fps=None, ball_query=None):
     network.ball_query = ball_query or network.ball_query
     AvoidEverythingPolicy._inference_model = lambda self: self.model  # autocast casts the weights at every call
     try:
-        yield
+        with former_loss():
+            yield
     finally:
         network.SetAbstraction.forward, network.farthest_point_sample, network.ball_query = saved
         AvoidEverythingPolicy._inference_model = saved_copy
 
 
 def straightforward():
-    """The plain-torch fp32 forms: exact FPS loop, distance-matrix ball query, grouped MLP with BatchNorm."""
+    """The plain-torch fp32 forms: exact FPS loop, distance-matrix ball query, grouped MLP with BatchNorm, the
+    collision loss over every padding row."""
 
     def fps(points, n, random_start=False):
         B, N, _ = points.shape
@@ -77,7 +95,8 @@ def straightforward():
 
 def former():
     """The optimised path before the per-point first layer and the inference copy: QuickFPS and the numba ball
-    query, the grouped MLP with BatchNorm folded at each call, weights cast to bf16 by autocast at each call."""
+    query, the grouped MLP with BatchNorm folded at each call, weights cast to bf16 by autocast at each call, the
+    collision loss over every padding row."""
     return _patched(_grouped_forward(fold_per_call=True))
 
 
@@ -263,7 +282,8 @@ def bench_training_rate(batches: list[dict], B: int = 32, steps: int = 10) -> li
     for label, ctx in (
         ("straightforward fp32, baseline", straightforward),
         ("former optimised (grouped MLP)", former),
-        ("optimised (first layer per point)", contextlib.nullcontext),
+        ("optimised, collision loss over every padding row (former)", former_loss),
+        ("optimised, collision loss over the batch's used rows", contextlib.nullcontext),
     ):
         torch.manual_seed(0)
         cfg = AvoidEverythingConfig(

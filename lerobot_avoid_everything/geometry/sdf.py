@@ -56,6 +56,12 @@ def cylinder_sdf(points: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
     return d.masked_fill(~cylinder_mask(cylinders)[:, None, :], float("inf"))
 
 
+def _used_rows(rows: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """`rows (B, K, D)` without the columns that are padding in every scene of the batch."""
+    used = mask.any(dim=0)
+    return rows if bool(used.all()) else rows[:, used]
+
+
 def scene_sdf(points: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
     """Signed distance of `points (B, N, 3)` to the union of a batch of scenes: `(B, N)`."""
     check_tensor("points", points, (None, None, 3))
@@ -65,6 +71,10 @@ def scene_sdf(points: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tens
             f"`points` ({points.dtype}, {points.device}) must share dtype and device with the scene"
             f" ({cuboids.dtype}, {cuboids.device})"
         )
+    # Padding is +inf and never the minimum: only the rows some scene of the batch uses are measured (datasets
+    # pad every scene to the largest family's counts; a cubby uses ~9 of 40 cuboids and none of 16 cylinders).
+    cuboids = _used_rows(cuboids, cuboid_mask(cuboids))
+    cylinders = _used_rows(cylinders, cylinder_mask(cylinders))
     d = torch.full(points.shape[:2], float("inf"), dtype=points.dtype, device=points.device)
     if cuboids.shape[1]:
         d = torch.minimum(d, cuboid_sdf(points, cuboids).amin(dim=-1))

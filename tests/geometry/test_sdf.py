@@ -73,6 +73,33 @@ def test_sdf_batches_scenes_independently(rng):
     torch.testing.assert_close(d, torch.tensor([[-0.1], [0.9]], dtype=torch.float64))
 
 
+def test_padding_anywhere_changes_no_distance_or_gradient(rng):
+    """Scenes padded differently in one batch (real rows first, last, between zero rows, none at all) give the
+    distances and gradients of each scene alone without padding (to rounding: the matmul's width differs)."""
+    cub_rows = [
+        [Cuboid(rng.uniform(-0.3, 0.3, 3), rng.uniform(0.05, 0.3, 3), _random_quat(rng)) for _ in range(n)]
+        for n in (2, 3, 1, 0)
+    ]
+    cyl_rows = [[Cylinder(rng.uniform(-0.3, 0.3, 3), 0.05, 0.2, _random_quat(rng))] for _ in range(3)] + [[]]
+    packed = [pack_scene(c, y, max_cuboids=6, max_cylinders=3) for c, y in zip(cub_rows, cyl_rows, strict=True)]
+    cub = torch.as_tensor(np.stack([c for c, _ in packed]), dtype=torch.float64)
+    cyl = torch.as_tensor(np.stack([y for _, y in packed]), dtype=torch.float64)
+    cub[1] = cub[1].roll(3, dims=0)  # real rows last
+    cub[2] = cub[2].roll(2, dims=0)  # a real row between zero rows
+    cyl[0] = cyl[0].roll(1, dims=0)
+    points = torch.tensor(rng.uniform(-0.5, 0.5, (4, 50, 3)), requires_grad=True)
+    batched = scene_sdf(points, cub, cyl)
+    (grad,) = torch.autograd.grad(torch.relu(0.1 - batched).sum(), points)
+    for b in range(3):
+        alone_points = points[b : b + 1].detach().requires_grad_(True)
+        keep_cub, keep_cyl = (cub[b] != 0).any(-1), (cyl[b] != 0).any(-1)
+        alone = scene_sdf(alone_points, cub[b : b + 1, keep_cub], cyl[b : b + 1, keep_cyl])
+        (alone_grad,) = torch.autograd.grad(torch.relu(0.1 - alone).sum(), alone_points)
+        torch.testing.assert_close(batched[b : b + 1], alone, rtol=0, atol=1e-12)
+        torch.testing.assert_close(grad[b : b + 1], alone_grad, rtol=0, atol=1e-12)
+    assert torch.isinf(batched[3]).all() and (grad[3] == 0).all()  # the empty scene
+
+
 def test_empty_scene_is_infinitely_far():
     d = scene_sdf(torch.zeros(1, 4, 3), torch.zeros(1, 3, 10), torch.zeros(1, 0, 9))
     assert torch.isinf(d).all() and (d > 0).all()
