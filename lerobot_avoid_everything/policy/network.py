@@ -82,7 +82,9 @@ class SetAbstraction(nn.Module):
         rows = (nbr + N * torch.arange(B, device=nbr.device)[:, None, None]).reshape(-1)
         x = per_point.reshape(B * N, w).index_select(0, rows).reshape(B, M, K, w) - per_centre[:, :, None]
         x = self.mlp[1:](x.reshape(B * M * K, w))
-        return x.reshape(B, M, K, -1).amax(dim=2)
+        # `max`, not `amax`: the same values, and its backward keeps only the argmax indices, not the
+        # per-neighbour output (the largest activation of the layer) with the equality masks `amax` rebuilds.
+        return x.reshape(B, M, K, -1).max(dim=2).values
 
     def forward(
         self, xyz: torch.Tensor, features: torch.Tensor, random_start: bool

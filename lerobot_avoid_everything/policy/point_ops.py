@@ -1,9 +1,10 @@
 """Point-cloud operators of PointNet++ in plain PyTorch: farthest point sampling, ball query, grouping.
 
 No compiled extension to build (the references' pointnet2_ops / torch-cluster are their users' most reported
-install pain). On CUDA everything stays on the device; on the CPU farthest point sampling runs through
-`fpsample` (C++, 5–30x faster than a torch loop) and the ball query through a numba kernel that stops
-scanning once a ball is full (no `(M, N)` distance matrix). Batched: `(B, N, 3)` in, indices `(B, M)` out.
+install pain). On CUDA everything stays on the device; on the CPU exact farthest point sampling and the ball
+query run in numba kernels over the whole batch (the FPS gives `fpsample`'s exact indices; the ball query stops
+scanning once a ball is full, no `(M, N)` distance matrix), and deterministic FPS of large clouds goes through
+`fpsample`'s QuickFPS. Batched: `(B, N, 3)` in, indices `(B, M)` out.
 """
 
 from __future__ import annotations
@@ -49,13 +50,37 @@ def farthest_point_sample(points: torch.Tensor, num_samples: int, random_start: 
     if points.device.type == "cpu":
         import fpsample
 
-        pts = points.detach().float().numpy()
+        pts = points.detach().float().contiguous().numpy()
         if not random_start and N >= _QUICK_FPS_MIN_POINTS:
             out = [fpsample.bucket_fps_kdline_sampling(pts[b], num_samples, h=5, start_idx=0) for b in range(B)]
-        else:
-            out = [fpsample.fps_sampling(pts[b], num_samples, start_idx=int(start[b])) for b in range(B)]
-        return torch.from_numpy(np.stack(out).astype(np.int64))
+            return torch.from_numpy(np.stack(out).astype(np.int64))
+        return torch.from_numpy(_fps_cpu(pts, num_samples, start.numpy()))
     return _fps_torch(points.detach(), num_samples, start)
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _fps_cpu(points: np.ndarray, num_samples: int, start: np.ndarray) -> np.ndarray:
+    """Exact farthest point sampling of each cloud of `points (B, N, 3)` float32 from `start (B,)`, the clouds in
+    parallel: fpsample's `fps_sampling` index for index (float32 distances, ties to the last index), without a
+    Python call per cloud."""
+    B, N = points.shape[0], points.shape[1]
+    out = np.empty((B, num_samples), dtype=np.int64)
+    for b in numba.prange(B):
+        dist = np.full(N, np.inf, dtype=np.float32)
+        farthest = start[b]
+        for i in range(num_samples):
+            out[b, i] = farthest
+            cx, cy, cz = points[b, farthest, 0], points[b, farthest, 1], points[b, farthest, 2]
+            best, best_j = np.float32(-1.0), 0
+            for j in range(N):
+                dx, dy, dz = points[b, j, 0] - cx, points[b, j, 1] - cy, points[b, j, 2] - cz
+                d = dx * dx + dy * dy + dz * dz
+                if d < dist[j]:
+                    dist[j] = d
+                if dist[j] >= best:
+                    best, best_j = dist[j], j
+            farthest = best_j
+    return out
 
 
 def ball_query(

@@ -23,6 +23,27 @@ def test_fps_matches_the_reference_loop():
     assert torch.pdist(sel).min() > torch.pdist(rand).min()
 
 
+def test_cpu_fps_kernel_gives_fpsamples_exact_indices_ties_included():
+    """The batched kernel replaced one `fpsample.fps_sampling` call per cloud: the same indices, also where
+    distances tie (duplicated points, coordinates on a grid), so checkpoints keep their actions."""
+    import fpsample
+
+    gen = torch.Generator().manual_seed(0)
+    for trial in range(12):
+        pts = torch.rand(4, 300, 3, generator=gen)
+        if trial % 3 == 1:
+            pts[:, 150:] = pts[:, :150]  # every point twice
+        if trial % 3 == 2:
+            pts = (pts * 4).round() / 4  # a coarse grid: many equal distances
+        torch.manual_seed(trial)
+        ours = farthest_point_sample(pts, 100, random_start=True)
+        torch.manual_seed(trial)
+        start = torch.randint(0, 300, (4,))
+        for b in range(4):
+            theirs = fpsample.fps_sampling(pts[b].numpy(), 100, start_idx=int(start[b]))
+            assert ours[b].tolist() == theirs.astype(int).tolist(), (trial, b)
+
+
 def _coverage_radius(pts: torch.Tensor, idx: torch.Tensor) -> float:
     return torch.cdist(pts, pts[idx]).min(dim=1).values.max().item()
 
