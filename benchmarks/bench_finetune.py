@@ -8,7 +8,8 @@ states and, for DAgger, its mix), fine-tunes copies of the shipped checkpoint
 checkpoint with the evaluation runner on the same fresh cubby problems, fully observed and from the depth camera.
 `--queries N` instead tallies DAgger's expert queries from N rollouts (section `dagger_queries`).
 `--long N` instead fine-tunes with ROPE for N updates at a held learning rate of 1e-4 (`--long-ratios`), evaluates
-the checkpoints every N/3 updates and rewrites the section `finetune_long_<scenes>_scenes`.
+the checkpoints every N/3 updates (`--long-every`), chooses the one to report on other fresh problems, and rewrites
+the section `finetune_long_<scenes>_scenes`; `--long-from M` extends the finished M-update run instead.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from lerobot_avoid_everything.finetune.dagger import EXPERTS  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 EVAL_SEED = 90000  # the shipped section's problems: never in any training data
+VALIDATION_SEED = 91000  # other fresh problems, on which a long run's checkpoint is chosen (never reported as test)
 FIGURE_DATA = HERE / "finetune_figure.json"  # what the figure shows, kept so that each mode redraws its part
 
 
@@ -96,13 +98,13 @@ def _dagger_log(out: Path) -> dict:
     return totals
 
 
-def _evaluate(ckpt: Path, obs_type: str, n: int, out: Path) -> dict:
+def _evaluate(ckpt: Path, obs_type: str, n: int, out: Path, seed: int = EVAL_SEED) -> dict:
     s = EvalSettings(
         methods=("policy",),
         policy_path=str(ckpt),
         family="cubby",
         num_problems=n,
-        seed=EVAL_SEED,
+        seed=seed,
         obs_type=obs_type,
         render_episodes=0,
         output_dir=str(out),
@@ -250,32 +252,60 @@ Figure: `benchmarks/finetune_figure.png`.
     print(md)
 
 
-def _evaluated(ckpt: Path, obs: str, n: int, ev_dir: Path, label: str) -> dict:
+def _evaluated(ckpt: Path, obs: str, n: int, ev_dir: Path, label: str, seed: int = EVAL_SEED) -> dict:
     """The runner's result for a checkpoint, cached in `ev_dir`."""
     cache = ev_dir / "bench_summary.json"
     if cache.exists():
         return json.loads(cache.read_text())
-    print(f"evaluating: {label}, {obs}", flush=True)
-    result = _evaluate(ckpt, obs, n, ev_dir)
+    print(f"evaluating: {label}, {obs}, seed {seed}", flush=True)
+    result = _evaluate(ckpt, obs, n, ev_dir, seed)
     cache.write_text(json.dumps(result))
     return result
 
 
-def _extended(shorter: Path, out: Path, data: tuple[Path, str], flags: list[str]) -> float:
+def _extended(shorter: Path, out: Path, data: tuple[Path, str], flags: list[str]) -> tuple[float, float]:
     """A finished shorter run copied to `out` and resumed from its last checkpoint for the updates in `flags`;
-    returns the wall seconds of both parts."""
+    returns the wall seconds of each part."""
     before = json.loads((shorter / "bench_done.json").read_text())["seconds"]
     if not out.exists():
         shutil.copytree(shorter, out, symlinks=True)
         (out / "bench_done.json").unlink()
     last = (shorter / "checkpoints" / "last").resolve().name
     _, seconds, _ = finetune(out / "checkpoints" / last / "pretrained_model", data, out, flags, resume=True)
-    return before + seconds
+    return before, seconds
+
+
+def _run_parts(args, work: Path, data: tuple[Path, str], r: str, out: Path, flags: list[str]) -> list:
+    """The long run in `out` (started, or extended from the `--long-from` run): `[(updates, wall seconds)]` of
+    each part."""
+    n = args.long
+    if not args.long_from:
+        return [(n, finetune(args.checkpoint, data, out, flags)[1])]
+    before, after = _extended(work / f"long_r{r}_{args.long_from}", out, data, flags)
+    return [(args.long_from, before), (n - args.long_from, after)]
+
+
+def _minutes(parts: list, step: int) -> float:
+    """Wall minutes of the run up to `step`, pro rata within each part."""
+    done, total = 0, 0.0
+    for updates, seconds in parts:
+        total += seconds * min(1.0, max(0, step - done) / updates)
+        done += updates
+    return total / 60
+
+
+def _chosen(summaries: dict[int, dict]) -> int:
+    """The updates of the checkpoint to report: the fewest sphere collisions on the validation problems among
+    those at least as successful there as the pretrained one (step 0), fewer updates on a tie."""
+    floor = summaries[0]["success_pct"]
+    eligible = [step for step, m in summaries.items() if m["success_pct"] >= floor]
+    return min(eligible, key=lambda step: (summaries[step]["sphere_collision_pct"], step))
 
 
 def long_runs(args, work: Path, data: tuple[Path, str]) -> None:
     """ROPE for `args.long` updates at a held 1e-4 (r from `args.long_ratios`), its checkpoints along the way
-    evaluated fully observed and the last also from depth; the shipped checkpoint beside them."""
+    evaluated fully observed, one chosen on the validation problems, and that one and the last also from depth;
+    the shipped checkpoint beside them."""
     n = args.long
     every = args.long_every or max(1, n // 3)
     common = [f"--steps={n}", "--batch_size=32", f"--save_freq={every}", "--rope.rollout_batch_size=128"]
@@ -303,26 +333,43 @@ def long_runs(args, work: Path, data: tuple[Path, str]) -> None:
             ),
             0.0,
         )
+    picks = []
     for r in args.long_ratios:
         name, out = f"ROPE r = {r}, lr 1e-4", work / f"long_r{r}_{n}"
         print(f"fine-tuning: {name}, {n} updates", flush=True)
         flags = [*common, "--method=rope", f"--rope.ratio={r}", *held_lr("1e-4")]
         curve = []
-        if args.long_from:
-            seconds = _extended(work / f"long_r{r}_{args.long_from}", out, data, flags)
-        else:
-            _, seconds, _ = finetune(args.checkpoint, data, out, flags)
+        parts = _run_parts(args, work, data, r, out, flags)
+
+        steps = {0: args.checkpoint}
         for step in range(every, n + 1, every):
-            ckpt = get_step_checkpoint_dir(out, n, step) / "pretrained_model"
+            steps[step] = get_step_checkpoint_dir(out, n, step) / "pretrained_model"
+
+        def ev_dir(step: int, what: str, out: Path = out, shorter: str = f"long_r{r}_{args.long_from}") -> Path:
             # The shorter run's checkpoints are the same files: their evaluations are reused.
-            run = f"long_r{r}_{args.long_from}" if step <= args.long_from else out.name
-            for obs in ("scene", "depth") if step in (n, args.long_from) else ("scene",):
-                ev = _evaluated(ckpt, obs, args.eval_problems, work / "eval_long" / f"{run}_{step}_{obs}", name)
-                row(obs, name, step, ev, seconds / 60 * step / n)
+            run = "pretrained" if step == 0 else shorter if step <= args.long_from else out.name
+            return work / "eval_long" / (f"{run}_{what}" if step == 0 else f"{run}_{step}_{what}")
+
+        validation = {
+            step: _evaluated(ckpt, "scene", args.eval_problems, ev_dir(step, "validation"), name, VALIDATION_SEED)
+            for step, ckpt in steps.items()
+        }
+        chosen = _chosen({step: v["summary"] for step, v in validation.items()})
+        picks.append((name, chosen, validation))
+        for step, ckpt in list(steps.items())[1:]:
+            for obs in ("scene", "depth") if step in (n, args.long_from, chosen) else ("scene",):
+                ev = _evaluated(ckpt, obs, args.eval_problems, ev_dir(step, obs), name)
+                row(obs, name + (" (chosen)" if step == chosen else ""), step, ev, _minutes(parts, step))
                 if obs == "scene":
                     m = ev["summary"]
                     curve.append((step, m["sphere_collision_pct"], m["success_pct"]))
         _figure(long=(f"{name}, rollouts from {args.scenes} scenes", curve))
+    selection = [
+        f"| {name} | {step} | {_rate(v['episodes'], 'success')} | {_rate(v['episodes'], 'sphere_collision')} |"
+        f" {'**yes**' if step == chosen else ''} |"
+        for name, chosen, validation in picks
+        for step, v in validation.items()
+    ]
     extra = (f" --long-every {args.long_every}" if args.long_every else "") + (
         f" --long-from {args.long_from}" if args.long_from else ""
     )
@@ -342,6 +389,15 @@ The shipped CPU checkpoint fine-tuned with `python -m lerobot_avoid_everything.f
 {args.scenes * args.problems_per_scene} expert cubby problems ({args.scenes} scenes, seed 11; ROPE's rollout starts). Its
 checkpoints every {every} updates are evaluated on the same {args.eval_problems} fresh cubby problems (seed {EVAL_SEED}),
 the last also from depth. Minutes: the run's wall time up to that checkpoint (pro rata). Brackets: 95 % Wilson intervals.
+The checkpoint to report ("chosen", also from depth) is picked on {args.eval_problems} other fresh cubby problems (seed
+{VALIDATION_SEED}), never on the problems below: the fewest sphere collisions among the checkpoints at least as
+successful there as the pretrained one.
+
+### Choosing the checkpoint: validation problems (seed {VALIDATION_SEED}, fully observed)
+
+| run | updates | success % [95 %] | collision % spheres [95 %] | chosen |
+|---|---|---|---|---|
+{chr(10).join(selection)}
 
 ### Fully observed (scene primitives)
 

@@ -28,6 +28,7 @@ from lerobot_avoid_everything.finetune.rope import RopeBuffers, RopeConfig, roll
 
 METHODS = ("rope", "dagger", "dagger_rope")
 STATE_FILE = "finetune_state.json"
+LOG_FILE = "finetune_log.json"  # one entry per update, DAgger round and validation, written with each checkpoint
 
 
 @dataclass
@@ -92,6 +93,10 @@ class Finetuner:
                 self.state = json.loads((self.out / STATE_FILE).read_text())
         self.t0 = time.perf_counter()
         self.log: list[dict] = []
+        self.saved_step: int | None = None
+        if cfg.resume and (self.out / LOG_FILE).exists():
+            # The log goes on from the checkpoint: entries after it are redone by this run.
+            self.log = [e for e in json.loads((self.out / LOG_FILE).read_text()) if e["step"] <= self.step]
 
     # -- shared pieces -----------------------------------------------------------------------------------
     def loader(self, datasets: list, batch_size: int):
@@ -137,7 +142,12 @@ class Finetuner:
         save_checkpoint(ckpt, self.step, self.cfg, self.policy, self.optimizer, self.scheduler, self.pre, self.post)
         update_last_checkpoint(ckpt)
         (self.out / STATE_FILE).write_text(json.dumps(self.state, indent=2))
+        self.saved_step = self.step
+        self.write_log()
         return ckpt
+
+    def write_log(self) -> None:
+        (self.out / LOG_FILE).write_text(json.dumps(self.log, indent=2))
 
     def out_of_budget(self) -> bool:
         over_time = self.cfg.time_budget_s is not None and time.perf_counter() - self.t0 >= self.cfg.time_budget_s
@@ -156,6 +166,8 @@ class Finetuner:
         entry = {"step": self.step, "elapsed_s": time.perf_counter() - self.t0, **entry}
         self.log.append(entry)
         logging.info(json.dumps(entry))
+        if self.saved_step == self.step:  # the update was checkpointed before its entry was recorded
+            self.write_log()
 
     # -- DAgger ------------------------------------------------------------------------------------------
     def dagger(self) -> None:
@@ -256,7 +268,6 @@ class Finetuner:
         if self.state["expert_wall_s"]:
             self.state["expert_time_share"] = self.state["expert_wall_s"] / self.state["run_wall_s"]
         ckpt = self.save()
-        (self.out / "finetune_log.json").write_text(json.dumps(self.log, indent=2))
         logging.info(f"checkpoint: {ckpt / 'pretrained_model'}")
         if self.cfg.policy.push_to_hub:  # as lerobot-train does; the card records the fine-tuning settings
             self.policy.push_model_to_hub(self.cfg, dataset_meta=self.dataset.meta)

@@ -101,7 +101,8 @@ def test_rope_finetunes_resumes_and_loads_in_lerobot_eval(
     config_path = out / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
     r = run_module(FINETUNE, [f"--config_path={config_path}", "--resume=true", "--steps=5"], tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
-    assert [e["step"] for e in _log(out) if e["phase"] == "rope"] == [4, 5]
+    # The log goes on from the checkpoint's: the first run's updates are kept, none is logged twice.
+    assert [e["step"] for e in _log(out) if e["phase"] == "rope"] == [1, 2, 3, 4, 5]
 
     ev = tmp_path / "eval"
     r = lerobot_cli(
