@@ -365,7 +365,8 @@ def long_runs(args, work: Path, data: tuple[Path, str]) -> None:
                     curve.append((step, m["sphere_collision_pct"], m["success_pct"]))
         _figure(long=(f"{name}, rollouts from {args.scenes} scenes", curve))
     selection = [
-        f"| {name} | {step} | {_rate(v['episodes'], 'success')} | {_rate(v['episodes'], 'sphere_collision')} |"
+        f"| {name if step else 'pretrained (shipped)'} | {step} | {_rate(v['episodes'], 'success')} |"
+        f" {_rate(v['episodes'], 'sphere_collision')} |"
         f" {'**yes**' if step == chosen else ''} |"
         for name, chosen, validation in picks
         for step, v in validation.items()

@@ -75,8 +75,9 @@ def run_variant(policy_dir: Path, files, seconds: float) -> dict:
         realtime=False,
         calibration_file=calib_file,
         cameras={"front": ReplayDepthCameraConfig(depth_file=depth_file, fps=30)},
-        # The watchdog would stop a too-slow variant on its first tick; here every tick is to be measured.
-        max_input_age_s=10.0,
+        # The default watchdog (0.2 s) would stop the full model on its first tick; here every tick is to be
+        # measured, so it gets the largest age the config accepts.
+        max_input_age_s=1.0,
     )
     cfg = ReachConfig(policy_path=str(policy_dir), target=list(map(float, target)), timeout_s=seconds, robot=robot)
     return run(cfg)["summary"]
@@ -101,11 +102,14 @@ def main() -> None:
         for name, path in variants.items():
             print(f"== {name}", flush=True)
             results[name] = run_variant(path, files, args.seconds)
-            print(json.dumps(results[name]["latency_ms"]["tick"]), flush=True)
+            print(json.dumps(results[name].get("latency_ms", {}).get("tick", "no tick")), flush=True)
 
     base = results["full model, fp32 (baseline)"]["latency_ms"]["tick"]["mean"]
     rows = []
     for name, s in results.items():
+        if "latency_ms" not in s:  # e.g. bf16 without a matrix unit: slower than the watchdog's largest bound
+            rows.append(f"| {name} | stopped on its first tick by the watchdog (input older than 1 s) | | | | | | | |")
+            continue
         lat = s["latency_ms"]
         cells = " | ".join(f"{lat[k]['mean']:.1f} / {lat[k]['p95']:.1f}" for k in ("camera", "cloud", "model", "send"))
         rows.append(
