@@ -130,19 +130,19 @@ def test_kill_and_resume_loses_and_duplicates_nothing(tmp_path):
     root = tmp_path / "tab"
     shards = tmp_path / "tab.shards"
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
-    proc = subprocess.Popen(
-        _generate_cmd(root, ["--num-scenes", "6"]), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
+    # Enough scenes that the kill lands mid-run however fast the expert is (a tabletop shard takes ~0.1 s).
+    scenes = ["--num-scenes", "60"]
+    proc = subprocess.Popen(_generate_cmd(root, scenes), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 240
     while time.time() < deadline and len(list(shards.glob("shard_*.npz"))) < 2:
-        time.sleep(0.2)
+        time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     before = {p.name: p.stat().st_mtime_ns for p in shards.glob("shard_*.npz")}
-    assert 2 <= len(before) < 6, "the kill should land mid-run"
-    subprocess.run(_generate_cmd(root, ["--num-scenes", "6"]), env=env, check=True, capture_output=True)
+    assert 2 <= len(before) < 60, "the kill should land mid-run"
+    subprocess.run(_generate_cmd(root, scenes), env=env, check=True, capture_output=True)
     after = {p.name: p.stat().st_mtime_ns for p in shards.glob("shard_*.npz")}
-    assert len(after) == 6
+    assert len(after) == 60
     assert all(after[name] == mtime for name, mtime in before.items()), "finished shards were redone"
     meta = json.loads((root / "meta" / "avoid_everything.json").read_text())
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
