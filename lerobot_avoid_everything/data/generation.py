@@ -25,6 +25,9 @@ from lerobot_avoid_everything.contract import MAX_CUBOIDS, MAX_CYLINDERS
 from lerobot_avoid_everything.data.writer import SPLITS, Episode, check_root, write_dataset
 from lerobot_avoid_everything.scenes.families import FAMILIES
 
+SHARDS = "shard_[0-9][0-9][0-9][0-9][0-9].npz"  # finished shards, in `<root>.shards`
+PARTIAL_SHARDS = "shard_*.tmp.npz"  # a shard being written (renamed to its name when complete)
+
 
 @dataclass
 class GenerationConfig:
@@ -280,6 +283,10 @@ def build(
     shard_dir = root.parent / f"{root.name}.shards"
     shard_dir.mkdir(parents=True, exist_ok=True)
     with _exclusive(shard_dir / "generation.lock"):
+        # A shard being written when a run was killed is incomplete (it becomes a shard only by the atomic rename):
+        # nobody else writes here while the lock is held, so it is dropped and its scenes are planned again.
+        for partial in shard_dir.glob(PARTIAL_SHARDS):
+            partial.unlink()
         _check_shards(shard_dir, params)
         (shard_dir / "generation.json").write_text(json.dumps(params, indent=2))
         todo = [s for s in range(cfg.num_shards) if not (shard_dir / f"shard_{s:05d}.npz").exists()]
@@ -355,7 +362,7 @@ def _check_shards(shard_dir: Path, params: dict) -> None:
         raise ValueError(
             f"{shard_dir} holds shards of other generation parameters ({manifest}); use another --root or delete it"
         )
-    for path in sorted(shard_dir.glob("shard_*.npz")):
+    for path in sorted(shard_dir.glob(SHARDS)):
         with np.load(path) as data:
             made_with = json.loads(str(data["params"])) if "params" in data.files else None
         if made_with != params:

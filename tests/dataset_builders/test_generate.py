@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
-from lerobot_avoid_everything.data.generation import GenerationConfig, build
+from lerobot_avoid_everything.data.generation import SHARDS, GenerationConfig, build
 from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
 from lerobot_avoid_everything.robot import constants as C
 from lerobot_avoid_everything.robot.kinematics import frame_pose
@@ -134,14 +134,17 @@ def test_kill_and_resume_loses_and_duplicates_nothing(tmp_path):
     scenes = ["--num-scenes", "60"]
     proc = subprocess.Popen(_generate_cmd(root, scenes), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 240
-    while time.time() < deadline and len(list(shards.glob("shard_*.npz"))) < 2:
+    while time.time() < deadline and len(list(shards.glob(SHARDS))) < 2:
         time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    before = {p.name: p.stat().st_mtime_ns for p in shards.glob("shard_*.npz")}
+    before = {p.name: p.stat().st_mtime_ns for p in shards.glob(SHARDS)}
     assert 2 <= len(before) < 60, "the kill should land mid-run"
-    subprocess.run(_generate_cmd(root, scenes), env=env, check=True, capture_output=True)
-    after = {p.name: p.stat().st_mtime_ns for p in shards.glob("shard_*.npz")}
+    # What a kill during `np.savez_compressed` leaves: a partial shard, dropped and redone on resume.
+    (shards / "shard_00059.tmp.npz").write_bytes(b"PK\x03\x04 truncated")
+    r = subprocess.run(_generate_cmd(root, scenes), env=env, capture_output=True, text=True)
+    assert r.returncode == 0, "\n".join(line for line in r.stderr.splitlines() if "episodes:" not in line)[-3000:]
+    after = {p.name: p.stat().st_mtime_ns for p in shards.glob(SHARDS)}
     assert len(after) == 60
     assert all(after[name] == mtime for name, mtime in before.items()), "finished shards were redone"
     meta = json.loads((root / "meta" / "avoid_everything.json").read_text())
@@ -168,7 +171,7 @@ def test_ray_on_two_local_cpus(tmp_path):
 
     ds = LeRobotDataset("local/t", root=root)
     assert ds.num_episodes >= 1
-    assert len(list((tmp_path / "ray.shards").glob("shard_*.npz"))) == 2
+    assert len(list((tmp_path / "ray.shards").glob(SHARDS))) == 2
 
 
 def test_bad_generation_parameters_are_named(tmp_path):
