@@ -3,10 +3,16 @@
 Negative inside, positive outside, metres. Padding rows never count (their distance is +inf), so a scene with
 no primitives is infinitely far from everything. Gradients are finite everywhere, including on edges and at the
 centre of a primitive (a safe norm replaces `sqrt(0)`).
+
+On the CPU, `scene_sdf` runs one compiled pass over (point, primitive) that also forms the gradient with respect
+to the points (the training loss's collision term, ROPE and the evaluation's checks need only that one); the
+torch expression below it is the definition, used on other devices, when the scene itself needs a gradient,
+and by the tests as the reference. Both have the same subgradients at ties (an even split, as `amax`/`amin`).
 """
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from lerobot_avoid_everything._validation import check_tensor
@@ -62,8 +68,7 @@ def _used_rows(rows: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return rows if bool(used.all()) else rows[:, used]
 
 
-def scene_sdf(points: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
-    """Signed distance of `points (B, N, 3)` to the union of a batch of scenes: `(B, N)`."""
+def _check_points(points: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tensor) -> None:
     check_tensor("points", points, (None, None, 3))
     check_scene(cuboids, cylinders, batch=points.shape[0])
     if points.dtype != cuboids.dtype or points.device != cuboids.device:
@@ -71,13 +76,49 @@ def scene_sdf(points: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tens
             f"`points` ({points.dtype}, {points.device}) must share dtype and device with the scene"
             f" ({cuboids.dtype}, {cuboids.device})"
         )
+
+
+def scene_sdf(points: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
+    """Signed distance of `points (B, N, 3)` to the union of a batch of scenes: `(B, N)`."""
+    _check_points(points, cuboids, cylinders)
     # Padding is +inf and never the minimum: only the rows some scene of the batch uses are measured (datasets
     # pad every scene to the largest family's counts; a cubby uses ~9 of 40 cuboids and none of 16 cylinders).
     cuboids = _used_rows(cuboids, cuboid_mask(cuboids))
     cylinders = _used_rows(cylinders, cylinder_mask(cylinders))
+    compiled = points.device.type == "cpu" and points.dtype in (torch.float32, torch.float64)
+    if compiled and not (cuboids.requires_grad or cylinders.requires_grad):
+        return _CompiledSceneSDF.apply(points, cuboids, cylinders)
+    return scene_sdf_reference(points, cuboids, cylinders)
+
+
+def scene_sdf_reference(points: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
+    """`scene_sdf` as torch expressions on any device, differentiable in the scene too."""
+    _check_points(points, cuboids, cylinders)
     d = torch.full(points.shape[:2], float("inf"), dtype=points.dtype, device=points.device)
     if cuboids.shape[1]:
         d = torch.minimum(d, cuboid_sdf(points, cuboids).amin(dim=-1))
     if cylinders.shape[1]:
         d = torch.minimum(d, cylinder_sdf(points, cylinders).amin(dim=-1))
     return d
+
+
+class _CompiledSceneSDF(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, points: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
+        def frames(rows: torch.Tensor) -> tuple[np.ndarray, ...]:
+            R = quaternion_to_matrix(rows[..., 3:7]) if rows.shape[1] else rows.new_zeros(*rows.shape[:2], 3, 3)
+            as_np = (rows[..., :3], R, rows[..., 7:], (rows != 0).any(-1))
+            return tuple(t.detach().contiguous().numpy() for t in as_np)
+
+        from lerobot_avoid_everything.geometry._sdf_compiled import scene_sdf_kernel  # numba: not at import
+
+        pts = points.detach().contiguous().numpy()
+        d, grad = scene_sdf_kernel(pts, *frames(cuboids), *frames(cylinders))
+        d, grad = torch.from_numpy(d), torch.from_numpy(grad)
+        ctx.save_for_backward(grad)
+        return d
+
+    @staticmethod
+    def backward(ctx, grad_d: torch.Tensor):
+        (grad,) = ctx.saved_tensors
+        return grad * grad_d[..., None], None, None

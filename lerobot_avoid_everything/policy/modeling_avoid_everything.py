@@ -27,11 +27,19 @@ from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
 from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
 from lerobot_avoid_everything.policy.network import MPiFormer, inference_copy
 from lerobot_avoid_everything.policy.point_ops import farthest_point_sample, gather_points
-from lerobot_avoid_everything.robot.constants import EEF_FRAME, clamp_to_limits, normalize_joints, unnormalize_joints
-from lerobot_avoid_everything.robot.kinematics import frame_pose
-from lerobot_avoid_everything.robot.points import gripper_points, robot_points
+from lerobot_avoid_everything.robot.constants import (
+    EEF_FRAME,
+    GEOMETRY_LINKS,
+    clamp_to_limits,
+    normalize_joints,
+    unnormalize_joints,
+)
+from lerobot_avoid_everything.robot.kinematics import forward_kinematics
+from lerobot_avoid_everything.robot.points import gripper_points, points_at_link_poses
 
 ROBOT, OBSTACLE, TARGET = 0, 1, 2
+# One forward kinematics per configuration gives the points' link poses and the gripper's pose (the last).
+FK_FRAMES = (*GEOMETRY_LINKS, EEF_FRAME)
 
 
 def check_dataset_finite(meta) -> None:
@@ -159,11 +167,13 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
             generator = torch.Generator(device=cub.device).manual_seed(self.config.obstacle_sampling_seed)
         return sample_scene_surface(cub, cyl, n, generator)
 
-    def _point_cloud(self, q: Tensor, T_base_target: Tensor, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
-        B = q.shape[0]
-        robot = robot_points(q).index_select(1, self.robot_point_index)
+    def _point_cloud(
+        self, T_base_links: Tensor, T_base_target: Tensor, batch: dict[str, Tensor]
+    ) -> tuple[Tensor, Tensor]:
+        B = T_base_links.shape[0]
+        robot = points_at_link_poses(T_base_links, "robot", self.robot_point_index)
         tgt = gripper_points(T_base_target).index_select(1, self.target_point_index)
-        obstacles = self._obstacle_points(batch, B, q.dtype)
+        obstacles = self._obstacle_points(batch, B, T_base_links.dtype)
         xyz = torch.cat([robot, obstacles, tgt], dim=1)
         emb = self.class_embedding.weight
         feats = torch.cat(
@@ -178,8 +188,9 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
 
     def _next_configuration(self, q: Tensor, batch: dict[str, Tensor]) -> Tensor:
         T_base_target = pose_to_matrix(_check_key(batch, OBS_TARGET, (7,)).to(q.dtype))
-        xyz, feats = self._point_cloud(q, T_base_target, batch)
-        T_gripper_target = rigid_inverse(frame_pose(q, EEF_FRAME)) @ T_base_target
+        T_base_frames = forward_kinematics(q, FK_FRAMES)
+        xyz, feats = self._point_cloud(T_base_frames[:, :-1], T_base_target, batch)
+        T_gripper_target = rigid_inverse(T_base_frames[:, -1]) @ T_base_target
         q_n = normalize_joints(q)
         low_precision = not self.training and self.config.inference_precision == "bfloat16"
         model = self.model if self.training or torch.is_grad_enabled() else self._inference_model()
@@ -221,9 +232,11 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
         if self.training and self.config.input_noise_std > 0:
             q = clamp_to_limits(q + torch.randn_like(q) * self.config.input_noise_std)
         q_pred = self._next_configuration(q, batch)
-        pred_pts = robot_points(q_pred, "loss")
+        T_pred = forward_kinematics(q_pred, FK_FRAMES)
+        pred_pts = points_at_link_poses(T_pred[:, :-1], "loss")
         with torch.no_grad():
-            expert_pts = robot_points(q_next, "loss")
+            T_next = forward_kinematics(q_next, FK_FRAMES)
+            expert_pts = points_at_link_poses(T_next[:, :-1], "loss")
         diff = pred_pts - expert_pts
         bc = diff.square().sum(-1).mean() + diff.abs().sum(-1).mean()
         if OBS_SCENE_CUBOIDS in batch and OBS_SCENE_CYLINDERS in batch:
@@ -233,6 +246,6 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
             collision = torch.zeros((), device=q.device)
         loss = bc + self.config.collision_loss_weight * collision
         with torch.no_grad():
-            err = (frame_pose(q_pred, EEF_FRAME)[:, :3, 3] - frame_pose(q_next, EEF_FRAME)[:, :3, 3]).norm(dim=-1)
+            err = (T_pred[:, -1, :3, 3] - T_next[:, -1, :3, 3]).norm(dim=-1)
         info = {"bc": bc.item(), "collision": collision.item(), "position_error_cm": err.mean().item() * 100}
         return loss, info

@@ -79,12 +79,28 @@ class SetAbstraction(nn.Module):
     def _pool(self, per_point: torch.Tensor, nbr: torch.Tensor, per_centre: torch.Tensor) -> torch.Tensor:
         B, M, K = nbr.shape
         N, w = per_point.shape[1:]
-        rows = (nbr + N * torch.arange(B, device=nbr.device)[:, None, None]).reshape(-1)
-        x = per_point.reshape(B * N, w).index_select(0, rows).reshape(B, M, K, w) - per_centre[:, :, None]
-        x = self.mlp[1:](x.reshape(B * M * K, w))
-        # `max`, not `amax`: the same values, and its backward keeps only the argmax indices, not the
-        # per-neighbour output (the largest activation of the layer) with the equality masks `amax` rebuilds.
-        return x.reshape(B, M, K, -1).max(dim=2).values
+        # A ball with fewer than K points is padded with its first neighbour, and the padding rows are exact
+        # copies of it (same point, same centre): 89 % of SA1's rows on the paper's clouds, 16 % and 31 % of
+        # SA2's and SA3's. The layers run once per distinct (centre, neighbour) and each ball's max is taken
+        # over its distinct rows. BatchNorm's batch statistics count each row as often as it appears, so the
+        # function and its gradient are those of the MLP over all B·M·K rows, max-pooled.
+        distinct = torch.ones_like(nbr, dtype=torch.bool)
+        distinct[..., 1:] = nbr[..., 1:] != nbr[..., :1]  # the neighbours of a ball are distinct, ascending
+        keep = distinct.reshape(-1).nonzero().squeeze(1)
+        ball = keep // K  # (R,) the ball (b·M + m) of each distinct row
+        point_rows = (nbr + N * torch.arange(B, device=nbr.device)[:, None, None]).reshape(-1)[keep]
+        x = per_point.reshape(B * N, w).index_select(0, point_rows) - per_centre.reshape(B * M, w).index_select(0, ball)
+        counts = None
+        for layer in self.mlp[1:]:
+            if isinstance(layer, nn.BatchNorm1d) and layer.training:
+                if counts is None:  # a ball's first row also stands for its K − found padding copies
+                    found = distinct.sum(-1).reshape(-1)
+                    counts = torch.ones(keep.numel(), dtype=x.dtype, device=x.device)
+                    counts.index_add_(0, found.cumsum(0) - found, (K - found).to(x.dtype))
+                x = _counted_batch_norm(x, counts, layer)
+            else:
+                x = layer(x)
+        return _ball_max(x, ball, B * M).reshape(B, M, -1)
 
     def forward(
         self, xyz: torch.Tensor, features: torch.Tensor, random_start: bool
@@ -98,6 +114,49 @@ class SetAbstraction(nn.Module):
             pooled = torch.utils.checkpoint.checkpoint(self._pool, per_point, nbr, per_centre, use_reentrant=False)
             return centres, pooled
         return centres, self._pool(per_point, nbr, per_centre)  # (B, M, C)
+
+
+class _BallMax(torch.autograd.Function):
+    """Max over the rows of each ball: `x (R, C)`, `ball (R,)` in [0, n) -> `(n, C)`, every ball non-empty. The
+    backward passes each ball's gradient to the row holding its max (to each, for exact ties), keeping only a
+    boolean mask: neither the rows themselves nor a padded `(n, K, C)` layout of them."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, ball: torch.Tensor, n: int) -> torch.Tensor:
+        index = ball[:, None].expand_as(x)
+        out = x.new_empty(n, x.shape[1]).scatter_reduce_(0, index, x, "amax", include_self=False)
+        if ctx.needs_input_grad[0]:
+            ctx.save_for_backward(ball, x == out.index_select(0, ball))
+        return out
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        ball, is_max = ctx.saved_tensors
+        return grad.index_select(0, ball) * is_max, None, None
+
+
+def _ball_max(x: torch.Tensor, ball: torch.Tensor, n: int) -> torch.Tensor:
+    return _BallMax.apply(x, ball, n)
+
+
+def _counted_batch_norm(x: torch.Tensor, counts: torch.Tensor, bn: nn.BatchNorm1d) -> torch.Tensor:
+    """Training-mode `bn` over the rows of `x (R, C)` with row r counted `counts[r]` times: the output, gradient
+    and running statistics of `bn` over the rows repeated (`F.batch_norm`'s biased variance for normalising,
+    the unbiased one for the running average)."""
+    n = counts.sum()
+    mean = counts @ x / n
+    centred = x - mean
+    var = counts @ centred.square() / n
+    if bn.track_running_stats:
+        with torch.no_grad():
+            bn.num_batches_tracked.add_(1)
+            momentum = bn.momentum if bn.momentum is not None else 1.0 / bn.num_batches_tracked.item()
+            bn.running_mean.lerp_(mean.detach().to(bn.running_mean.dtype), momentum)
+            bn.running_var.lerp_((var.detach() * n / (n - 1)).to(bn.running_var.dtype), momentum)
+    scale = torch.rsqrt(var + bn.eps)
+    if bn.affine:
+        return centred * (scale * bn.weight) + bn.bias
+    return centred * scale
 
 
 def fold_batchnorm(mlp: nn.Sequential) -> nn.Sequential:

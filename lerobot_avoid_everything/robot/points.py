@@ -15,7 +15,7 @@ import torch
 
 from lerobot_avoid_everything._caching import tensor_cache
 from lerobot_avoid_everything._validation import check_tensor
-from lerobot_avoid_everything.robot.constants import DOF
+from lerobot_avoid_everything.robot.constants import DOF, GEOMETRY_LINKS
 from lerobot_avoid_everything.robot.description import ASSETS_DIR
 from lerobot_avoid_everything.robot.kinematics import link_poses, transform_points
 
@@ -38,23 +38,36 @@ def point_samples(which: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 @tensor_cache(maxsize=32)
-def _grouped(which: str, device: str, dtype: torch.dtype) -> tuple[tuple[int, torch.Tensor], ...]:
-    # Points are stored grouped by link, so one matmul per link moves them all; order is preserved.
+def _homogeneous_by_link(which: str, device: str, dtype: torch.dtype) -> torch.Tensor:
+    """`(N, 4 L)`: point n's homogeneous coordinates in the four columns of its link, zeros elsewhere, so that
+    one matmul with the stacked link poses moves every point by its own link."""
     points, link_ids = point_samples(which)
-    if np.any(np.diff(link_ids) < 0):
-        raise RuntimeError(f"{POINTS_PATH}: the {which!r} set is not grouped by link")
-    groups = []
-    for lid in np.unique(link_ids):
-        groups.append((int(lid), torch.as_tensor(points[link_ids == lid], dtype=dtype, device=device)))
-    return tuple(groups)
+    out = np.zeros((len(points), 4 * len(GEOMETRY_LINKS)), dtype=np.float64)
+    rows = np.arange(len(points))
+    for j in range(3):
+        out[rows, 4 * link_ids + j] = points[:, j]
+    out[rows, 4 * link_ids + 3] = 1.0
+    return torch.as_tensor(out, dtype=dtype, device=device)
+
+
+def points_at_link_poses(
+    T_base_links: torch.Tensor, which: PointSet = "robot", rows: torch.Tensor | None = None
+) -> torch.Tensor:
+    """The set's surface samples moved by the link poses `T_base_links (B, 11, 4, 4)` (`link_poses`), in the
+    base frame: `(B, N, 3)`, or only the samples at `rows`."""
+    B = check_tensor("T_base_links", T_base_links, (None, len(GEOMETRY_LINKS), 4, 4)).shape[0]
+    points = _homogeneous_by_link(which, str(T_base_links.device), T_base_links.dtype)
+    if rows is not None:
+        points = points.index_select(0, rows)
+    # (B, 3, 4 L) @ (4 L, N): one GEMM over all links and the batch, ~4 nonzero terms per output.
+    T_rows = T_base_links[:, :, :3, :].permute(0, 2, 1, 3).reshape(B, 3, -1)
+    return (T_rows @ points.T).transpose(1, 2)
 
 
 def robot_points(q: torch.Tensor, which: PointSet = "robot") -> torch.Tensor:
     """The fixed surface samples at configurations `q (B, 7)`, in the base frame: `(B, N, 3)`."""
     check_tensor("q", q, (None, DOF))
-    T = link_poses(q)  # (B, 11, 4, 4)
-    groups = _grouped(which, str(q.device), q.dtype)
-    return torch.cat([transform_points(T[:, lid], pts) for lid, pts in groups], dim=1)
+    return points_at_link_poses(link_poses(q), which)
 
 
 @tensor_cache(maxsize=32)

@@ -100,6 +100,34 @@ def test_padding_anywhere_changes_no_distance_or_gradient(rng):
     assert torch.isinf(batched[3]).all() and (grad[3] == 0).all()  # the empty scene
 
 
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_compiled_cpu_sdf_equals_the_torch_definition(rng, dtype):
+    """The CPU's compiled pass gives the torch expression's distances and gradients, ties included: a duplicated
+    box, a cylinder equal to nothing, points inside, on a face, at a centre (the gradient's even splits)."""
+    from lerobot_avoid_everything.geometry.sdf import scene_sdf_reference
+
+    scenes = []
+    for _ in range(3):
+        cubs = [Cuboid(rng.uniform(-0.3, 0.3, 3), rng.uniform(0.05, 0.3, 3), _random_quat(rng)) for _ in range(3)]
+        cyls = [Cylinder(rng.uniform(-0.3, 0.3, 3), 0.08, 0.25, _random_quat(rng)) for _ in range(2)]
+        scenes.append(pack_scene([*cubs, cubs[0]], cyls, max_cuboids=6, max_cylinders=3))
+    scenes.append(pack_scene([Cuboid((0, 0, 0), (0.2, 0.2, 0.2))], [Cylinder((0.5, 0, 0), 0.1, 0.2)], 6, 3))
+    cub = torch.as_tensor(np.stack([c for c, _ in scenes]), dtype=dtype)
+    cyl = torch.as_tensor(np.stack([y for _, y in scenes]), dtype=dtype)
+    points = torch.as_tensor(rng.uniform(-0.5, 0.5, (4, 400, 3)), dtype=dtype)
+    points[3, :4] = torch.tensor([[0, 0, 0], [0.5, 0, 0], [0.1, 0.05, 0.0], [0.25, 0, 0]], dtype=dtype)
+    points.requires_grad_(True)
+    got = scene_sdf(points, cub, cyl)
+    want = scene_sdf_reference(points, cub, cyl)
+    assert (want < 0).float().mean() > 0.02
+    tol = dict(rtol=0, atol=1e-12) if dtype == torch.float64 else dict(rtol=0, atol=1e-5)
+    torch.testing.assert_close(got, want, **tol)
+    upstream = torch.as_tensor(rng.normal(size=(4, 400)), dtype=dtype)
+    (g_got,) = torch.autograd.grad((got * upstream).sum(), points)
+    (g_want,) = torch.autograd.grad((want * upstream).sum(), points)
+    torch.testing.assert_close(g_got, g_want, **tol)
+
+
 def test_empty_scene_is_infinitely_far():
     d = scene_sdf(torch.zeros(1, 4, 3), torch.zeros(1, 3, 10), torch.zeros(1, 0, 9))
     assert torch.isinf(d).all() and (d > 0).all()

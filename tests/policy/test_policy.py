@@ -177,22 +177,38 @@ def test_eval_folds_batchnorm_without_changing_the_output(tiny_overrides, scene_
 
 
 def test_set_abstraction_equals_the_grouped_mlp(tiny_overrides, scene_policy):
-    """The first layer run per point and per centre gives the MLP over (neighbour feature ⊕ offset / r), the
-    appendix's grouping, in training and in eval."""
+    """The first layer run per point and per centre, and the layers run once per distinct (centre, neighbour),
+    give the MLP over every padded (neighbour feature ⊕ offset / r) row, the appendix's grouping: the same
+    output in training and in eval, the same gradients, the same BatchNorm running statistics."""
+    import copy
+
     from lerobot_avoid_everything.policy.network import ball_query, farthest_point_sample, gather_points
 
     torch.manual_seed(0)
-    sa = scene_policy(**tiny_overrides).model.sa[0]
-    xyz, feats = torch.rand(2, 300, 3) * 1.2, torch.randn(2, 300, sa.mlp[0].in_features - 3)
-    centres = gather_points(xyz, farthest_point_sample(xyz, round(300 * sa.ratio)))
-    nbr = ball_query(xyz, centres, sa.radius, sa.max_neighbors)
-    grouped = torch.cat([gather_points(feats, nbr), (gather_points(xyz, nbr) - centres[:, :, None]) / sa.radius], -1)
-    for train in (True, False):
-        sa.train(train)
-        expected = sa.mlp(grouped.reshape(-1, grouped.shape[-1])).reshape(*nbr.shape, -1).amax(dim=2)
-        got_centres, got = sa(xyz, feats, random_start=False)
-        torch.testing.assert_close(got_centres, centres)
-        torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-5)
+    for layer, n_points in ((0, 300), (1, 300), (1, 40)):  # mostly padding, mostly full, every ball full
+        sa = scene_policy(**tiny_overrides).model.sa[layer]
+        reference = copy.deepcopy(sa)
+        xyz = torch.rand(2, n_points, 3) * (1.2 if n_points > 100 else 0.1)
+        feats = torch.randn(2, n_points, sa.mlp[0].in_features - 3, requires_grad=True)
+        centres = gather_points(xyz, farthest_point_sample(xyz, round(n_points * sa.ratio)))
+        nbr = ball_query(xyz, centres, sa.radius, sa.max_neighbors)
+        distinct = (nbr[..., 1:] != nbr[..., :1]).sum().item() + nbr[..., 0].numel()
+        assert 0 < distinct <= nbr.numel()
+        for train in (True, False):
+            sa.train(train), reference.train(train)
+            offsets = (gather_points(xyz, nbr) - centres[:, :, None]) / sa.radius
+            grouped = torch.cat([gather_points(feats, nbr), offsets], -1)
+            expected = reference.mlp(grouped.reshape(-1, grouped.shape[-1])).reshape(*nbr.shape, -1).amax(dim=2)
+            got_centres, got = sa(xyz, feats, random_start=False)
+            torch.testing.assert_close(got_centres, centres)
+            torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-5)
+            upstream = torch.randn_like(got)
+            want = torch.autograd.grad((expected * upstream).sum(), [feats, *reference.parameters()])
+            have = torch.autograd.grad((got * upstream).sum(), [feats, *sa.parameters()])
+            for w, h in zip(want, have, strict=True):  # sums over ~1e3 rows: float32 rounding scales with them
+                torch.testing.assert_close(h, w, rtol=1e-4, atol=2e-5 * w.abs().max().item())
+        for w, h in zip(reference.buffers(), sa.buffers(), strict=True):
+            torch.testing.assert_close(h, w, rtol=1e-5, atol=1e-6)
 
 
 def test_inference_copy_follows_the_weights(cubby_dataset, tiny_overrides, scene_policy):

@@ -9,7 +9,7 @@ from lerobot_avoid_everything.robot.constants import NEUTRAL_CONFIG
 
 def test_caches_filled_under_inference_mode_do_not_break_autograd():
     for fn in (
-        points._grouped,
+        points._homogeneous_by_link,
         points._gripper_tensor,
         kinematics._chain,
         spheres.sphere_tensors,
