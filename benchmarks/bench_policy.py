@@ -21,6 +21,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import cpu_preset_overrides, former_module, machine, write_section  # noqa: E402
 
+import lerobot_avoid_everything.collision.batched as batched  # noqa: E402
 import lerobot_avoid_everything.policy.modeling_avoid_everything as modeling  # noqa: E402
 import lerobot_avoid_everything.policy.network as network  # noqa: E402
 from lerobot_avoid_everything.policy import point_ops  # noqa: E402
@@ -62,6 +63,49 @@ def former_loss():
         modeling.scene_sdf = saved
 
 
+def _per_link_points(T_base_links, which="robot", rows=None):
+    """Robot points as they were moved before the one-GEMM transform: a matmul per link, then the rows."""
+    from lerobot_avoid_everything.robot.kinematics import transform_points
+    from lerobot_avoid_everything.robot.points import point_samples
+
+    points, link_ids = point_samples(which)
+    pts = torch.as_tensor(points, dtype=T_base_links.dtype)
+    moved = torch.cat(
+        [transform_points(T_base_links[:, lid], pts[link_ids == lid]) for lid in np.unique(link_ids)], dim=1
+    )
+    return moved if rows is None else moved.index_select(1, rows)
+
+
+@contextlib.contextmanager
+def _swapped(module, **attributes):
+    saved = {name: getattr(module, name) for name in attributes}
+    for name, value in attributes.items():
+        setattr(module, name, value)
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            setattr(module, name, value)
+
+
+# The path before the layers ran once per distinct neighbour, the one-GEMM robot points and the compiled SDF.
+FORMER_ROWS = "382874f"
+
+
+@contextlib.contextmanager
+def former_rows():
+    """The optimised path of commit `FORMER_ROWS`: the set abstraction's layers over every padded (centre,
+    neighbour) row, robot points moved per link, the collision loss as torch expressions."""
+    old_network = former_module("lerobot_avoid_everything/policy/network.py", FORMER_ROWS, "former_rows_network")
+    old_sdf = former_module("lerobot_avoid_everything/geometry/sdf.py", FORMER_ROWS, "former_rows_sdf")
+    with (
+        _swapped(network.SetAbstraction, _pool=old_network.SetAbstraction._pool),
+        _swapped(modeling, scene_sdf=old_sdf.scene_sdf, points_at_link_poses=_per_link_points),
+        _swapped(batched, scene_sdf=old_sdf.scene_sdf),  # the evaluation's collision checks
+    ):
+        yield
+
+
 @contextlib.contextmanager
 def _patched(set_abstraction_forward, fps=None, ball_query=None):
     saved = network.SetAbstraction.forward, network.farthest_point_sample, network.ball_query
@@ -71,7 +115,7 @@ def _patched(set_abstraction_forward, fps=None, ball_query=None):
     network.ball_query = ball_query or network.ball_query
     AvoidEverythingPolicy._inference_model = lambda self: self.model  # autocast casts the weights at every call
     try:
-        with former_loss():
+        with former_loss(), _swapped(modeling, points_at_link_poses=_per_link_points):
             yield
     finally:
         network.SetAbstraction.forward, network.farthest_point_sample, network.ball_query = saved
@@ -177,7 +221,12 @@ def bench_latency(batches: list[dict]) -> list[str]:
         ),
         ("former optimised fp32 (QuickFPS, numba ball query, grouped MLP, BN folded per call)", fp32, former),
         ("former optimised + bf16 autocast (weights cast per call)", bf16, former),
-        ("optimised fp32 (first layer per point, folded inference copy)", fp32, contextlib.nullcontext),
+        (
+            f"former optimised fp32 ({FORMER_ROWS}: first layer per point, folded copy, every padded row)",
+            fp32,
+            former_rows,
+        ),
+        ("optimised fp32 (layers once per distinct neighbour)", fp32, contextlib.nullcontext),
         (
             "optimised + bf16 (`inference_precision=bfloat16`: bf16 weight copy, fp32 first layers)",
             bf16,
@@ -190,7 +239,7 @@ def bench_latency(batches: list[dict]) -> list[str]:
             ms = median_ms(policy.select_action, obs)
             actions = torch.cat([policy.select_action(b) for b in obs])
         measured.append((label, ms, actions))
-    base_ms, reference = measured[0][1], measured[3][2]
+    base_ms, reference = measured[0][1], measured[4][2]
     q = torch.cat([b["observation.state"] for b in obs])
     rows = [
         f"| {label} | {ms:.1f} | {base_ms / ms:.2f}x | {(actions - reference).abs().max().item():.1e} |"
@@ -198,7 +247,7 @@ def bench_latency(batches: list[dict]) -> list[str]:
     ]
     # The straightforward path picks another (equally farthest-first) FPS set, so its actions differ more.
     step = (reference - q).abs().max().item()
-    faster = "float32" if measured[3][1] <= measured[4][1] else "bfloat16"
+    faster = "float32" if measured[4][1] <= measured[5][1] else "bfloat16"
     return [*rows, f"| (largest joint step in these actions: {step:.3f} rad; untrained weights) | | | |"], faster
 
 
@@ -231,7 +280,7 @@ def profile_step(batches: list[dict], precision: str, top: int = 12) -> list[str
     ]
 
 
-def _memory_probe(B: int, checkpoint: bool, baseline: bool) -> None:
+def _memory_probe(B: int, checkpoint: bool, path: int) -> None:
     """Child process: two full-size training steps at batch `B`; prints the peak resident set in bytes."""
     import resource
 
@@ -244,7 +293,7 @@ def _memory_probe(B: int, checkpoint: bool, baseline: bool) -> None:
             input_features=inputs, output_features=outputs, device="cpu", checkpoint_point_encoder=checkpoint
         )
     ).train()
-    with straightforward() if baseline else contextlib.nullcontext():
+    with (contextlib.nullcontext, straightforward, former_rows)[path]():
         t0 = time.perf_counter()
         for _ in range(2):
             loss, _ = policy(batch)
@@ -258,14 +307,16 @@ def bench_memory(small: int = 2, large: int = 8) -> list[str]:
     import subprocess
 
     rows = []
-    for label, ckpt, base in (
-        ("straightforward fp32, baseline", False, True),
-        ("optimised fp32", False, False),
-        ("optimised fp32 + `checkpoint_point_encoder=true`", True, False),
+    for label, ckpt, path in (
+        ("straightforward fp32, baseline", False, 1),
+        (f"former optimised fp32 ({FORMER_ROWS}, every padded row)", False, 2),
+        (f"former optimised fp32 ({FORMER_ROWS}) + `checkpoint_point_encoder=true`", True, 2),
+        ("optimised fp32 (layers once per distinct neighbour)", False, 0),
+        ("optimised fp32 + `checkpoint_point_encoder=true`", True, 0),
     ):
         probe = {}
         for B in (small, large):
-            cmd = [sys.executable, __file__, "--memory-probe", str(B), str(int(ckpt)), str(int(base))]
+            cmd = [sys.executable, __file__, "--memory-probe", str(B), str(int(ckpt)), str(path)]
             out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
             probe[B] = json.loads(out.strip().splitlines()[-1])
         per_sample = (probe[large]["rss"] - probe[small]["rss"]) / (large - small) / 2**30
@@ -282,8 +333,11 @@ def bench_training_rate(batches: list[dict], B: int = 32, steps: int = 10) -> li
     for label, ctx in (
         ("straightforward fp32, baseline", straightforward),
         ("former optimised (grouped MLP)", former),
-        ("optimised, collision loss over every padding row (former)", former_loss),
-        ("optimised, collision loss over the batch's used rows", contextlib.nullcontext),
+        (f"former optimised ({FORMER_ROWS}: every padded row, per-link points, torch collision loss)", former_rows),
+        (
+            "optimised (layers once per distinct neighbour, one-GEMM points, compiled collision loss)",
+            contextlib.nullcontext,
+        ),
     ):
         torch.manual_seed(0)
         cfg = AvoidEverythingConfig(
@@ -306,7 +360,7 @@ def bench_training_rate(batches: list[dict], B: int = 32, steps: int = 10) -> li
 
 def bench_rollouts(precision: str, n: int = 8) -> list[str]:
     """Full-size rollouts through the evaluation runner (fully observed, 70 steps, `n` problems in one batch),
-    untrained weights (every episode runs all its steps): problems per minute, former path and optimised."""
+    untrained weights (every episode runs all its steps): problems per minute, `former_rows` and optimised."""
     import tempfile
 
     from bench_eval import throughput
@@ -323,7 +377,7 @@ def bench_rollouts(precision: str, n: int = 8) -> list[str]:
         for processor in make_pre_post_processors(cfg):
             processor.save_pretrained(ckpt)
         rates = []
-        for ctx in (former, contextlib.nullcontext):
+        for ctx in (former_rows, contextlib.nullcontext):
             with ctx():
                 rates.append(throughput(ckpt, n, Path(tmp) / f"eval_{len(rates)}"))
     return [f"| {precision} | {rates[0]:.1f} | {rates[1]:.1f} | {rates[1] / rates[0]:.2f}x |"]
@@ -332,12 +386,10 @@ def bench_rollouts(precision: str, n: int = 8) -> list[str]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--latency-samples", type=int, default=8)
-    ap.add_argument(
-        "--memory-probe", nargs=3, type=int, metavar=("B", "CHECKPOINT", "BASELINE"), help=argparse.SUPPRESS
-    )
+    ap.add_argument("--memory-probe", nargs=3, type=int, metavar=("B", "CHECKPOINT", "PATH"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.memory_probe:
-        _memory_probe(args.memory_probe[0], bool(args.memory_probe[1]), bool(args.memory_probe[2]))
+        _memory_probe(args.memory_probe[0], bool(args.memory_probe[1]), args.memory_probe[2])
         return
     batches = cubby_batches(max(32, args.latency_samples))
     latency, faster = bench_latency(batches[: args.latency_samples])
@@ -382,7 +434,7 @@ CPU preset (`configs/train_cpu.json`), batch 32, forward + backward + AdamW step
 Full-size rollouts in the evaluation runner at the faster precision (fully observed, 70-step protocol, 8 problems
 in one batch, untrained weights so that every episode runs all 70 steps; goal ≥ 30 problems per minute):
 
-| inference precision | former path, problems / minute | optimised, problems / minute | speed-up |
+| inference precision | former optimised ({FORMER_ROWS}), problems / minute | optimised, problems / minute | speed-up |
 |---|---|---|---|
 {chr(10).join(rollouts)}
 """
