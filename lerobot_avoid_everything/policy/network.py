@@ -132,7 +132,7 @@ class _BallMax(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad: torch.Tensor):
         ball, is_max = ctx.saved_tensors
-        return grad.index_select(0, ball) * is_max, None, None
+        return grad.index_select(0, ball).mul_(is_max), None, None
 
 
 def _ball_max(x: torch.Tensor, ball: torch.Tensor, n: int) -> torch.Tensor:
@@ -144,19 +144,41 @@ def _counted_batch_norm(x: torch.Tensor, counts: torch.Tensor, bn: nn.BatchNorm1
     and running statistics of `bn` over the rows repeated (`F.batch_norm`'s biased variance for normalising,
     the unbiased one for the running average)."""
     n = counts.sum()
-    mean = counts @ x / n
-    centred = x - mean
-    var = counts @ centred.square() / n
-    if bn.track_running_stats:
-        with torch.no_grad():
+    with torch.no_grad():
+        mean = counts @ x / n
+        var = counts @ (x - mean).square() / n
+        if bn.track_running_stats:
             bn.num_batches_tracked.add_(1)
             momentum = bn.momentum if bn.momentum is not None else 1.0 / bn.num_batches_tracked.item()
-            bn.running_mean.lerp_(mean.detach().to(bn.running_mean.dtype), momentum)
-            bn.running_var.lerp_((var.detach() * n / (n - 1)).to(bn.running_var.dtype), momentum)
-    scale = torch.rsqrt(var + bn.eps)
-    if bn.affine:
-        return centred * (scale * bn.weight) + bn.bias
-    return centred * scale
+            bn.running_mean.lerp_(mean.to(bn.running_mean.dtype), momentum)
+            bn.running_var.lerp_((var * n / (n - 1)).to(bn.running_var.dtype), momentum)
+    weight = bn.weight if bn.affine else torch.ones_like(mean)
+    bias = bn.bias if bn.affine else torch.zeros_like(mean)
+    return _CountedBatchNorm.apply(x, counts, mean, torch.rsqrt(var + bn.eps), weight, bias)
+
+
+class _CountedBatchNorm(torch.autograd.Function):
+    """`(x − mean) · invstd · weight + bias` with `mean` and `invstd` the counted batch statistics of `x`, and the
+    gradient through them. Keeps only the normalised rows for the backward pass (autograd through the
+    expression would keep the centred rows and their squares too: the largest tensors of a training step)."""
+
+    @staticmethod
+    def forward(ctx, x, counts, mean, invstd, weight, bias):
+        x_hat = torch.sub(x, mean).mul_(invstd)
+        ctx.save_for_backward(x_hat, counts, invstd, weight)
+        return torch.addcmul(bias, x_hat, weight)
+
+    @staticmethod
+    def backward(ctx, grad):
+        x_hat, counts, invstd, weight = ctx.saved_tensors
+        n = counts.sum()
+        grad_bias = grad.sum(0)
+        grad_weight = (grad * x_hat).sum(0)
+        # Row r stands for counts[r] copies; only the one its max-pool picked carries `grad` (the copies are
+        # equal): summed over the copies, d/dx_r = w·invstd·(g_r − counts_r (Σg + x̂_r Σg·x̂) / n).
+        # In place on one (R, C) buffer: at full size these are the largest tensors of the backward pass.
+        grad_x = torch.addcmul(grad_bias, x_hat, grad_weight).mul_(counts[:, None] / n).neg_().add_(grad)
+        return grad_x.mul_(weight * invstd), None, None, None, grad_weight, grad_bias
 
 
 def fold_batchnorm(mlp: nn.Sequential) -> nn.Sequential:

@@ -120,7 +120,7 @@ def test_compiled_cpu_sdf_equals_the_torch_definition(rng, dtype):
     got = scene_sdf(points, cub, cyl)
     want = scene_sdf_reference(points, cub, cyl)
     assert (want < 0).float().mean() > 0.02
-    tol = dict(rtol=0, atol=1e-12) if dtype == torch.float64 else dict(rtol=0, atol=1e-5)
+    tol = {"rtol": 0, "atol": 1e-12 if dtype == torch.float64 else 1e-5}
     torch.testing.assert_close(got, want, **tol)
     upstream = torch.as_tensor(rng.normal(size=(4, 400)), dtype=dtype)
     (g_got,) = torch.autograd.grad((got * upstream).sum(), points)
