@@ -293,11 +293,15 @@ def _memory_probe(B: int, checkpoint: bool, path: int) -> None:
             input_features=inputs, output_features=outputs, device="cpu", checkpoint_point_encoder=checkpoint
         )
     ).train()
+
+    def step() -> None:  # as lerobot-train's `update_policy`: the step's graph is gone when it returns
+        loss, _ = policy(batch)
+        loss.backward()
+
     with (contextlib.nullcontext, straightforward, former_rows)[path]():
         t0 = time.perf_counter()
         for _ in range(2):
-            loss, _ = policy(batch)
-            loss.backward()
+            step()
     print(json.dumps({"rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024, "s": time.perf_counter() - t0}))
 
 
