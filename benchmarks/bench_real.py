@@ -6,12 +6,14 @@
 delivers frames: camera = joint read + newest depth frame, cloud = back-projection, workspace crop, robot
 self-filter and downsampling to 4,096 points, model = the policy's `select_action` with its processors, send =
 the safety checks and the franky command. Weights are untrained (latency does not depend on them). The
-baseline, in the same process, is the full-size model in fp32.
+baseline, in the same process, is the full-size fp32 model on the former optimised path
+(`bench_policy.former_rows`).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import tempfile
@@ -92,19 +94,28 @@ def main() -> None:
 
     work = Path(tempfile.mkdtemp(prefix="bench_real_"))
     files = camera_files(work)
+    from bench_policy import FORMER_ROWS, former_rows
+
+    full = save_policy(work / "full", {})
     variants = {
-        "full model, fp32 (baseline)": save_policy(work / "full", {}),
-        "full model, bf16 autocast": save_policy(work / "full_bf16", {"inference_precision": "bfloat16"}),
-        "CPU preset, fp32": save_policy(work / "cpu", cpu_preset_overrides()),
+        f"full model, fp32, former path ({FORMER_ROWS}, baseline)": (full, former_rows),
+        "full model, fp32": (full, contextlib.nullcontext),
+        "full model, bf16 autocast": (
+            save_policy(work / "full_bf16", {"inference_precision": "bfloat16"}),
+            contextlib.nullcontext,
+        ),
+        "CPU preset, fp32": (save_policy(work / "cpu", cpu_preset_overrides()), contextlib.nullcontext),
     }
     results = {}
     with FrankaSimPeer(HOST):
-        for name, path in variants.items():
+        for name, (path, path_ctx) in variants.items():
             print(f"== {name}", flush=True)
-            results[name] = run_variant(path, files, args.seconds)
+            with path_ctx():
+                results[name] = run_variant(path, files, args.seconds)
             print(json.dumps(results[name].get("latency_ms", {}).get("tick", "no tick")), flush=True)
 
-    base = results["full model, fp32 (baseline)"]["latency_ms"]["tick"]["mean"]
+    base = next(iter(results.values()))["latency_ms"]["tick"]["mean"]
+    new = results["full model, fp32"]["latency_ms"]["tick"]["mean"]
     rows = []
     for name, s in results.items():
         if "latency_ms" not in s:  # e.g. bf16 without a matrix unit: slower than the watchdog's largest bound
@@ -116,15 +127,15 @@ def main() -> None:
             f"| {name} | {cells} | {lat['tick']['mean']:.1f} / {lat['tick']['p95']:.1f} | "
             f"{base / lat['tick']['mean']:.2f}x | {1e3 / lat['tick']['mean']:.1f} | {s['achieved_rate_hz']:.1f} |"
         )
-    full_hz = 1e3 / base
+    full_hz = 1e3 / new
     md = f"""## real
 
 Machine: {machine()}. Command: `python benchmarks/bench_real.py --seconds {args.seconds:g}`.
 
 The reach loop (`python -m lerobot_avoid_everything.real.reach`) at a 25 Hz target against franka-sim through
 franky, 640x480 replayed depth frame, cloud of 4,096 points, untrained weights. Mean / p95 per stage (ms);
-"speed-up" is the mean tick against the full fp32 model's; "Hz" is 1000 / mean tick (what the stages allow)
-and the rate the paced loop achieved.
+"speed-up" is the mean tick against the full fp32 model's on the former path (`bench_policy.former_rows`, the
+same process); "Hz" is 1000 / mean tick (what the stages allow) and the rate the paced loop achieved.
 
 | variant | camera | cloud | model | send | tick | speed-up | Hz (tick) | Hz (achieved) |
 |---|---|---|---|---|---|---|---|---|

@@ -103,6 +103,9 @@ def scene_sdf_reference(points: torch.Tensor, cuboids: torch.Tensor, cylinders: 
 
 
 class _CompiledSceneSDF(torch.autograd.Function):
+    """`scene_sdf` on the CPU: the kernel returns the distances and their gradient in the points, which the
+    backward only scales (no graph of per-primitive tensors)."""
+
     @staticmethod
     def forward(ctx, points: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
         def frames(rows: torch.Tensor) -> tuple[np.ndarray, ...]:
