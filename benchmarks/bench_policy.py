@@ -14,6 +14,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import torch
@@ -52,44 +53,22 @@ def _grouped_forward(fold_per_call: bool):
 FORMER_SDF = "a6b2094"
 
 
-@contextlib.contextmanager
+# The path before the layers ran once per distinct neighbour, the one-GEMM robot points and the compiled SDF.
+FORMER_ROWS = "382874f"
+
+
 def former_loss():
     """The loss's `scene_sdf` as of commit `FORMER_SDF` (every padding row measured, then masked)."""
-    saved = modeling.scene_sdf
-    modeling.scene_sdf = former_module("lerobot_avoid_everything/geometry/sdf.py", FORMER_SDF, "former_sdf").scene_sdf
-    try:
-        yield
-    finally:
-        modeling.scene_sdf = saved
+    old_sdf = former_module("lerobot_avoid_everything/geometry/sdf.py", FORMER_SDF, "former_sdf")
+    return mock.patch.object(modeling, "scene_sdf", old_sdf.scene_sdf)
 
 
 def _per_link_points(T_base_links, which="robot", rows=None):
-    """Robot points as they were moved before the one-GEMM transform: a matmul per link, then the rows."""
-    from lerobot_avoid_everything.robot.kinematics import transform_points
-    from lerobot_avoid_everything.robot.points import point_samples
-
-    points, link_ids = point_samples(which)
-    pts = torch.as_tensor(points, dtype=T_base_links.dtype)
-    moved = torch.cat(
-        [transform_points(T_base_links[:, lid], pts[link_ids == lid]) for lid in np.unique(link_ids)], dim=1
-    )
+    """Robot points moved as in commit `FORMER_ROWS` (a matmul per link), then the rows."""
+    old = former_module("lerobot_avoid_everything/robot/points.py", FORMER_ROWS, "former_rows_points")
+    groups = old._grouped(which, str(T_base_links.device), T_base_links.dtype)
+    moved = torch.cat([old.transform_points(T_base_links[:, lid], pts) for lid, pts in groups], dim=1)
     return moved if rows is None else moved.index_select(1, rows)
-
-
-@contextlib.contextmanager
-def _swapped(module, **attributes):
-    saved = {name: getattr(module, name) for name in attributes}
-    for name, value in attributes.items():
-        setattr(module, name, value)
-    try:
-        yield
-    finally:
-        for name, value in saved.items():
-            setattr(module, name, value)
-
-
-# The path before the layers ran once per distinct neighbour, the one-GEMM robot points and the compiled SDF.
-FORMER_ROWS = "382874f"
 
 
 @contextlib.contextmanager
@@ -99,27 +78,28 @@ def former_rows():
     old_network = former_module("lerobot_avoid_everything/policy/network.py", FORMER_ROWS, "former_rows_network")
     old_sdf = former_module("lerobot_avoid_everything/geometry/sdf.py", FORMER_ROWS, "former_rows_sdf")
     with (
-        _swapped(network.SetAbstraction, _pool=old_network.SetAbstraction._pool),
-        _swapped(modeling, scene_sdf=old_sdf.scene_sdf, points_at_link_poses=_per_link_points),
-        _swapped(batched, scene_sdf=old_sdf.scene_sdf),  # the evaluation's collision checks
+        mock.patch.object(network.SetAbstraction, "_pool", old_network.SetAbstraction._pool),
+        mock.patch.multiple(modeling, scene_sdf=old_sdf.scene_sdf, points_at_link_poses=_per_link_points),
+        mock.patch.object(batched, "scene_sdf", old_sdf.scene_sdf),  # the evaluation's collision checks
     ):
         yield
 
 
 @contextlib.contextmanager
 def _patched(set_abstraction_forward, fps=None, ball_query=None):
-    saved = network.SetAbstraction.forward, network.farthest_point_sample, network.ball_query
-    saved_copy = AvoidEverythingPolicy._inference_model
-    network.SetAbstraction.forward = set_abstraction_forward
-    network.farthest_point_sample = fps or network.farthest_point_sample
-    network.ball_query = ball_query or network.ball_query
-    AvoidEverythingPolicy._inference_model = lambda self: self.model  # autocast casts the weights at every call
-    try:
-        with former_loss(), _swapped(modeling, points_at_link_poses=_per_link_points):
-            yield
-    finally:
-        network.SetAbstraction.forward, network.farthest_point_sample, network.ball_query = saved
-        AvoidEverythingPolicy._inference_model = saved_copy
+    with (
+        mock.patch.object(network.SetAbstraction, "forward", set_abstraction_forward),
+        mock.patch.multiple(
+            network,
+            farthest_point_sample=fps or network.farthest_point_sample,
+            ball_query=ball_query or network.ball_query,
+        ),
+        # The model itself, not the folded copy: autocast casts the weights at every call.
+        mock.patch.object(AvoidEverythingPolicy, "_inference_model", lambda self: self.model),
+        former_loss(),
+        mock.patch.object(modeling, "points_at_link_poses", _per_link_points),
+    ):
+        yield
 
 
 def straightforward():

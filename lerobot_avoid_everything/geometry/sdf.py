@@ -88,12 +88,16 @@ def scene_sdf(points: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tens
     compiled = points.device.type == "cpu" and points.dtype in (torch.float32, torch.float64)
     if compiled and not (cuboids.requires_grad or cylinders.requires_grad):
         return _CompiledSceneSDF.apply(points, cuboids, cylinders)
-    return scene_sdf_reference(points, cuboids, cylinders)
+    return _torch_scene_sdf(points, cuboids, cylinders)
 
 
 def scene_sdf_reference(points: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
     """`scene_sdf` as torch expressions on any device, differentiable in the scene too."""
     _check_points(points, cuboids, cylinders)
+    return _torch_scene_sdf(points, cuboids, cylinders)
+
+
+def _torch_scene_sdf(points: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
     d = torch.full(points.shape[:2], float("inf"), dtype=points.dtype, device=points.device)
     if cuboids.shape[1]:
         d = torch.minimum(d, cuboid_sdf(points, cuboids).amin(dim=-1))
@@ -108,15 +112,16 @@ class _CompiledSceneSDF(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, points: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
-        def frames(rows: torch.Tensor) -> tuple[np.ndarray, ...]:
-            R = quaternion_to_matrix(rows[..., 3:7]) if rows.shape[1] else rows.new_zeros(*rows.shape[:2], 3, 3)
-            as_np = (rows[..., :3], R, rows[..., 7:], (rows != 0).any(-1))
+        def frames(rows: torch.Tensor, used: torch.Tensor) -> tuple[np.ndarray, ...]:
+            as_np = (rows[..., :3], quaternion_to_matrix(rows[..., 3:7]), rows[..., 7:], used)
             return tuple(t.detach().contiguous().numpy() for t in as_np)
 
         from lerobot_avoid_everything.geometry._sdf_compiled import scene_sdf_kernel  # numba: not at import
 
         pts = points.detach().contiguous().numpy()
-        d, grad = scene_sdf_kernel(pts, *frames(cuboids), *frames(cylinders))
+        d, grad = scene_sdf_kernel(
+            pts, *frames(cuboids, cuboid_mask(cuboids)), *frames(cylinders, cylinder_mask(cylinders))
+        )
         d, grad = torch.from_numpy(d), torch.from_numpy(grad)
         ctx.save_for_backward(grad)
         return d

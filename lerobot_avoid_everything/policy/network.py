@@ -100,7 +100,7 @@ class SetAbstraction(nn.Module):
                 x = _counted_batch_norm(x, counts, layer)
             else:
                 x = layer(x)
-        return _ball_max(x, ball, B * M).reshape(B, M, -1)
+        return _BallMax.apply(x, ball, B * M).reshape(B, M, -1)
 
     def forward(
         self, xyz: torch.Tensor, features: torch.Tensor, random_start: bool
@@ -135,26 +135,19 @@ class _BallMax(torch.autograd.Function):
         return grad.index_select(0, ball).mul_(is_max), None, None
 
 
-def _ball_max(x: torch.Tensor, ball: torch.Tensor, n: int) -> torch.Tensor:
-    return _BallMax.apply(x, ball, n)
-
-
 def _counted_batch_norm(x: torch.Tensor, counts: torch.Tensor, bn: nn.BatchNorm1d) -> torch.Tensor:
-    """Training-mode `bn` over the rows of `x (R, C)` with row r counted `counts[r]` times: the output, gradient
-    and running statistics of `bn` over the rows repeated (`F.batch_norm`'s biased variance for normalising,
-    the unbiased one for the running average)."""
+    """Training-mode `bn` (affine, with running statistics and a momentum, as `SetAbstraction` builds it) over
+    the rows of `x (R, C)` with row r counted `counts[r]` times: the output, gradient and running statistics of
+    `bn` over the rows repeated (`F.batch_norm`'s biased variance for normalising, the unbiased one for the
+    running average)."""
     n = counts.sum()
     with torch.no_grad():
         mean = counts @ x / n
         var = counts @ (x - mean).square() / n
-        if bn.track_running_stats:
-            bn.num_batches_tracked.add_(1)
-            momentum = bn.momentum if bn.momentum is not None else 1.0 / bn.num_batches_tracked.item()
-            bn.running_mean.lerp_(mean.to(bn.running_mean.dtype), momentum)
-            bn.running_var.lerp_((var * n / (n - 1)).to(bn.running_var.dtype), momentum)
-    weight = bn.weight if bn.affine else torch.ones_like(mean)
-    bias = bn.bias if bn.affine else torch.zeros_like(mean)
-    return _CountedBatchNorm.apply(x, counts, mean, torch.rsqrt(var + bn.eps), weight, bias)
+        bn.num_batches_tracked.add_(1)
+        bn.running_mean.lerp_(mean.to(bn.running_mean.dtype), bn.momentum)
+        bn.running_var.lerp_((var * n / (n - 1)).to(bn.running_var.dtype), bn.momentum)
+    return _CountedBatchNorm.apply(x, counts, mean, torch.rsqrt(var + bn.eps), bn.weight, bn.bias)
 
 
 class _CountedBatchNorm(torch.autograd.Function):
