@@ -10,7 +10,10 @@ Everything runs on one thread ("per core"). Baselines, in the same process:
 
 from __future__ import annotations
 
+import inspect
+import math
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +22,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import former_module, machine, rate, write_section  # noqa: E402
 
+import lerobot_avoid_everything.collision.fast as fast  # noqa: E402
 from lerobot_avoid_everything.collision.batched import scene_collision, self_collision  # noqa: E402
 from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker, _fk, _RobotArrays  # noqa: E402
 from lerobot_avoid_everything.geometry import Cuboid, Cylinder, pack_scene, sample_scene_surface  # noqa: E402
@@ -31,6 +35,8 @@ from lerobot_avoid_everything.scenes.base import yaw_quaternion  # noqa: E402
 
 # The checker before the edge validator and the pruned tests: the baseline of the collision rows.
 FORMER_CHECKER = "09c3a96"
+# The checker before the broad-phase grid and the self-collision-first order (the previous stop).
+PREVIOUS_CHECKER = "233a7e0"
 
 
 def objects_scene(rng: np.random.Generator, n_cuboids: int, n_cylinders: int) -> tuple[np.ndarray, np.ndarray]:
@@ -121,30 +127,92 @@ def bench_sampling(rng: np.random.Generator) -> list[str]:
     return rows
 
 
-def _planner_rates(checker, mixed: np.ndarray, free: np.ndarray) -> tuple[float, float, float, float]:
-    """Configurations/s of a planner checker: random batch, free batch, one `is_valid` call each; edges/s."""
-    return (
-        rate(lambda: checker.valid_batch(mixed), len(mixed)),
-        rate(lambda: checker.valid_batch(free), len(free)),
-        rate(lambda: [checker.is_valid(q) for q in mixed[:2000]], 2000),
-        rate(lambda: [checker.motion_valid(free[i], free[i + 1], 0.05) for i in range(200)], 200),
+def _planner_rates(checkers: dict, mixed: np.ndarray, free: np.ndarray, rounds: int = 3) -> dict:
+    """Per checker: configurations/s of a random batch, of a free batch, of one `is_valid` call each, and edges/s.
+    The checkers take turns for `rounds` rounds and each keeps its best: this machine's speed drifts over
+    seconds, and a baseline timed after the new path would see other seconds than it did."""
+    tests = (
+        (lambda c: c.valid_batch(mixed), len(mixed)),
+        (lambda c: c.valid_batch(free), len(free)),
+        (lambda c: [c.is_valid(q) for q in mixed[:2000]], 2000),
+        (lambda c: [c.motion_valid(free[i], free[i + 1], 0.05) for i in range(200)], 200),
     )
+    best = {name: [0.0] * len(tests) for name in checkers}
+    for _ in range(rounds):
+        for name, checker in checkers.items():
+            for k, (fn, n) in enumerate(tests):
+                best[name][k] = max(best[name][k], rate(lambda fn=fn, checker=checker: fn(checker), n, 0.5))
+    return best
+
+
+def _checkers(cub: np.ndarray, cyl: np.ndarray, former: dict) -> dict:
+    checkers = {"new": PlannerCollisionChecker(cub, cyl, margin=0.005)}
+    checkers.update({rev: module.PlannerCollisionChecker(cub, cyl, margin=0.005) for rev, module in former.items()})
+    return checkers
+
+
+def _stage_costs(cub: np.ndarray, cyl: np.ndarray, free: np.ndarray, rounds: int = 5) -> list[str]:
+    """ns per collision-free configuration of each stage of the planner path, by removing stages one at a time
+    from the compiled batch check (its arrays replaced by name)."""
+    names = list(inspect.signature(fast._batch_valid.py_func).parameters)[1:-1]
+    scene_only = list(PlannerCollisionChecker(cub, cyl, margin=0.005, self_collision=False)._args)
+    full = list(PlannerCollisionChecker(cub, cyl, margin=0.005)._args)
+
+    def without(args: list, **empty: np.ndarray) -> list:
+        args = list(args)
+        for name, value in empty.items():
+            args[names.index(name)] = value
+        return args
+
+    variants = {
+        "kinematics": without(scene_only, check_order=scene_only[names.index("check_order")][:0]),
+        "cells": without(scene_only, cell_start=np.zeros_like(scene_only[names.index("cell_start")])),
+        "bounds": without(scene_only, link_clusters=np.zeros_like(scene_only[names.index("link_clusters")])),
+        "scene": scene_only,
+        "full": full,
+    }
+    out = np.empty(len(free), dtype=np.int64)
+    best = dict.fromkeys(variants, math.inf)
+    for _ in range(rounds):
+        for name, args in variants.items():
+            t0 = time.perf_counter()
+            fast._batch_valid(free, *args, out)
+            best[name] = min(best[name], (time.perf_counter() - t0) / len(free) * 1e9)
+    stages = [
+        ("forward kinematics and the call (no scene, no self-collision)", best["kinematics"]),
+        ("link bounds placed and their grid cells found", best["cells"] - best["kinematics"]),
+        (
+            "bound tests against the listed primitives (sphere, box, SDF of the link bound)",
+            best["bounds"] - best["cells"],
+        ),
+        ("cluster and sphere SDFs", best["scene"] - best["bounds"]),
+        ("self-collision", best["full"] - best["scene"]),
+        ("total", best["full"]),
+    ]
+    return [f"| {what} | {ns:,.0f} |" for what, ns in stages]
 
 
 def bench_collision(rng: np.random.Generator) -> tuple[list[str], float]:
     cub, cyl = objects_scene(rng, 20, 10)
-    checker = PlannerCollisionChecker(cub, cyl, margin=0.005)
-    former = former_module("lerobot_avoid_everything/collision/fast.py", FORMER_CHECKER, "former_fast")
-    former_checker = former.PlannerCollisionChecker(cub, cyl, margin=0.005)
+    former = {
+        rev: former_module("lerobot_avoid_everything/collision/fast.py", rev, f"former_fast_{rev}")
+        for rev in (PREVIOUS_CHECKER, FORMER_CHECKER)
+    }
     qs = rng.uniform(C.JOINT_LIMITS_LOWER, C.JOINT_LIMITS_UPPER, (400_000, 7))
-    valid = checker.valid_batch(qs)
-    if not np.array_equal(valid, former_checker.valid_batch(qs)):
-        raise AssertionError("the planner path's verdicts differ from the former path's")
+
+    def verdicts(checkers: dict, what: str) -> np.ndarray:
+        valid = checkers["new"].valid_batch(qs)
+        for rev in former:
+            if not np.array_equal(valid, checkers[rev].valid_batch(qs)):
+                raise AssertionError(f"the planner path's verdicts differ from commit {rev}'s ({what})")
+        return valid
+
+    checkers = _checkers(cub, cyl, former)
+    valid = verdicts(checkers, "30 primitives")
     free = qs[valid][:100_000]
     mixed = qs[:100_000]
     rows = []
-    fast_mixed, fast_free, single, edges = _planner_rates(checker, mixed, free)
-    old_mixed, old_free, old_single, old_edges = _planner_rates(former_checker, mixed, free)
+    r = _planner_rates(checkers, mixed, free)
     B = 1000
     qt = torch.as_tensor(mixed[:B], dtype=torch.float32)  # the training / metrics dtype
     cubt = torch.as_tensor(cub)[None].expand(B, -1, -1)
@@ -152,32 +220,37 @@ def bench_collision(rng: np.random.Generator) -> tuple[list[str], float]:
     with torch.no_grad():
         torch_rate = rate(lambda: scene_collision(qt, cubt, cylt, 0.005) | self_collision(qt), B)
     cases = [
-        (f"batch of random configurations ({100 * valid.mean():.0f} % valid)", fast_mixed, old_mixed, ""),
-        ("batch of collision-free configurations (no early exit)", fast_free, old_free, ""),
-        ("one `is_valid` call per configuration (Python loop)", single, old_single, ""),
-        ("`motion_valid` edges between free configurations (0.05 rad)", edges, old_edges, " edges/s"),
+        f"batch of random configurations ({100 * valid.mean():.0f} % valid)",
+        "batch of collision-free configurations (no early exit)",
+        "one `is_valid` call per configuration (Python loop)",
+        "`motion_valid` edges between free configurations (0.05 rad)",
     ]
-    for what, new, old, unit in cases:
+    for k, what in enumerate(cases):
+        unit = " edges/s" if k == 3 else ""
+        new, prev, old = r["new"][k], r[PREVIOUS_CHECKER][k], r[FORMER_CHECKER][k]
         rows.append(
-            f"| planner path, {what} | {new:,.0f}{unit} | {old:,.0f}{unit} | {new / old:.2f}x | {new / torch_rate:.0f}x |"
+            f"| planner path, {what} | {new:,.0f}{unit} | {prev:,.0f}{unit} | {old:,.0f}{unit} | {new / old:.2f}x "
+            f"| {new / torch_rate:.0f}x |"
         )
-    rows.append(f"| batched torch path (scene + self), B = {B}, float32, baseline | {torch_rate:,.0f} | – | – | 1x |")
+    rows.append(
+        f"| batched torch path (scene + self), B = {B}, float32, baseline | {torch_rate:,.0f} | – | – | – | 1x |"
+    )
+    stages = _stage_costs(cub, cyl, np.ascontiguousarray(free))
     # The expert's scenes are shelves and boxes: large thin primitives, where the box test matters most.
     scene, _ = sample_scene_and_problems("cubby", rng, 1)
     cub, cyl = scene.arrays()
-    checker = PlannerCollisionChecker(cub, cyl, margin=0.005)
-    former_checker = former.PlannerCollisionChecker(cub, cyl, margin=0.005)
-    valid = checker.valid_batch(qs)
-    if not np.array_equal(valid, former_checker.valid_batch(qs)):
-        raise AssertionError("the planner path's verdicts differ from the former path's (cubby)")
+    checkers = _checkers(cub, cyl, former)
+    valid = verdicts(checkers, "cubby")
     free, mixed = qs[valid][:100_000], qs[:100_000]
-    new, old = _planner_rates(checker, mixed, free), _planner_rates(former_checker, mixed, free)
+    r = _planner_rates(checkers, mixed, free)
     n_prims = int((np.abs(cub).sum(1) > 0).sum() + (np.abs(cyl).sum(1) > 0).sum())
-    for what, a, b in zip(("random configurations", "collision-free configurations"), new[:2], old[:2], strict=True):
+    for k, what in enumerate(("random configurations", "collision-free configurations")):
+        new, prev, old = r["new"][k], r[PREVIOUS_CHECKER][k], r[FORMER_CHECKER][k]
         rows.append(
-            f"| planner path, a cubby scene ({n_prims} primitives), {what} | {a:,.0f} | {b:,.0f} | {a / b:.2f}x | – |"
+            f"| planner path, a cubby scene ({n_prims} primitives), {what} | {new:,.0f} | {prev:,.0f} | {old:,.0f} "
+            f"| {new / old:.2f}x | – |"
         )
-    return rows, float(valid.mean())
+    return rows, stages
 
 
 def main() -> None:
@@ -186,7 +259,7 @@ def main() -> None:
     m = sphere_model()
     fk_rows = bench_fk(rng)
     sampling_rows = bench_sampling(rng)
-    collision_rows, _ = bench_collision(rng)
+    collision_rows, stage_rows = bench_collision(rng)
     md = f"""## Foundation: kinematics, sampling, collision
 
 Machine: {machine()}, measured on 1 thread. Command: `python benchmarks/bench_foundation.py`.
@@ -199,22 +272,32 @@ Machine: {machine()}, measured on 1 thread. Command: `python benchmarks/bench_fo
 |---|---|---|
 {chr(10).join(sampling_rows)}
 
-| collision, 30 primitives (20 boxes, 10 cylinders), {m.scene.num_spheres:,} scene spheres, {len(m.self_pairs):,} self pairs, 5 mm margin | configurations/s | former planner path ({FORMER_CHECKER}) | ratio to former | ratio to torch |
-|---|---|---|---|---|
+| collision, 30 primitives (20 boxes, 10 cylinders), {m.scene.num_spheres:,} scene spheres, {len(m.self_pairs):,} self pairs, 5 mm margin | configurations/s | previous planner path ({PREVIOUS_CHECKER}) | former planner path ({FORMER_CHECKER}) | ratio to former | ratio to torch |
+|---|---|---|---|---|---|
 {chr(10).join(collision_rows)}
 
-Both planner paths give the same verdict on all 400,000 random configurations, in both scenes (the benchmark
-checks it). The former path is `collision/fast.py` at commit {FORMER_CHECKER}, imported from the repository's
-history. The planner path tests per link its bounding sphere against each primitive's, then against the
-primitive's axis-aligned box (which prunes the shelves and walls whose bounding spheres are large: the cubby
-rows), then its SDF, then the link's clusters of about 16 scene spheres, then their spheres. Self-collision puts
-each link's bound in the base frame once per configuration (the former path did it once per link pair, 39 times)
-and tests a sphere against the other link's bound before its pairs. The goal of 1,000,000 configurations/s per
-core is not reached. In the 30-primitive scene a free configuration costs about 0.35 µs of forward kinematics,
-0.6 µs of self-collision and 1.1 µs of scene tests, mostly the 300 link-against-primitive bound tests. Tried and
-dropped, no faster here: a four-lane SIMD version over configurations (numba's loop vectoriser leaves such short
-lane loops scalar; its SLP vectoriser, which packs them, is off by default, `NUMBA_SLP_VECTORIZE`), a
-vectorised any-primitive-near pass per link, and bounds around chains of links.
+Where a collision-free configuration's time goes in the 30-primitive scene (stages removed one at a time, best
+of five rounds):
+
+| stage | ns per configuration |
+|---|---|
+{chr(10).join(stage_rows)}
+
+All three planner paths give the same verdict on all 400,000 random configurations, in both scenes (the
+benchmark checks it). The previous and former paths are `collision/fast.py` at commits {PREVIOUS_CHECKER} and
+{FORMER_CHECKER}, imported from the repository's history; the three take turns, each keeping its best of three
+rounds. The planner path tests self-collision first (distal link pairs first: the forearm against the flange
+and hand collides in about a third of random configurations): link-pair bounds, then per sphere the other
+link's bound, then its pairs. The scene test looks up each link's bounding-sphere centre in a 10 cm grid built
+per checker, whose cells list the primitives that a link bound in the cell can pass the sphere and box tests
+against (conservative; a test checks it, and the verdicts are those of testing all 30), then tests the
+primitive's bounding sphere, its axis-aligned box, its SDF, the link's clusters of about 16 scene spheres and
+their spheres. The goal of 1,000,000 configurations/s per core is not reached; the stage table says where the time goes (the
+cluster and sphere SDFs are the fine 1,261-sphere model near the obstacles). Tried and dropped, no faster here: a four-lane SIMD version over
+configurations (numba's loop vectoriser leaves such short lane loops scalar; its SLP vectoriser, which packs
+them, is off by default, `NUMBA_SLP_VECTORIZE`), a vectorised any-primitive-near pass per link, bounds around
+chains of links, and forward kinematics that skips the zeros of the joint origins (0.04 µs, and results that
+differ from the description's in the last bits).
 """
     write_section("foundation", md)
     print(md)

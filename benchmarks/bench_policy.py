@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _results import cpu_preset_overrides, former_module, machine, write_section  # noqa: E402
+from _results import cpu_preset_overrides, former_module, machine, rate, write_section  # noqa: E402
 
 import lerobot_avoid_everything.collision.batched as batched  # noqa: E402
 import lerobot_avoid_everything.policy.modeling_avoid_everything as modeling  # noqa: E402
@@ -260,6 +260,32 @@ def profile_step(batches: list[dict], precision: str, top: int = 12) -> list[str
     ]
 
 
+def compute_bound(batches: list[dict], precision: str) -> list[str]:
+    """The full-size step's matrix FLOPs (torch's FLOP counter) against this machine's best large-GEMM rate at
+    each precision: the least time any implementation of these layers could take here."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    inputs, outputs = features(cloud=4096)
+    cfg = AvoidEverythingConfig(input_features=inputs, output_features=outputs, device="cpu", deterministic=True)
+    policy = AvoidEverythingPolicy(cfg).eval()
+    obs = {k: v for k, v in batches[0].items() if k != "action"}
+    policy.select_action(obs)
+    with FlopCounterMode(display=False) as counter:
+        policy.select_action(obs)
+    gflop = counter.get_total_flops() / 1e9
+    rows = []
+    n = 2048
+    for dtype in (torch.float32, torch.bfloat16):
+        a, b = torch.randn(n, n).to(dtype), torch.randn(n, n).to(dtype)
+        per_second = rate(lambda a=a, b=b: torch.mm(a, b), 1, min_seconds=2.0)
+        peak = 2 * n**3 * per_second / 1e9
+        mark = " (the step's)" if str(dtype).endswith(precision) else ""
+        rows.append(
+            f"| {str(dtype).removeprefix('torch.')}{mark} | {gflop:.2f} | {peak:,.0f} | {1000 * gflop / peak:.1f} |"
+        )
+    return rows
+
+
 def _memory_probe(B: int, checkpoint: bool, path: int) -> None:
     """Child process: two full-size training steps at batch `B`; prints the peak resident set in bytes."""
     import resource
@@ -378,8 +404,9 @@ def main() -> None:
     batches = cubby_batches(max(32, args.latency_samples))
     latency, faster = bench_latency(batches[: args.latency_samples])
     prof = profile_step(batches[: args.latency_samples], faster)
+    bound = compute_bound(batches, faster)
     memory = bench_memory()
-    rate = bench_training_rate(batches)
+    training = bench_training_rate(batches)
     rollouts = bench_rollouts(faster)
     md = f"""## Policy: inference latency, training memory, CPU-preset training rate
 
@@ -402,6 +429,14 @@ Profile of the optimised step at the faster precision on this machine ({faster};
 |---|---|---|---|
 {chr(10).join(prof)}
 
+What this machine allows: the step's matrix work (torch's FLOP counter over one full-size `select_action`)
+divided by the best rate of a 2048 × 2048 × 2048 GEMM on the same threads, the least time any implementation of
+these layers could take here (the goal is 25 ms):
+
+| precision | step GFLOP | GEMM GFLOP/s on this machine | least ms per step |
+|---|---|---|---|
+{chr(10).join(bound)}
+
 Full-size training: memory per sample (slope of the peak resident set of a forward + backward between
 batch 2 and batch 8, fresh processes; goal ≤ 0.15 GB), and forward + backward time per sample at batch 8:
 
@@ -413,7 +448,7 @@ CPU preset (`configs/train_cpu.json`), batch 32, forward + backward + AdamW step
 
 | path | training samples/s | vs baseline |
 |---|---|---|
-{chr(10).join(rate)}
+{chr(10).join(training)}
 
 Full-size rollouts in the evaluation runner at the faster precision (fully observed, 70-step protocol, 8 problems
 in one batch, untrained weights so that every episode runs all 70 steps; goal ≥ 30 problems per minute):

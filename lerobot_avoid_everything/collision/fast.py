@@ -2,13 +2,15 @@
 
 A sampling planner asks "is this configuration valid?" millions of times, one configuration at a time, so this
 path avoids torch entirely: the forward kinematics of the description and the sphere model are compiled once
-(numba, cached on disk), the scene is packed into flat arrays once per checker, and each query runs a
-three-level test that stops at the first collision: a link's bounding sphere against each primitive (its
-bounding sphere, then its axis-aligned box, then its SDF), then the bounding spheres of that link's clusters of
+(numba, cached on disk), the scene is packed into flat arrays once per checker, and each query stops at the
+first collision. Self-collision comes first (it rejects more random configurations): the self set's pairs behind
+link-pair bounds, distal link pairs first, and per sphere the other link's bound. The scene test is
+three-level: a link's bounding sphere against the primitives listed in its centre's cell of a 10 cm grid
+(`_build_grid`, built per checker; conservative, so the verdicts are those of testing every primitive), each
+by its bounding sphere, its axis-aligned box, then its SDF; then the bounding spheres of that link's clusters of
 scene spheres (about 16 each, `robot.spheres.cluster_spheres`), then the spheres of a cluster that comes close.
 A sphere's centre is moved to the base frame only when its cluster is reached, so the thousand-odd spheres of
-the scene set cost little where the arm is far from everything. Self-collision tests the self set's pairs behind
-link-pair bounds and, per sphere, the other link's bound. Edges are checked in van der Corput order
+the scene set cost little where the arm is far from everything. Edges are checked in van der Corput order
 (`motion_valid`) or in OMPL's discrete motion validator's order with the states counted (`edge_checks`, the
 expert's edge test). Same model and same answers as `collision.batched` (tests compare the two).
 """
@@ -88,7 +90,7 @@ def _fk(q, parent, origin, joint, out):
                 out[f, r, 1] = -sq * a + cq * b
 
 
-@_jit
+@_inline
 def _apply(T, f, x, y, z):
     return (
         T[f, 0, 0] * x + T[f, 0, 1] * y + T[f, 0, 2] * z + T[f, 0, 3],
@@ -97,15 +99,17 @@ def _apply(T, f, x, y, z):
     )
 
 
-@_jit
-def _box_sdf(box, x, y, z):
-    dx = x - box[0]
-    dy = y - box[1]
-    dz = z - box[2]
-    # box[3:12] is R row-major; local = R^T d
-    qx = abs(box[3] * dx + box[6] * dy + box[9] * dz) - box[12]
-    qy = abs(box[4] * dx + box[7] * dy + box[10] * dz) - box[13]
-    qz = abs(box[5] * dx + box[8] * dy + box[11] * dz) - box[14]
+# The primitives' rows are read in place (`prims[i, k]`): a row view (`prims[i]`) passed to a compiled call
+# costs reference counting on every call (about a tenth of a free configuration's check, measured).
+@_inline
+def _box_sdf(prims, i, x, y, z):
+    dx = x - prims[i, 0]
+    dy = y - prims[i, 1]
+    dz = z - prims[i, 2]
+    # prims[i, 3:12] is R row-major; local = R^T d
+    qx = abs(prims[i, 3] * dx + prims[i, 6] * dy + prims[i, 9] * dz) - prims[i, 12]
+    qy = abs(prims[i, 4] * dx + prims[i, 7] * dy + prims[i, 10] * dz) - prims[i, 13]
+    qz = abs(prims[i, 5] * dx + prims[i, 8] * dy + prims[i, 11] * dz) - prims[i, 14]
     m = max(qx, max(qy, qz))
     if m <= 0.0:
         return m
@@ -115,16 +119,16 @@ def _box_sdf(box, x, y, z):
     return math.sqrt(ox * ox + oy * oy + oz * oz)
 
 
-@_jit
-def _cylinder_sdf(cyl, x, y, z):
-    dx = x - cyl[0]
-    dy = y - cyl[1]
-    dz = z - cyl[2]
-    lx = cyl[3] * dx + cyl[6] * dy + cyl[9] * dz
-    ly = cyl[4] * dx + cyl[7] * dy + cyl[10] * dz
-    lz = cyl[5] * dx + cyl[8] * dy + cyl[11] * dz
-    a = math.sqrt(lx * lx + ly * ly) - cyl[12]
-    b = abs(lz) - cyl[13]
+@_inline
+def _cylinder_sdf(prims, i, x, y, z):
+    dx = x - prims[i, 0]
+    dy = y - prims[i, 1]
+    dz = z - prims[i, 2]
+    lx = prims[i, 3] * dx + prims[i, 6] * dy + prims[i, 9] * dz
+    ly = prims[i, 4] * dx + prims[i, 7] * dy + prims[i, 10] * dz
+    lz = prims[i, 5] * dx + prims[i, 8] * dy + prims[i, 11] * dz
+    a = math.sqrt(lx * lx + ly * ly) - prims[i, 12]
+    b = abs(lz) - prims[i, 13]
     m = max(a, b)
     if m <= 0.0:
         return m
@@ -133,20 +137,20 @@ def _cylinder_sdf(cyl, x, y, z):
     return math.sqrt(oa * oa + ob * ob)
 
 
-@_jit
+@_inline
 def _prim_sdf(prims, i, kind, x, y, z):
     if kind[i] == 0:
-        return _box_sdf(prims[i], x, y, z)
-    return _cylinder_sdf(prims[i], x, y, z)
+        return _box_sdf(prims, i, x, y, z)
+    return _cylinder_sdf(prims, i, x, y, z)
 
 
 @_inline
-def _cluster_hit(T, f, scene, cluster, prims, kind, i, margin):
-    """True when a sphere of cluster row `cluster` [x, y, z, bound radius, first sphere, end] nears primitive i."""
-    cx, cy, cz = _apply(T, f, cluster[0], cluster[1], cluster[2])
-    if _prim_sdf(prims, i, kind, cx, cy, cz) > cluster[3] + margin:
+def _cluster_hit(T, f, scene, clusters, c, prims, kind, i, margin):
+    """True when a sphere of cluster `c` (row [x, y, z, bound radius, first sphere, end]) nears primitive i."""
+    cx, cy, cz = _apply(T, f, clusters[c, 0], clusters[c, 1], clusters[c, 2])
+    if _prim_sdf(prims, i, kind, cx, cy, cz) > clusters[c, 3] + margin:
         return False
-    for s in range(int(cluster[4]), int(cluster[5])):
+    for s in range(int(clusters[c, 4]), int(clusters[c, 5])):
         x, y, z = _apply(T, f, scene[s, 0], scene[s, 1], scene[s, 2])
         if _prim_sdf(prims, i, kind, x, y, z) < scene[s, 3] + margin:
             return True
@@ -154,15 +158,46 @@ def _cluster_hit(T, f, scene, cluster, prims, kind, i, margin):
 
 
 @_inline
-def _scene_hit(T, frame_of_link, scene, clusters, link_clusters, link_bounds, check_order, prims, kind, margin):
-    """True when a scene-set sphere of a scene-checked link comes within `margin` of a primitive: per link, its
-    bounding sphere against each primitive's bounding radius, then its SDF, then the link's clusters."""
+def _grid_cell(grid, grid_dims, x, y, z):
+    """The broad-phase cell of a point, or the last index (the list of every primitive) outside the grid."""
+    # grid[4] is 1 / cell size; truncation is the floor on the grid's non-negative side
+    fx = (x - grid[0]) * grid[4]
+    fy = (y - grid[1]) * grid[4]
+    fz = (z - grid[2]) * grid[4]
+    nx, ny, nz = grid_dims[0], grid_dims[1], grid_dims[2]
+    if 0.0 <= fx < nx and 0.0 <= fy < ny and 0.0 <= fz < nz:
+        return (int(fx) * ny + int(fy)) * nz + int(fz)
+    return nx * ny * nz
+
+
+@_inline
+def _scene_hit(
+    T,
+    frame_of_link,
+    scene,
+    clusters,
+    link_clusters,
+    link_bounds,
+    check_order,
+    prims,
+    kind,
+    margin,
+    grid,
+    grid_dims,
+    cell_start,
+    cell_prims,
+):
+    """True when a scene-set sphere of a scene-checked link comes within `margin` of a primitive: per link, the
+    primitives listed in the broad-phase cell of its bounding sphere's centre (`_build_grid`), its bounding
+    sphere against each one's bounding sphere and axis-aligned box, then its SDF, then the link's clusters."""
     for li in range(check_order.shape[0]):
         link = check_order[li]
         f = frame_of_link[link]
         bx, by, bz = _apply(T, f, link_bounds[link, 0], link_bounds[link, 1], link_bounds[link, 2])
         br = link_bounds[link, 3]
-        for i in range(prims.shape[0]):
+        cell = _grid_cell(grid, grid_dims, bx, by, bz)
+        for k in range(cell_start[cell], cell_start[cell + 1]):
+            i = cell_prims[k]
             # prims[i, 15] is the primitive's bounding radius, prims[i, 16:19] the half sizes of its axis-aligned
             # box: the sphere test is cheap, the box test prunes the thin slabs (shelves, walls) that it passes.
             dx = bx - prims[i, 0]
@@ -177,9 +212,18 @@ def _scene_hit(T, frame_of_link, scene, clusters, link_clusters, link_bounds, ch
             if _prim_sdf(prims, i, kind, bx, by, bz) > br + margin:
                 continue
             for c in range(link_clusters[link], link_clusters[link + 1]):
-                if _cluster_hit(T, f, scene, clusters[c], prims, kind, i, margin):
+                if _cluster_hit(T, f, scene, clusters, c, prims, kind, i, margin):
                     return True
     return False
+
+
+@_inline
+def _place_spheres(T, f, spheres, start, end, world):
+    for s in range(start, end):
+        x, y, z = _apply(T, f, spheres[s, 0], spheres[s, 1], spheres[s, 2])
+        world[s, 0] = x
+        world[s, 1] = y
+        world[s, 2] = z
 
 
 @_inline
@@ -187,6 +231,7 @@ def _self_hit(T, frame_of_link, spheres, link_start, self_bounds, pair_groups, p
     """True when a listed sphere pair overlaps. Link-pair bounding spheres first; then, per sphere of the first
     link, its distance to the second link's bound, which skips its pairs (`run_end`) when it cannot reach."""
     S = spheres.shape[0]
+    placed = 0  # bit l: link l's spheres are in `world` for this configuration
     for link in range(frame_of_link.shape[0]):
         if self_bounds[link, 3] > 0.0:
             x, y, z = _apply(T, frame_of_link[link], self_bounds[link, 0], self_bounds[link, 1], self_bounds[link, 2])
@@ -205,12 +250,9 @@ def _self_hit(T, frame_of_link, spheres, link_start, self_bounds, pair_groups, p
         if d2 > reach * reach:
             continue
         for link in (la, lb):
-            f = frame_of_link[link]
-            for s in range(link_start[link], link_start[link + 1]):
-                x, y, z = _apply(T, f, spheres[s, 0], spheres[s, 1], spheres[s, 2])
-                world[s, 0] = x
-                world[s, 1] = y
-                world[s, 2] = z
+            if not (placed >> link) & 1:
+                placed |= 1 << link
+                _place_spheres(T, frame_of_link[link], spheres, link_start[link], link_start[link + 1], world)
         rb = self_bounds[lb, 3]
         k = pair_groups[g, 2]
         while k < pair_groups[g, 3]:
@@ -248,6 +290,10 @@ def _config_valid(
     prims,
     kind,
     margin,
+    grid,
+    grid_dims,
+    cell_start,
+    cell_prims,
     spheres,
     link_start,
     self_bounds,
@@ -262,11 +308,27 @@ def _config_valid(
         if not math.isfinite(q[j]):
             return -1
     _fk(q, kin_parent, kin_origin, kin_joint, T)
-    if _scene_hit(T, frame_of_link, scene, clusters, link_clusters, link_bounds, check_order, prims, kind, margin):
+    # Self-collision first: it costs about what the scene test costs and rejects more random configurations.
+    if pair_groups.shape[0] > 0 and _self_hit(
+        T, frame_of_link, spheres, link_start, self_bounds, pair_groups, pair_list, run_end, world
+    ):
         return 0
-    if pair_groups.shape[0] == 0:
-        return 1
-    if _self_hit(T, frame_of_link, spheres, link_start, self_bounds, pair_groups, pair_list, run_end, world):
+    if _scene_hit(
+        T,
+        frame_of_link,
+        scene,
+        clusters,
+        link_clusters,
+        link_bounds,
+        check_order,
+        prims,
+        kind,
+        margin,
+        grid,
+        grid_dims,
+        cell_start,
+        cell_prims,
+    ):
         return 0
     return 1
 
@@ -286,6 +348,10 @@ def _batch_valid(
     prims,
     kind,
     margin,
+    grid,
+    grid_dims,
+    cell_start,
+    cell_prims,
     spheres,
     link_start,
     self_bounds,
@@ -311,6 +377,10 @@ def _batch_valid(
             prims,
             kind,
             margin,
+            grid,
+            grid_dims,
+            cell_start,
+            cell_prims,
             spheres,
             link_start,
             self_bounds,
@@ -339,6 +409,10 @@ def _motion_valid(
     prims,
     kind,
     margin,
+    grid,
+    grid_dims,
+    cell_start,
+    cell_prims,
     spheres,
     link_start,
     self_bounds,
@@ -372,6 +446,10 @@ def _motion_valid(
         prims,
         kind,
         margin,
+        grid,
+        grid_dims,
+        cell_start,
+        cell_prims,
         spheres,
         link_start,
         self_bounds,
@@ -414,6 +492,10 @@ def _motion_valid(
             prims,
             kind,
             margin,
+            grid,
+            grid_dims,
+            cell_start,
+            cell_prims,
             spheres,
             link_start,
             self_bounds,
@@ -445,6 +527,10 @@ def _edge_bisection(
     prims,
     kind,
     margin,
+    grid,
+    grid_dims,
+    cell_start,
+    cell_prims,
     spheres,
     link_start,
     self_bounds,
@@ -473,6 +559,10 @@ def _edge_bisection(
         prims,
         kind,
         margin,
+        grid,
+        grid_dims,
+        cell_start,
+        cell_prims,
         spheres,
         link_start,
         self_bounds,
@@ -511,6 +601,10 @@ def _edge_bisection(
             prims,
             kind,
             margin,
+            grid,
+            grid_dims,
+            cell_start,
+            cell_prims,
             spheres,
             link_start,
             self_bounds,
@@ -572,6 +666,70 @@ def pack_primitives(cuboids: np.ndarray, cylinders: np.ndarray) -> tuple[np.ndar
     return prims, kind
 
 
+# The broad phase's grid: 10 cm cells over a box that holds every link's bounding-sphere centre at every
+# configuration (a centre outside it is tested against every primitive, so the box only has to be typical).
+_GRID_LOW = (-1.2, -1.2, -0.9)
+_GRID_CELL = 0.1
+_GRID_DIMS = (24, 24, 25)
+
+
+@_jit
+def _prim_cells(prims, i, reach, grid, grid_dims, cells):
+    """Writes to `cells` the grid cells from which a link bound of radius <= `reach` − margin can pass the scene
+    test's sphere and box tests against primitive i; returns their count."""
+    h = grid[3]
+    slack = 1e-9  # rounding of the cell index
+    half = np.empty(3)
+    lo = np.empty(3, dtype=np.int64)
+    hi = np.empty(3, dtype=np.int64)
+    for a in range(3):
+        half[a] = prims[i, 16 + a] + reach + 0.5 * h + slack
+        lo[a] = max(0, math.floor((prims[i, a] - half[a] - grid[a]) / h))
+        hi[a] = min(grid_dims[a] - 1, math.floor((prims[i, a] + half[a] - grid[a]) / h))
+    sphere = prims[i, 15] + reach + 0.5 * math.sqrt(3.0) * h + slack
+    n = 0
+    for ix in range(lo[0], hi[0] + 1):
+        for iy in range(lo[1], hi[1] + 1):
+            for iz in range(lo[2], hi[2] + 1):
+                dx = grid[0] + (ix + 0.5) * h - prims[i, 0]
+                dy = grid[1] + (iy + 0.5) * h - prims[i, 1]
+                dz = grid[2] + (iz + 0.5) * h - prims[i, 2]
+                box = abs(dx) <= half[0] and abs(dy) <= half[1] and abs(dz) <= half[2]
+                if box and dx * dx + dy * dy + dz * dz <= sphere * sphere:
+                    cells[n] = (ix * grid_dims[1] + iy) * grid_dims[2] + iz
+                    n += 1
+    return n
+
+
+@_jit
+def _build_grid(prims, reach, grid, grid_dims):
+    """Per cell, the primitives (ascending) that a link's bounding sphere of radius <= `reach` − margin centred
+    in the cell can pass `_scene_hit`'s sphere and box tests against; the last list holds every primitive.
+
+    Conservative by construction: the centre is within h/2 per axis and h·√3/2 of its cell's centre, so a
+    primitive that passes both tests from some point of the cell passes them, widened by those, from the
+    cell's centre. The lists skip only primitives those tests would skip, and the verdicts do not change.
+    """
+    n_cells = grid_dims[0] * grid_dims[1] * grid_dims[2]
+    cells = np.empty(n_cells, dtype=np.int64)
+    cell_start = np.zeros(n_cells + 2, dtype=np.int64)
+    for i in range(prims.shape[0]):
+        n = _prim_cells(prims, i, reach, grid, grid_dims, cells)
+        for k in range(n):
+            cell_start[cells[k] + 1] += 1
+    cell_start[1 : n_cells + 1] = np.cumsum(cell_start[1 : n_cells + 1])
+    cell_start[n_cells + 1] = cell_start[n_cells] + prims.shape[0]
+    cell_prims = np.empty(cell_start[n_cells + 1], dtype=np.int64)
+    fill = cell_start[:n_cells].copy()
+    for i in range(prims.shape[0]):
+        n = _prim_cells(prims, i, reach, grid, grid_dims, cells)
+        for k in range(n):
+            cell_prims[fill[cells[k]]] = i
+            fill[cells[k]] += 1
+    cell_prims[cell_start[n_cells] :] = np.arange(prims.shape[0])
+    return cell_start, cell_prims
+
+
 def _bounds(centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """`[x, y, z, r]` of `robot.spheres.bounding_sphere`, the row layout of the checker's bound arrays."""
     centre, radius = bounding_sphere(centers, radii)
@@ -615,7 +773,9 @@ class _RobotArrays:
                 self.self_bounds[link] = _bounds(own.centers[sl], own.radii[sl])
         pairs = m.self_pairs[np.lexsort((m.self_pairs[:, 1], m.self_pairs[:, 0]))]
         link_pair = np.stack([own.link_ids[pairs[:, 0]], own.link_ids[pairs[:, 1]]], axis=1)
-        order = np.lexsort((link_pair[:, 1], link_pair[:, 0]))
+        # Link pairs from the distal end first: the forearm (link5) against the flange and hand collides in
+        # about half of all random configurations, so those come first and colliding configurations exit early.
+        order = np.lexsort((link_pair[:, 1], -link_pair[:, 0]))
         self.pair_list = np.ascontiguousarray(pairs[order])
         link_pair = link_pair[order]
         groups = []
@@ -671,6 +831,10 @@ class PlannerCollisionChecker:
         self._robot = _RobotArrays.get(scene_spheres)
         self._prims, self._kind = pack_primitives(cuboids, cylinders)
         r = self._robot
+        grid = np.array([*_GRID_LOW, _GRID_CELL, 1.0 / _GRID_CELL])
+        grid_dims = np.array(_GRID_DIMS, dtype=np.int64)
+        reach = float(r.link_bounds[r.check_order, 3].max()) + self.margin
+        cell_start, cell_prims = _build_grid(self._prims, reach, grid, grid_dims)
         pair_groups = r.pair_groups if self_collision else r.pair_groups[:0]
         self._args = (
             r.kin_parent,
@@ -685,6 +849,10 @@ class PlannerCollisionChecker:
             self._prims,
             self._kind,
             self.margin,
+            grid,
+            grid_dims,
+            cell_start,
+            cell_prims,
             r.spheres,
             r.link_start,
             r.self_bounds,

@@ -54,6 +54,45 @@ def test_torch_clearances_exact_near_the_scene_and_lower_bounds_beyond(rng, rand
     assert torch.isfinite(x.grad).all() and x.grad.abs().sum() > 0
 
 
+def test_broad_phase_lists_every_primitive_a_link_bound_can_reach(rng):
+    """The planner checker's grid (`_build_grid`) is conservative: from any point, a bounding sphere of the
+    largest link radius that passes the scene test's sphere and box tests against a primitive finds it in the
+    point's list, so the verdicts are those of testing every primitive. Points on cell corners, a slab that
+    spans many cells, and boxes that straddle or lie beyond the grid's edge (whose points get every primitive)."""
+    from lerobot_avoid_everything.collision.fast import (
+        _GRID_CELL,
+        _GRID_DIMS,
+        _GRID_LOW,
+        _build_grid,
+        _grid_cell,
+        pack_primitives,
+    )
+
+    cub, cyl = random_clutter(rng, 12, 6)
+    tilted = (np.cos(0.3), np.sin(0.3), 0.0, 0.0)
+    extra, _ = pack_scene(
+        [Cuboid([0.6, 0.0, 0.4], [0.02, 1.6, 0.8], tilted), Cuboid([1.2, 1.2, 1.6], [0.3, 0.3, 0.3])], []
+    )
+    prims, kind = pack_primitives(np.concatenate([cub, extra]), cyl)
+    reach = 0.2 + 0.005
+    grid = np.array([*_GRID_LOW, _GRID_CELL, 1.0 / _GRID_CELL])
+    dims = np.array(_GRID_DIMS, dtype=np.int64)
+    start, listed = _build_grid(prims, reach, grid, dims)
+    low, high = grid[:3], grid[:3] + dims * _GRID_CELL
+    corners = low + _GRID_CELL * rng.integers(0, dims + 1, (3000, 3))
+    points = np.concatenate([rng.uniform(low - 0.3, high + 0.3, (20000, 3)), corners])
+    d = points[:, None, :] - prims[None, :, :3]
+    near = ((d**2).sum(-1) <= (reach + prims[:, 15]) ** 2) & (np.abs(d) <= prims[:, 16:19] + reach).all(-1)
+    cells = np.array([_grid_cell(grid, dims, *p) for p in points])
+    lists = [set(listed[start[c] : start[c + 1]]) for c in cells]
+    missed = [(n, i) for n, i in zip(*near.nonzero(), strict=True) if i not in lists[n]]
+    assert not missed, f"primitives missing from their cells' lists (point, primitive): {missed[:5]}"
+    outside = cells == dims.prod()
+    assert outside.any() and all(len(lists[n]) == len(prims) for n in outside.nonzero()[0])
+    inside = [len(lists[n]) for n in (~outside).nonzero()[0]]
+    assert near.sum() > 500 and np.mean(inside) < 0.3 * len(prims)  # and inside the grid it prunes
+
+
 @pytest.mark.parametrize("margin", [0.0, 0.005, 0.02])
 def test_fast_path_agrees_with_torch_path(rng, random_configs, margin):
     cub, cyl = random_clutter(rng, 12, 6)
