@@ -151,6 +151,11 @@ def _checkers(cub: np.ndarray, cyl: np.ndarray, former: dict) -> dict:
     return checkers
 
 
+def _every_pair(pair_groups: np.ndarray) -> np.ndarray:
+    """The pair groups without the self test's shortcuts (`fast._self_tables`): every group tested."""
+    return np.concatenate([pair_groups[:, :4], np.full((len(pair_groups), 1), -1)], axis=1)
+
+
 def _stage_costs(cub: np.ndarray, cyl: np.ndarray, free: np.ndarray, rounds: int = 5) -> list[str]:
     """ns per collision-free configuration of each stage of the planner path, by removing stages one at a time
     from the compiled batch check (its arrays replaced by name)."""
@@ -170,6 +175,7 @@ def _stage_costs(cub: np.ndarray, cyl: np.ndarray, free: np.ndarray, rounds: int
         "bounds": without(scene_only, link_clusters=np.zeros_like(scene_only[names.index("link_clusters")])),
         "scene": scene_only,
         "full": full,
+        "every pair": without(full, pair_groups=_every_pair(full[names.index("pair_groups")])),
     }
     out = np.empty(len(free), dtype=np.int64)
     best = dict.fromkeys(variants, math.inf)
@@ -188,6 +194,10 @@ def _stage_costs(cub: np.ndarray, cyl: np.ndarray, free: np.ndarray, rounds: int
         ("cluster and sphere SDFs", best["scene"] - best["bounds"]),
         ("self-collision", best["full"] - best["scene"]),
         ("total", best["full"]),
+        (
+            "(self-collision with every listed pair group tested: no separation tables or skipped pairs)",
+            best["every pair"] - best["scene"],
+        ),
     ]
     return [f"| {what} | {ns:,.0f} |" for what, ns in stages]
 
@@ -260,6 +270,9 @@ def main() -> None:
     fk_rows = bench_fk(rng)
     sampling_rows = bench_sampling(rng)
     collision_rows, stage_rows = bench_collision(rng)
+    robot = fast._RobotArrays.get()
+    n_free = int((robot.pair_groups[:, 4] == fast._SELF_FREE).sum())
+    n_groups, band_mm = len(robot.pair_groups), 1000 * robot.self_table_grid[:, 4].max()
     md = f"""## Foundation: kinematics, sampling, collision
 
 Machine: {machine()}, measured on 1 thread. Command: `python benchmarks/bench_foundation.py`.
@@ -288,7 +301,12 @@ benchmark checks it). The previous and former paths are `collision/fast.py` at c
 {FORMER_CHECKER}, imported from the repository's history; the three take turns, each keeping its best of three
 rounds. The planner path tests self-collision first (distal link pairs first: the forearm against the flange
 and hand collides in about a third of random configurations): link-pair bounds, then per sphere the other
-link's bound, then its pairs. The scene test looks up each link's bounding-sphere centre in a 10 cm grid built
+link's bound, then its pairs. Link pairs two or three joints apart depend on those angles only: built once,
+a grid over them shows {n_free} of the {n_groups} link pairs apart everywhere within the joint limits (skipped there, tested
+beyond them), and a table over (q6, q7) decides the forearm against flange, hand and fingers wherever its nearest
+node is more than its {band_mm:.1f} mm band from contact (a bound on how far a sphere moves between nodes; the pairs are
+tested within it). Both are exact: a test compares them with testing every pair, inside and beyond the limits.
+The scene test looks up each link's bounding-sphere centre in a 10 cm grid built
 per checker, whose cells list the primitives that a link bound in the cell can pass the sphere and box tests
 against (conservative; a test checks it, and the verdicts are those of testing all 30), then tests the
 primitive's bounding sphere, its axis-aligned box, its SDF, the link's clusters of about 16 scene spheres and

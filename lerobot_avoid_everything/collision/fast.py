@@ -23,7 +23,14 @@ import numpy as np
 
 from lerobot_avoid_everything._validation import check_array
 from lerobot_avoid_everything.geometry.scene import CUBOID_DIM, CYLINDER_DIM, validate_scene_arrays
-from lerobot_avoid_everything.robot.constants import DOF, GEOMETRY_LINKS, JOINT_NAMES, SCENE_COLLISION_LINKS
+from lerobot_avoid_everything.robot.constants import (
+    DOF,
+    GEOMETRY_LINKS,
+    JOINT_LIMITS_LOWER,
+    JOINT_LIMITS_UPPER,
+    JOINT_NAMES,
+    SCENE_COLLISION_LINKS,
+)
 from lerobot_avoid_everything.robot.description import JOINTS, LINKS
 from lerobot_avoid_everything.robot.spheres import SphereSet, bounding_sphere, cluster_spheres, sphere_model
 from lerobot_avoid_everything.robot.urdf_meshes import pose_matrix
@@ -227,18 +234,101 @@ def _place_spheres(T, f, spheres, start, end, world):
 
 
 @_inline
-def _self_hit(T, frame_of_link, spheres, link_start, self_bounds, pair_groups, pair_list, run_end, world):
-    """True when a listed sphere pair overlaps. Link-pair bounding spheres first; then, per sphere of the first
-    link, its distance to the second link's bound, which skips its pairs (`run_end`) when it cannot reach."""
+def _self_table_verdict(q, self_table_index, self_table_grid, self_table, t):
+    """Table t's verdict at `q`: 0 every pair of its link pairs is apart, 1 one overlaps, -1 it cannot tell
+    (within the table's band of contact, `q` off the table, or t = -1: no table)."""
+    if t < 0:
+        return -1
+    # self_table_index[t] = [joint 1, joint 2, nodes 1, nodes 2, offset], self_table_grid[t] = [lowest angle 1,
+    # lowest angle 2, 1 / step 1, 1 / step 2, band]; +0.5 and truncation pick the nearest node.
+    f1 = (q[self_table_index[t, 0]] - self_table_grid[t, 0]) * self_table_grid[t, 2] + 0.5
+    f2 = (q[self_table_index[t, 1]] - self_table_grid[t, 1]) * self_table_grid[t, 3] + 0.5
+    n1 = self_table_index[t, 2]
+    n2 = self_table_index[t, 3]
+    if not (0.0 <= f1 < n1 and 0.0 <= f2 < n2):
+        return -1
+    d = self_table[self_table_index[t, 4] + int(f1) * n2 + int(f2)]
+    band = self_table_grid[t, 4]
+    if d > band:
+        return 0
+    if d < -band:
+        return 1
+    return -1
+
+
+@_inline
+def _pairs_hit(spheres, pair_list, run_end, world, bound, rb, start, end):
+    """True when one of the sphere pairs `pair_list[start:end]` (placed in `world`) overlaps; a first sphere
+    that does not reach the second link's bound (`world[bound]`, radius `rb`) skips its run of pairs."""
+    k = start
+    while k < end:
+        i = pair_list[k, 0]
+        rr = spheres[i, 3] + rb
+        d2 = (
+            (world[i, 0] - world[bound, 0]) ** 2
+            + (world[i, 1] - world[bound, 1]) ** 2
+            + (world[i, 2] - world[bound, 2]) ** 2
+        )
+        if d2 > rr * rr:
+            k = run_end[k]
+            continue
+        j = pair_list[k, 1]
+        rr = spheres[i, 3] + spheres[j, 3]
+        d2 = (world[i, 0] - world[j, 0]) ** 2 + (world[i, 1] - world[j, 1]) ** 2 + (world[i, 2] - world[j, 2]) ** 2
+        if d2 < rr * rr:
+            return True
+        k += 1
+    return False
+
+
+@_inline
+def _within(q, joint_limits):
+    inside = True
+    for j in range(q.shape[0]):
+        inside &= joint_limits[0, j] <= q[j] <= joint_limits[1, j]
+    return inside
+
+
+@_inline
+def _place_spheres_of(T, frame_of_link, link_spheres, world, first):
+    """`world[first + link]` = the centre of `link_spheres[link]` (one sphere per link, radius > 0)."""
+    for link in range(frame_of_link.shape[0]):
+        if link_spheres[link, 3] > 0.0:
+            x, y, z = _apply(
+                T, frame_of_link[link], link_spheres[link, 0], link_spheres[link, 1], link_spheres[link, 2]
+            )
+            world[first + link, 0] = x
+            world[first + link, 1] = y
+            world[first + link, 2] = z
+
+
+@_inline
+def _self_hit(
+    q,
+    T,
+    frame_of_link,
+    spheres,
+    link_start,
+    self_bounds,
+    pair_groups,
+    pair_list,
+    run_end,
+    self_table_index,
+    self_table_grid,
+    self_table,
+    joint_limits,
+    world,
+):
+    """True when a listed sphere pair overlaps. Link-pair bounding spheres first; then, for a link pair two
+    joints apart, its separation table (`_self_tables`); then, per sphere of the first link, its distance to the
+    second link's bound, which skips its pairs (`run_end`) when it cannot reach."""
     S = spheres.shape[0]
     placed = 0  # bit l: link l's spheres are in `world` for this configuration
-    for link in range(frame_of_link.shape[0]):
-        if self_bounds[link, 3] > 0.0:
-            x, y, z = _apply(T, frame_of_link[link], self_bounds[link, 0], self_bounds[link, 1], self_bounds[link, 2])
-            world[S + link, 0] = x
-            world[S + link, 1] = y
-            world[S + link, 2] = z
+    inside = _within(q, joint_limits)
+    _place_spheres_of(T, frame_of_link, self_bounds, world, S)
     for g in range(pair_groups.shape[0]):
+        if inside and pair_groups[g, 4] == _SELF_FREE:
+            continue
         la = pair_groups[g, 0]
         lb = pair_groups[g, 1]
         reach = self_bounds[la, 3] + self_bounds[lb, 3]
@@ -249,29 +339,19 @@ def _self_hit(T, frame_of_link, spheres, link_start, self_bounds, pair_groups, p
         )
         if d2 > reach * reach:
             continue
+        verdict = _self_table_verdict(q, self_table_index, self_table_grid, self_table, pair_groups[g, 4])
+        if verdict == 1:
+            return True
+        if verdict == 0:
+            continue
         for link in (la, lb):
             if not (placed >> link) & 1:
                 placed |= 1 << link
                 _place_spheres(T, frame_of_link[link], spheres, link_start[link], link_start[link + 1], world)
-        rb = self_bounds[lb, 3]
-        k = pair_groups[g, 2]
-        while k < pair_groups[g, 3]:
-            i = pair_list[k, 0]
-            rr = spheres[i, 3] + rb
-            d2 = (
-                (world[i, 0] - world[S + lb, 0]) ** 2
-                + (world[i, 1] - world[S + lb, 1]) ** 2
-                + (world[i, 2] - world[S + lb, 2]) ** 2
-            )
-            if d2 > rr * rr:
-                k = run_end[k]
-                continue
-            j = pair_list[k, 1]
-            rr = spheres[i, 3] + spheres[j, 3]
-            d2 = (world[i, 0] - world[j, 0]) ** 2 + (world[i, 1] - world[j, 1]) ** 2 + (world[i, 2] - world[j, 2]) ** 2
-            if d2 < rr * rr:
-                return True
-            k += 1
+        if _pairs_hit(
+            spheres, pair_list, run_end, world, S + lb, self_bounds[lb, 3], pair_groups[g, 2], pair_groups[g, 3]
+        ):
+            return True
     return False
 
 
@@ -300,6 +380,10 @@ def _config_valid(
     pair_groups,
     pair_list,
     run_end,
+    self_table_index,
+    self_table_grid,
+    self_table,
+    joint_limits,
     T,
     world,
 ):
@@ -310,7 +394,20 @@ def _config_valid(
     _fk(q, kin_parent, kin_origin, kin_joint, T)
     # Self-collision first: it costs about what the scene test costs and rejects more random configurations.
     if pair_groups.shape[0] > 0 and _self_hit(
-        T, frame_of_link, spheres, link_start, self_bounds, pair_groups, pair_list, run_end, world
+        q,
+        T,
+        frame_of_link,
+        spheres,
+        link_start,
+        self_bounds,
+        pair_groups,
+        pair_list,
+        run_end,
+        self_table_index,
+        self_table_grid,
+        self_table,
+        joint_limits,
+        world,
     ):
         return 0
     if _scene_hit(
@@ -358,6 +455,10 @@ def _batch_valid(
     pair_groups,
     pair_list,
     run_end,
+    self_table_index,
+    self_table_grid,
+    self_table,
+    joint_limits,
     out,
 ):
     T = np.empty((kin_parent.shape[0], 3, 4))
@@ -387,6 +488,10 @@ def _batch_valid(
             pair_groups,
             pair_list,
             run_end,
+            self_table_index,
+            self_table_grid,
+            self_table,
+            joint_limits,
             T,
             world,
         )
@@ -419,6 +524,10 @@ def _motion_valid(
     pair_groups,
     pair_list,
     run_end,
+    self_table_index,
+    self_table_grid,
+    self_table,
+    joint_limits,
 ):
     """Check the straight joint-space segment q0 -> q1 at `resolution` (rad, max-norm), q0 excluded.
 
@@ -456,6 +565,10 @@ def _motion_valid(
         pair_groups,
         pair_list,
         run_end,
+        self_table_index,
+        self_table_grid,
+        self_table,
+        joint_limits,
         T,
         world,
     )
@@ -502,6 +615,10 @@ def _motion_valid(
             pair_groups,
             pair_list,
             run_end,
+            self_table_index,
+            self_table_grid,
+            self_table,
+            joint_limits,
             T,
             world,
         )
@@ -537,6 +654,10 @@ def _edge_bisection(
     pair_groups,
     pair_list,
     run_end,
+    self_table_index,
+    self_table_grid,
+    self_table,
+    joint_limits,
 ):
     """OMPL's `DiscreteMotionValidator::checkMotion(s1, s2)` on the segment q0 -> q1 cut into `segments`: q1,
     then the midpoints of a breadth-first bisection of states 1 .. segments - 1, interpolated as OMPL's
@@ -569,6 +690,10 @@ def _edge_bisection(
         pair_groups,
         pair_list,
         run_end,
+        self_table_index,
+        self_table_grid,
+        self_table,
+        joint_limits,
         T,
         world,
     )
@@ -611,6 +736,10 @@ def _edge_bisection(
             pair_groups,
             pair_list,
             run_end,
+            self_table_index,
+            self_table_grid,
+            self_table,
+            joint_limits,
             T,
             world,
         )
@@ -730,6 +859,160 @@ def _build_grid(prims, reach, grid, grid_dims):
     return cell_start, cell_prims
 
 
+# Self-collision tables (`_self_tables`): node spacing (rad) of a two-joint table, kept for lookups, and of the
+# three-joint grid that only has to show a link pair apart at every configuration. The band of doubt is about
+# half a step times the moving link's reach: ~4 mm for the table, ~3 cm for the grid.
+_SELF_TABLE_STEP = 0.02
+_SELF_PROOF_STEP = 0.1
+_SELF_FREE = -2  # pair_groups[g, 4]: apart at every configuration within the joint limits
+
+
+@_jit
+def _fill_self_table(
+    joints,
+    lows,
+    steps,
+    counts,
+    groups,
+    kin_parent,
+    kin_origin,
+    kin_joint,
+    frame_of_link,
+    spheres,
+    pair_groups,
+    pair_list,
+    out,
+):
+    """`out (prod(counts),)`, row-major over the node grid of `joints` (angle k of node i: lows[k] + i_k
+    steps[k]): the least separation (centre distance minus radii, m) over the sphere pairs of the pair groups
+    `groups`. The other joints stay at 0: they move both links of each pair together."""
+    q = np.zeros(kin_joint.max() + 1)
+    T = np.empty((kin_parent.shape[0], 3, 4))
+    for node in range(out.shape[0]):
+        rest = node
+        for k in range(joints.shape[0] - 1, -1, -1):
+            q[joints[k]] = lows[k] + (rest % counts[k]) * steps[k]
+            rest //= counts[k]
+        _fk(q, kin_parent, kin_origin, kin_joint, T)
+        d = np.inf
+        for g in groups:
+            fa = frame_of_link[pair_groups[g, 0]]
+            fb = frame_of_link[pair_groups[g, 1]]
+            for k in range(pair_groups[g, 2], pair_groups[g, 3]):
+                i = pair_list[k, 0]
+                j = pair_list[k, 1]
+                xa, ya, za = _apply(T, fa, spheres[i, 0], spheres[i, 1], spheres[i, 2])
+                xb, yb, zb = _apply(T, fb, spheres[j, 0], spheres[j, 1], spheres[j, 2])
+                gap = math.sqrt((xa - xb) ** 2 + (ya - yb) ** 2 + (za - zb) ** 2) - spheres[i, 3] - spheres[j, 3]
+                d = min(d, gap)
+        out[node] = d
+
+
+def _chain_joints(kin_parent: np.ndarray, kin_joint: np.ndarray, f_from: int, f_to: int) -> list[int]:
+    """The frames of the revolute joints between frame `f_from` and its descendant `f_to`, proximal first."""
+    frames = []
+    f = f_to
+    while f != f_from:
+        if kin_joint[f] >= 0:
+            frames.append(f)
+        f = kin_parent[f]
+    return frames[::-1]
+
+
+def _reaches(T: np.ndarray, frames: list[int], centres: np.ndarray) -> np.ndarray:
+    """Per joint of the chain `frames` (proximal first), a distance from its axis that no configuration lets a
+    point of `centres (N, 3)` exceed, the points being rigid after the last joint (all at the pose `T`).
+
+    Joint k's axis passes through its frame's origin o_k along the frame's z. dist(p, axis_m) does not change
+    with the angles; for k < m, dist(p, axis_k) <= |p - o_m| + sum over k < l < m of |o_{l+1} - o_l| +
+    dist(o_{k+1}, axis_k), a sum of terms that no angle changes."""
+    o = [T[f, :, 3] for f in frames]
+    axis = [T[f, :, 2] for f in frames]
+    m = len(frames)
+    reach = np.empty(m)
+    reach[m - 1] = _axis_distance(centres, o[m - 1], axis[m - 1]).max()
+    tail = np.linalg.norm(centres - o[m - 1], axis=1).max()
+    for k in range(m - 2, -1, -1):
+        reach[k] = tail + _axis_distance(o[k + 1][None], o[k], axis[k])[0]
+        tail += np.linalg.norm(o[k + 1] - o[k])
+    return reach
+
+
+def _self_tables(r: _RobotArrays) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Exact shortcuts for the link pairs whose relative pose depends on two or three joints only: the
+    forearm (link5) against the flange, hand and fingers, each link against the ones two and three further on.
+
+    Their least sphere-pair separation is evaluated on a grid of those angles over the joint limits. Moving joint
+    k by δ moves a sphere of the distal link by at most δ·ρ_k (`_reaches`), so at any q the separation is within
+    band = sum_k h_k ρ_k / 2 of the nearest node's. A pair group whose every node is beyond the band is apart
+    within the joint limits (`_SELF_FREE`: skipped there, tested outside them). A two-joint group that is not is
+    kept as a table that decides a query exactly wherever the nearest node is beyond ±band, and the pairs are
+    tested within it. Returns `(group code (G,): table index, -1 none or _SELF_FREE; index (T, 5) int64;
+    grid (T, 5) float64; values float32)`, the layout `_self_table_verdict` reads.
+    """
+    lower, upper = JOINT_LIMITS_LOWER, JOINT_LIMITS_UPPER
+    by_joints: dict[tuple[int, ...], list[int]] = {}
+    for g, (la, lb) in enumerate(r.pair_groups[:, :2]):
+        frames = _chain_joints(r.kin_parent, r.kin_joint, r.frame_of_link[la], r.frame_of_link[lb])
+        if len(frames) in (2, 3):
+            by_joints.setdefault(tuple(frames), []).append(g)
+    code = np.full(len(r.pair_groups), -1, dtype=np.int64)
+    index, grid, values = [], [], []
+    T = np.empty((len(r.kin_parent), 3, 4))
+    _fk(np.zeros(DOF), r.kin_parent, r.kin_origin, r.kin_joint, T)
+    for frames, groups in by_joints.items():
+        joints = np.array([r.kin_joint[f] for f in frames], dtype=np.int64)
+        step = _SELF_TABLE_STEP if len(frames) == 2 else _SELF_PROOF_STEP
+        counts = np.ceil((upper[joints] - lower[joints]) / step).astype(np.int64) + 1
+        steps = (upper[joints] - lower[joints]) / (counts - 1)
+        kept, tables, bands = [], [], []
+        for g in groups:
+            lb = int(r.pair_groups[g, 1])
+            centres = _place(T[r.frame_of_link[lb]], r.spheres[r.link_start[lb] : r.link_start[lb + 1], :3])
+            band = 0.5 * float(steps @ _reaches(T, list(frames), centres)) + 1e-6
+            table = np.empty(int(counts.prod()))
+            _fill_self_table(
+                joints,
+                lower[joints],
+                steps,
+                counts,
+                np.array([g], dtype=np.int64),
+                r.kin_parent,
+                r.kin_origin,
+                r.kin_joint,
+                r.frame_of_link,
+                r.spheres,
+                r.pair_groups,
+                r.pair_list,
+                table,
+            )
+            if table.min() > band:
+                code[g] = _SELF_FREE
+            elif len(frames) == 2:
+                kept.append(g), tables.append(table), bands.append(band)
+        if kept:  # one table for the groups on these two joints: their least separation, the widest band
+            code[kept] = len(index)
+            index.append([*joints, *counts, sum(len(v) for v in values)])
+            grid.append([*lower[joints], *(1.0 / steps), max(bands)])
+            values.append(np.min(tables, axis=0).astype(np.float32))
+    return (
+        code,
+        np.array(index, dtype=np.int64).reshape(-1, 5),
+        np.array(grid, dtype=np.float64).reshape(-1, 5),
+        np.concatenate(values) if values else np.zeros(0, dtype=np.float32),
+    )
+
+
+def _place(T_base_frame: np.ndarray, points_frame: np.ndarray) -> np.ndarray:
+    return points_frame @ T_base_frame[:, :3].T + T_base_frame[:, 3]
+
+
+def _axis_distance(points: np.ndarray, origin: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Distances of `points (N, 3)` from the line through `origin` along the unit `axis`."""
+    d = points - origin
+    return np.linalg.norm(d - np.outer(d @ axis, axis), axis=1)
+
+
 def _bounds(centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """`[x, y, z, r]` of `robot.spheres.bounding_sphere`, the row layout of the checker's bound arrays."""
     centre, radius = bounding_sphere(centers, radii)
@@ -774,7 +1057,7 @@ class _RobotArrays:
         pairs = m.self_pairs[np.lexsort((m.self_pairs[:, 1], m.self_pairs[:, 0]))]
         link_pair = np.stack([own.link_ids[pairs[:, 0]], own.link_ids[pairs[:, 1]]], axis=1)
         # Link pairs from the distal end first: the forearm (link5) against the flange and hand collides in
-        # about half of all random configurations, so those come first and colliding configurations exit early.
+        # about a third of all random configurations, so those come first and colliding configurations exit early.
         order = np.lexsort((link_pair[:, 1], -link_pair[:, 0]))
         self.pair_list = np.ascontiguousarray(pairs[order])
         link_pair = link_pair[order]
@@ -791,6 +1074,10 @@ class _RobotArrays:
             for k in range(b - 1, a - 1, -1):
                 same = k + 1 < b and self.pair_list[k + 1, 0] == self.pair_list[k, 0]
                 self.run_end[k] = self.run_end[k + 1] if same else k + 1
+        code, self.self_table_index, self.self_table_grid, self.self_table = _self_tables(self)
+        # pair_groups[g] = [first link, second link, first pair, end, separation table, -1 or _SELF_FREE]
+        self.pair_groups = np.concatenate([self.pair_groups, code[:, None]], axis=1)
+        self.joint_limits = np.stack([JOINT_LIMITS_LOWER, JOINT_LIMITS_UPPER]).astype(np.float64)
 
     @classmethod
     def get(cls, scene: SphereSet | None = None) -> _RobotArrays:
@@ -859,6 +1146,10 @@ class PlannerCollisionChecker:
             pair_groups,
             r.pair_list,
             r.run_end,
+            r.self_table_index,
+            r.self_table_grid,
+            r.self_table,
+            r.joint_limits,
         )
         self._T = np.empty((len(r.kin_parent), 3, 4))
         self._world = np.empty((len(r.spheres) + len(r.frame_of_link), 3))

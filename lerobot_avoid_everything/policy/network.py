@@ -311,5 +311,20 @@ class MPiFormer(nn.Module):
             pose = torch.cat([_pose_features(T_base_target), _pose_features(T_gripper_target)], dim=-1)
             seq.append(self.target_token(pose)[:, None] + types[3])
         seq = torch.cat([*seq, self.action_token.expand(B, -1, -1) + types[2]], dim=1)  # action token last
-        out = self.transformer(seq)
-        return self.head(out[:, -1]) * self.delta_scale
+        *layers, last = self.transformer.layers
+        for layer in layers:
+            seq = layer(seq)
+        out = self.transformer.norm(_action_token_layer(last, seq))
+        return self.head(out) * self.delta_scale
+
+
+def _action_token_layer(layer: nn.TransformerEncoderLayer, seq: torch.Tensor) -> torch.Tensor:
+    """The pre-norm encoder `layer` applied to `seq (B, N, d)`, returning only the last (action) token's output
+    `(B, d)`: the head reads nothing else, so the last layer's queries, attention output and feed-forward
+    network are needed for that one row (every token is still a key and value). This is the same function as
+    the full layer's row -1; at full size it skips ~0.5 of the step's ~10.7 GFLOP."""
+    h = layer.norm1(seq)
+    attn = layer.self_attn(h[:, -1:], h, h, need_weights=False)[0]
+    x = seq[:, -1] + layer.dropout1(attn[:, 0])
+    ff = layer.linear2(layer.dropout(layer.activation(layer.linear1(layer.norm2(x)))))
+    return x + layer.dropout2(ff)

@@ -155,6 +155,43 @@ def test_self_collision_fast_and_torch_agree_without_obstacles(random_configs):
     assert no_self.valid_batch(qs).all()
 
 
+def test_self_collision_shortcuts_decide_as_every_pair(rng, random_configs):
+    """The self test's exact shortcuts (`fast._self_tables`): link pairs shown apart over the joint limits are
+    skipped only inside them, and the two-joint table decides only beyond its band; the verdicts are those of
+    testing every pair, inside the limits, near contact and up to a radian beyond the limits."""
+    import inspect
+
+    import lerobot_avoid_everything.collision.fast as fast
+
+    checker = PlannerCollisionChecker(np.zeros((0, 10)), np.zeros((0, 9)))
+    names = list(inspect.signature(fast._batch_valid.py_func).parameters)[1:-1]
+    args = list(checker._args)
+    groups = args[names.index("pair_groups")]
+    every_pair = list(args)
+    every_pair[names.index("pair_groups")] = np.concatenate([groups[:, :4], np.full((len(groups), 1), -1)], axis=1)
+    assert (groups[:, 4] == fast._SELF_FREE).sum() >= 5 and (groups[:, 4] >= 0).sum() >= 1
+
+    inside = random_configs(60_000)
+    beyond = rng.uniform(C.JOINT_LIMITS_LOWER - 1.0, C.JOINT_LIMITS_UPPER + 1.0, (60_000, 7))
+    r = fast._RobotArrays.get()
+    for qs in (inside, beyond):
+        got, want = np.empty(len(qs), dtype=np.int64), np.empty(len(qs), dtype=np.int64)
+        fast._batch_valid(qs, *args, got)
+        fast._batch_valid(qs, *every_pair, want)
+        np.testing.assert_array_equal(got, want)
+        assert 0.2 < (got == 1).mean() < 0.95
+    verdicts = [fast._self_table_verdict(q, r.self_table_index, r.self_table_grid, r.self_table, 0) for q in inside]
+    assert set(verdicts) == {-1, 0, 1}  # the table decides both ways, and defers near contact
+    # Beyond the limits a pair shown apart inside them can meet: the shortcut must not apply there.
+    free_groups = groups[groups[:, 4] == fast._SELF_FREE]
+    only_free = list(every_pair)
+    only_free[names.index("pair_groups")] = np.concatenate([free_groups[:, :4], np.full((len(free_groups), 1), -1)], 1)
+    for qs, meets in ((inside, False), (beyond, True)):
+        out = np.empty(len(qs), dtype=np.int64)
+        fast._batch_valid(qs, *only_free, out)
+        assert (out == 0).any() == meets
+
+
 def test_sphere_model_agrees_with_mujoco_meshes():
     """Thousands of random configurations in random clutter: the spheres must not miss MuJoCo's contacts."""
     report = validate(num_scenes=8, configs_per_scene=300, seed=11)

@@ -211,6 +211,26 @@ def test_set_abstraction_equals_the_grouped_mlp(tiny_overrides, scene_policy):
             torch.testing.assert_close(h, w, rtol=1e-5, atol=1e-6)
 
 
+def test_the_last_layer_computes_only_the_action_token(tiny_overrides, scene_policy):
+    """The network runs its last encoder layer for the action token alone (the head reads nothing else): the
+    same output as the full layer's last row, in eval and in training (dropout off), with the same gradients."""
+    from lerobot_avoid_everything.policy.network import _action_token_layer
+
+    layer = scene_policy(**{**tiny_overrides, "dropout": 0.0}).model.transformer.layers[-1]
+    torch.manual_seed(0)
+    seq = torch.randn(3, 11, layer.linear1.in_features, requires_grad=True)
+    for train in (False, True):
+        layer.train(train)
+        expected, got = layer(seq)[:, -1], _action_token_layer(layer, seq)
+        torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+    upstream = torch.randn_like(got)
+    params = [seq, *layer.parameters()]
+    want = torch.autograd.grad((expected * upstream).sum(), params)
+    have = torch.autograd.grad((got * upstream).sum(), params)
+    for w, h in zip(want, have, strict=True):
+        torch.testing.assert_close(h, w, rtol=1e-4, atol=1e-6)
+
+
 def test_inference_copy_follows_the_weights(cubby_dataset, tiny_overrides, scene_policy):
     """select_action runs a frozen folded copy; it must give the model's own eval output and be rebuilt when the
     weights change (an optimiser step, a load)."""
