@@ -55,6 +55,8 @@ FORMER_SDF = "a6b2094"
 
 # The path before the layers ran once per distinct neighbour, the one-GEMM robot points and the compiled SDF.
 FORMER_ROWS = "382874f"
+# The commit from which the last encoder layer runs for the action token only.
+ACTION_TOKEN = "4d554c8"
 
 
 def former_loss():
@@ -71,6 +73,16 @@ def _per_link_points(T_base_links, which="robot", rows=None):
     return moved if rows is None else moved.index_select(1, rows)
 
 
+def _every_token_last_layer(layer, seq):
+    """The last encoder layer over every token, as before commit `ACTION_TOKEN` (the head reads row -1)."""
+    return layer(seq)[:, -1]
+
+
+def every_token():
+    """The current path with the last encoder layer run for every token."""
+    return mock.patch.object(network, "_action_token_layer", _every_token_last_layer)
+
+
 @contextlib.contextmanager
 def former_rows():
     """The optimised path of commit `FORMER_ROWS`: the set abstraction's layers over every padded (centre,
@@ -81,6 +93,7 @@ def former_rows():
         mock.patch.object(network.SetAbstraction, "_pool", old_network.SetAbstraction._pool),
         mock.patch.multiple(modeling, scene_sdf=old_sdf.scene_sdf, points_at_link_poses=_per_link_points),
         mock.patch.object(batched, "scene_sdf", old_sdf.scene_sdf),  # the evaluation's collision checks
+        every_token(),
     ):
         yield
 
@@ -98,6 +111,7 @@ def _patched(set_abstraction_forward, fps=None, ball_query=None):
         mock.patch.object(AvoidEverythingPolicy, "_inference_model", lambda self: self.model),
         former_loss(),
         mock.patch.object(modeling, "points_at_link_poses", _per_link_points),
+        every_token(),
     ):
         yield
 
@@ -206,7 +220,12 @@ def bench_latency(batches: list[dict]) -> list[str]:
             fp32,
             former_rows,
         ),
-        ("optimised fp32 (layers once per distinct neighbour)", fp32, contextlib.nullcontext),
+        (f"optimised fp32, every token through the last encoder layer (before {ACTION_TOKEN})", fp32, every_token),
+        (
+            "optimised fp32 (layers once per distinct neighbour, last layer for the action token)",
+            fp32,
+            contextlib.nullcontext,
+        ),
         (
             "optimised + bf16 (`inference_precision=bfloat16`: bf16 weight copy, fp32 first layers)",
             bf16,
@@ -219,7 +238,7 @@ def bench_latency(batches: list[dict]) -> list[str]:
             ms = median_ms(policy.select_action, obs)
             actions = torch.cat([policy.select_action(b) for b in obs])
         measured.append((label, ms, actions))
-    base_ms, reference = measured[0][1], measured[4][2]
+    base_ms, reference = measured[0][1], measured[5][2]
     q = torch.cat([b["observation.state"] for b in obs])
     rows = [
         f"| {label} | {ms:.1f} | {base_ms / ms:.2f}x | {(actions - reference).abs().max().item():.1e} |"
@@ -227,7 +246,7 @@ def bench_latency(batches: list[dict]) -> list[str]:
     ]
     # The straightforward path picks another (equally farthest-first) FPS set, so its actions differ more.
     step = (reference - q).abs().max().item()
-    faster = "float32" if measured[4][1] <= measured[5][1] else "bfloat16"
+    faster = "float32" if measured[5][1] <= measured[6][1] else "bfloat16"
     return [*rows, f"| (largest joint step in these actions: {step:.3f} rad; untrained weights) | | | |"], faster
 
 
