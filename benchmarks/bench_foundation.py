@@ -202,7 +202,7 @@ def _stage_costs(cub: np.ndarray, cyl: np.ndarray, free: np.ndarray, rounds: int
     return [f"| {what} | {ns:,.0f} |" for what, ns in stages]
 
 
-def bench_collision(rng: np.random.Generator) -> tuple[list[str], float]:
+def bench_collision(rng: np.random.Generator) -> tuple[list[str], list[str], str]:
     cub, cyl = objects_scene(rng, 20, 10)
     former = {
         rev: former_module("lerobot_avoid_everything/collision/fast.py", rev, f"former_fast_{rev}")
@@ -246,6 +246,7 @@ def bench_collision(rng: np.random.Generator) -> tuple[list[str], float]:
         f"| batched torch path (scene + self), B = {B}, float32, baseline | {torch_rate:,.0f} | – | – | – | 1x |"
     )
     stages = _stage_costs(cub, cyl, np.ascontiguousarray(free))
+    clutter_random = r["new"][0]
     # The expert's scenes are shelves and boxes: large thin primitives, where the box test matters most.
     scene, _ = sample_scene_and_problems("cubby", rng, 1)
     cub, cyl = scene.arrays()
@@ -260,7 +261,17 @@ def bench_collision(rng: np.random.Generator) -> tuple[list[str], float]:
             f"| planner path, a cubby scene ({n_prims} primitives), {what} | {new:,.0f} | {prev:,.0f} | {old:,.0f} "
             f"| {new / old:.2f}x | – |"
         )
-    return rows, stages
+    return rows, stages, _goal_reading(clutter_random, r["new"][0], n_prims)
+
+
+def _goal_reading(clutter: float, cubby: float, n_cubby: int, goal: float = 1e6) -> str:
+    def met(rate: float) -> str:
+        return f"{rate:,.0f}, {'met' if rate >= goal else 'not met'}"
+
+    return (
+        f"The goal of {goal:,.0f} random configurations/s per core: 30 primitives {met(clutter)}; the cubby scene "
+        f"({n_cubby} primitives) {met(cubby)}."
+    )
 
 
 def main() -> None:
@@ -269,7 +280,7 @@ def main() -> None:
     m = sphere_model()
     fk_rows = bench_fk(rng)
     sampling_rows = bench_sampling(rng)
-    collision_rows, stage_rows = bench_collision(rng)
+    collision_rows, stage_rows, goal = bench_collision(rng)
     robot = fast._RobotArrays.get()
     n_free = int((robot.pair_groups[:, 4] == fast._SELF_FREE).sum())
     n_groups, band_mm = len(robot.pair_groups), 1000 * robot.self_table_grid[:, 4].max()
@@ -310,8 +321,8 @@ The scene test looks up each link's bounding-sphere centre in a 10 cm grid built
 per checker, whose cells list the primitives that a link bound in the cell can pass the sphere and box tests
 against (conservative; a test checks it, and the verdicts are those of testing all 30), then tests the
 primitive's bounding sphere, its axis-aligned box, its SDF, the link's clusters of about 16 scene spheres and
-their spheres. The goal of 1,000,000 configurations/s per core is not reached; the stage table says where the time goes (the
-cluster and sphere SDFs are the fine 1,261-sphere model near the obstacles). Tried and dropped, no faster here: a four-lane SIMD version over
+their spheres. {goal} The stage table says where the time goes (the cluster and sphere SDFs are the fine
+1,261-sphere model near the obstacles). Tried and dropped, no faster here: a four-lane SIMD version over
 configurations (numba's loop vectoriser leaves such short lane loops scalar; its SLP vectoriser, which packs
 them, is off by default, `NUMBA_SLP_VECTORIZE`), a vectorised any-primitive-near pass per link, bounds around
 chains of links, and forward kinematics that skips the zeros of the joint origins (0.04 µs, and results that

@@ -289,18 +289,24 @@ def compute_bound(batches: list[dict], precision: str) -> list[str]:
     policy = AvoidEverythingPolicy(cfg).eval()
     obs = {k: v for k, v in batches[0].items() if k != "action"}
     policy.select_action(obs)
-    with FlopCounterMode(display=False) as counter:
-        policy.select_action(obs)
+    # The encoder layers' inference fast path is one fused operator that the counter does not see into.
+    fastpath = torch.backends.mha.get_fastpath_enabled()
+    torch.backends.mha.set_fastpath_enabled(False)
+    try:
+        with FlopCounterMode(display=False) as counter:
+            policy.select_action(obs)
+    finally:
+        torch.backends.mha.set_fastpath_enabled(fastpath)
     gflop = counter.get_total_flops() / 1e9
     rows = []
-    n = 2048
+    n = 1024  # bf16 GEMMs without a matrix unit run at ~1 GFLOP/s here: a larger one takes minutes
     for dtype in (torch.float32, torch.bfloat16):
         a, b = torch.randn(n, n).to(dtype), torch.randn(n, n).to(dtype)
-        per_second = rate(lambda a=a, b=b: torch.mm(a, b), 1, min_seconds=2.0)
+        per_second = rate(lambda a=a, b=b: torch.mm(a, b), 1, min_seconds=2.0, warmup=1)
         peak = 2 * n**3 * per_second / 1e9
         mark = " (the step's)" if str(dtype).endswith(precision) else ""
         rows.append(
-            f"| {str(dtype).removeprefix('torch.')}{mark} | {gflop:.2f} | {peak:,.0f} | {1000 * gflop / peak:.1f} |"
+            f"| {str(dtype).removeprefix('torch.')}{mark} | {gflop:.2f} | {peak:,.1f} | {1000 * gflop / peak:,.1f} |"
         )
     return rows
 
@@ -449,7 +455,7 @@ Profile of the optimised step at the faster precision on this machine ({faster};
 {chr(10).join(prof)}
 
 What this machine allows: the step's matrix work (torch's FLOP counter over one full-size `select_action`)
-divided by the best rate of a 2048 × 2048 × 2048 GEMM on the same threads, the least time any implementation of
+divided by the rate of a 1024 × 1024 × 1024 GEMM on the same threads, the least time any implementation of
 these layers could take here (the goal is 25 ms):
 
 | precision | step GFLOP | GEMM GFLOP/s on this machine | least ms per step |

@@ -4,7 +4,8 @@ A sampling planner asks "is this configuration valid?" millions of times, one co
 path avoids torch entirely: the forward kinematics of the description and the sphere model are compiled once
 (numba, cached on disk), the scene is packed into flat arrays once per checker, and each query stops at the
 first collision. Self-collision comes first (it rejects more random configurations): the self set's pairs behind
-link-pair bounds, distal link pairs first, and per sphere the other link's bound. The scene test is
+link-pair bounds, distal link pairs first, and per sphere the other link's bound; link pairs two or three joints
+apart take exact shortcuts tabulated once over those angles (`_self_tables`). The scene test is
 three-level: a link's bounding sphere against the primitives listed in its centre's cell of a 10 cm grid
 (`_build_grid`, built per checker; conservative, so the verdicts are those of testing every primitive), each
 by its bounding sphere, its axis-aligned box, then its SDF; then the bounding spheres of that link's clusters of
