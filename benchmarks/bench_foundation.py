@@ -322,7 +322,7 @@ per checker, whose cells list the primitives that a link bound in the cell can p
 against (conservative; a test checks it, and the verdicts are those of testing all 30), then tests the
 primitive's bounding sphere, its axis-aligned box, its SDF, the link's clusters of about 16 scene spheres and
 their spheres. {goal} The stage table says where the time goes (the cluster and sphere SDFs are the fine
-1,261-sphere model near the obstacles). Tried and dropped, no faster here: a four-lane SIMD version over
+{m.scene.num_spheres:,}-sphere model near the obstacles). Tried and dropped, no faster here: a four-lane SIMD version over
 configurations (numba's loop vectoriser leaves such short lane loops scalar; its SLP vectoriser, which packs
 them, is off by default, `NUMBA_SLP_VECTORIZE`), a vectorised any-primitive-near pass per link, bounds around
 chains of links, and forward kinematics that skips the zeros of the joint origins (0.04 µs, and results that

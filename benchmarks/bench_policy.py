@@ -280,8 +280,8 @@ def profile_step(batches: list[dict], precision: str, top: int = 12) -> list[str
 
 
 def compute_bound(batches: list[dict], precision: str) -> list[str]:
-    """The full-size step's matrix FLOPs (torch's FLOP counter) against this machine's best large-GEMM rate at
-    each precision: the least time any implementation of these layers could take here."""
+    """The full-size step's matrix FLOPs (torch's FLOP counter) against this machine's rate for a 1024-cubed
+    GEMM at each precision: about the least time any implementation of these layers could take here."""
     from torch.utils.flop_counter import FlopCounterMode
 
     inputs, outputs = features(cloud=4096)

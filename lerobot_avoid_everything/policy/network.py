@@ -322,7 +322,8 @@ def _action_token_layer(layer: nn.TransformerEncoderLayer, seq: torch.Tensor) ->
     """The pre-norm encoder `layer` applied to `seq (B, N, d)`, returning only the last (action) token's output
     `(B, d)`: the head reads nothing else, so the last layer's queries, attention output and feed-forward
     network are needed for that one row (every token is still a key and value). This is the same function as
-    the full layer's row -1; at full size it skips ~0.5 of the step's ~10.7 GFLOP."""
+    the full layer's row -1 (dropout aside, which now draws for one row); at full size it skips ~5 % of a
+    step's FLOPs (benchmarks/RESULTS.md, "Policy")."""
     h = layer.norm1(seq)
     attn = layer.self_attn(h[:, -1:], h, h, need_weights=False)[0]
     x = seq[:, -1] + layer.dropout1(attn[:, 0])
