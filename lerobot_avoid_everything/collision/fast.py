@@ -990,7 +990,9 @@ def _self_tables(r: _RobotArrays) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
             if table.min() > band:
                 code[g] = _SELF_FREE
             elif len(frames) == 2:
-                kept.append(g), tables.append(table), bands.append(band)
+                kept.append(g)
+                tables.append(table)
+                bands.append(band)
         if kept:  # one table for the groups on these two joints: their least separation, the widest band
             code[kept] = len(index)
             index.append([*joints, *counts, sum(len(v) for v in values)])
