@@ -1026,6 +1026,8 @@ class _RobotArrays:
     """The robot half of the checker's arrays (shared by all checkers of one scene set)."""
 
     _instances: dict[int, _RobotArrays] = {}
+    # `_self_tables` of the self set (~0.6 s to build): the same for every scene set, so built once.
+    _shared_self_tables: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def __init__(self, scene: SphereSet) -> None:
         m = sphere_model()
@@ -1077,7 +1079,9 @@ class _RobotArrays:
             for k in range(b - 1, a - 1, -1):
                 same = k + 1 < b and self.pair_list[k + 1, 0] == self.pair_list[k, 0]
                 self.run_end[k] = self.run_end[k + 1] if same else k + 1
-        code, self.self_table_index, self.self_table_grid, self.self_table = _self_tables(self)
+        if _RobotArrays._shared_self_tables is None:
+            _RobotArrays._shared_self_tables = _self_tables(self)
+        code, self.self_table_index, self.self_table_grid, self.self_table = _RobotArrays._shared_self_tables
         # pair_groups[g] = [first link, second link, first pair, end, separation table, -1 or _SELF_FREE]
         self.pair_groups = np.concatenate([self.pair_groups, code[:, None]], axis=1)
         self.joint_limits = np.stack([JOINT_LIMITS_LOWER, JOINT_LIMITS_UPPER]).astype(np.float64)
