@@ -7,7 +7,9 @@ Two layouts are read (shared/reference/FACTS.md §5):
 Both carry the obstacles as `cuboid_centers (N, K, 3)`, `cuboid_dims (N, K, 3)`, `cuboid_quaternions (N, K, 4)`
 (wxyz), `cylinder_centers (N, M, 3)`, `cylinder_radii (N, M, 1)`, `cylinder_heights (N, M, 1)`,
 `cylinder_quaternions (N, M, 4)`; zero-size rows are padding. The target is the `right_gripper` pose reached at
-the end of each trajectory. Every trajectory is one episode, all in the split given by `--split`.
+the end of each trajectory, and the goal configuration (`observation.goal`) the configuration it ends at: the
+reference's expert planned to any IK solution, so where it ended is the only goal its data agrees with. Every
+trajectory is one episode, all in the split given by `--split`.
 """
 
 from __future__ import annotations

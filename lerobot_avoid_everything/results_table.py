@@ -1,5 +1,8 @@
-"""The metrics table of an evaluation's `results.json` as markdown, shared by the evaluation report and the
-model card (which lives in the policy layer and must not import the evaluation)."""
+"""The tables of an evaluation's `results.json` as markdown, shared by the evaluation report, its command line,
+the demo and the model card (which lives in the policy layer and must not import the evaluation).
+
+Success per problem type comes first everywhere: a policy that reaches only the neutral pose (a third of the
+problems) must not read as one that reaches a third of everything."""
 
 from __future__ import annotations
 
@@ -43,3 +46,55 @@ def markdown_table(results: dict) -> str:
         for name, summary in groups:
             rows.append(f"| {name} | " + " | ".join(_cell(summary.get(k), fmt) for k, _, fmt in COLUMNS) + " |")
     return "\n".join(rows)
+
+
+PROBLEM_TYPE_ORDER = ("neutral-goal", "neutral-start", "task-oriented")
+
+
+def _by_family_and_type(entry: dict) -> dict[str, dict[str, list[dict]]]:
+    out: dict[str, dict[str, list[dict]]] = {}
+    for e in entry["episodes"]:
+        out.setdefault(e["family"], {}).setdefault(e["problem_type"], []).append(e)
+    return out
+
+
+def _types(results: dict) -> list[str]:
+    seen = {e["problem_type"] for entry in results["methods"].values() for e in entry["episodes"]}
+    return [t for t in PROBLEM_TYPE_ORDER if t in seen] + sorted(seen - set(PROBLEM_TYPE_ORDER))
+
+
+def _pct(episodes: list[dict], key: str) -> str:
+    return f"{100.0 * sum(bool(e[key]) for e in episodes) / len(episodes):.1f}" if episodes else "–"
+
+
+def type_table(results: dict) -> str:
+    """Success % (AE) per problem type, one row per method and family, with the count of each cell, then all
+    problems and the collision rate (sphere model)."""
+    types = _types(results)
+    rows = [
+        "| method | family | " + " | ".join(f"{t} success %" for t in types) + " | all success % | collision % |",
+        "|---" * (len(types) + 4) + "|",
+    ]
+    for method, entry in results["methods"].items():
+        for family, groups in sorted(_by_family_and_type(entry).items()):
+            every = [e for g in groups.values() for e in g]
+            cells = [f"{_pct(groups.get(t, []), 'success')} (n={len(groups.get(t, []))})" for t in types]
+            rows.append(
+                f"| {method} | {family} | " + " | ".join(cells)
+                + f" | {_pct(every, 'success')} (n={len(every)}) | {_pct(every, 'sphere_collision')} |"
+            )
+    return "\n".join(rows)
+
+
+def summary_lines(results: dict) -> list[str]:
+    """One line per method and family: success per problem type first, then overall and collisions."""
+    lines = []
+    for method, entry in results["methods"].items():
+        for family, groups in sorted(_by_family_and_type(entry).items()):
+            every = [e for g in groups.values() for e in g]
+            per_type = ", ".join(f"{t} {_pct(groups[t], 'success')} %" for t in _types(results) if t in groups)
+            lines.append(
+                f"{method} · {family}: success by type {per_type}; all {_pct(every, 'success')} %"
+                f" of {len(every)}, collisions {_pct(every, 'sphere_collision')} %"
+            )
+    return lines

@@ -55,3 +55,71 @@ def dataset_fps(root: str | Path) -> int:
     if not isinstance(fps, (int, float)) or fps <= 0:
         raise ValueError(f"{path}: `fps` must be a positive number, got {fps!r}")
     return int(fps)
+
+
+# -- the goal configuration: one rule, everywhere -------------------------------------------------------------
+# A target pose has many IK solutions (a median of 21 inside the limits for tabletop targets). The expert plans
+# to, the datasets record, and every rollout (env, evaluation, lerobot-eval, ROPE, DAgger, the reach loop) hands
+# the policy the one chosen here, once per target, from the start and what the caller observes.
+GOAL_MARGIN_M = 0.005  # a goal must clear the observed obstacles by the data expert's margin
+# q7 values solved for: 31 evenly spaced over its range include the 16 that problem sampling checks targets
+# with (`scenes.base.valid_ik`), so a target accepted there always has a candidate here.
+GOAL_Q7_SAMPLES = 31
+GOAL_RULE = (
+    "the IK solution of the target (q7 on a 31-value grid, inside 95 % of the joint range) nearest the start "
+    f"configuration in joint space (Euclidean, rad) among those clear of the observed obstacles by {GOAL_MARGIN_M * 1000:g} mm "
+    "and free of self-collision; chosen once per problem"
+)
+
+
+class NoAdmissibleGoalError(ValueError):
+    """A target pose with no IK solution the rule may choose."""
+
+
+def goal_candidates(target_pose: np.ndarray) -> np.ndarray:
+    """IK solutions `(S, 7)` of one target pose `(7,)` (xyz + wxyz) inside the planning joint range."""
+    from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
+    from lerobot_avoid_everything.robot import constants as C
+    from lerobot_avoid_everything.robot.ik import inverse_kinematics
+
+    pose = torch.as_tensor(np.asarray(target_pose, dtype=np.float64))
+    (solutions,) = inverse_kinematics(pose_to_matrix(pose)[None].numpy(), num_q7_samples=GOAL_Q7_SAMPLES)
+    lo, hi = C.joint_range(C.PLANNING_RANGE_FRACTION)
+    return solutions[((solutions >= lo) & (solutions <= hi)).all(axis=1)]
+
+
+def choose_goal(target_pose: np.ndarray, start: np.ndarray, checker) -> np.ndarray:
+    """The goal configuration `(7,)` of a problem: `GOAL_RULE`. `checker` decides what "clear" means and must
+    hold only what the caller observes, at `GOAL_MARGIN_M`: `collision.fast.PlannerCollisionChecker` of the
+    scene's primitives, or `collision.occupancy.OccupancyChecker` of an obstacle cloud (`observed_checker`
+    builds either). Deterministic: the same inputs give the same goal. `NoAdmissibleGoalError` names the target
+    when no solution qualifies."""
+    from lerobot_avoid_everything._validation import check_array
+
+    target_pose = check_array("target_pose", target_pose, (7,))
+    start = check_array("start", start, (7,))
+    candidates = goal_candidates(target_pose)
+    where = f"target pose {np.round(target_pose, 4).tolist()} (xyz + wxyz, base frame)"
+    if len(candidates) == 0:
+        raise NoAdmissibleGoalError(f"{where} has no IK solution inside 95 % of the joint range: out of reach")
+    clear = candidates[np.asarray(checker.valid_batch(candidates), dtype=bool)]
+    if len(clear) == 0:
+        raise NoAdmissibleGoalError(
+            f"{where}: all {len(candidates)} IK solutions collide with the observed obstacles"
+            f" (within {GOAL_MARGIN_M * 1000:g} mm) or with the robot itself"
+        )
+    return clear[int(np.argmin(np.linalg.norm(clear - start, axis=1)))]
+
+
+def observed_checker(cuboids=None, cylinders=None, cloud=None):
+    """The checker `choose_goal` uses for what a caller observes: the scene's primitives (fully observed) or an
+    obstacle cloud `(N, 3)` (a depth camera; never the true scene behind it), at `GOAL_MARGIN_M`."""
+    if cloud is not None:
+        from lerobot_avoid_everything.collision.occupancy import OccupancyChecker
+
+        return OccupancyChecker(np.asarray(cloud, dtype=np.float64).reshape(-1, 3), 0.0, margin=GOAL_MARGIN_M)
+    if cuboids is None or cylinders is None:
+        raise ValueError("observed_checker needs the scene's `cuboids` and `cylinders`, or a `cloud`")
+    from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
+
+    return PlannerCollisionChecker(np.asarray(cuboids), np.asarray(cylinders), margin=GOAL_MARGIN_M)

@@ -47,7 +47,7 @@ def _scene_policy(dataset_meta=None, cloud_points: int | None = None, **override
     from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
     from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
 
-    inputs = {"observation.state": (7,), "observation.target": (7,)}
+    inputs = {"observation.state": (7,), "observation.target": (7,), "observation.goal": (7,)}
     if cloud_points is None:
         inputs |= {"observation.scene.cuboids": (40, 10), "observation.scene.cylinders": (16, 9)}
     features = {k: PolicyFeature(FeatureType.STATE, s) for k, s in inputs.items()}

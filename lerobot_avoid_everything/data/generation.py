@@ -24,6 +24,7 @@ import numpy as np
 from lerobot_avoid_everything.contract import MAX_CUBOIDS, MAX_CYLINDERS
 from lerobot_avoid_everything.data.writer import SPLITS, Episode, check_root, write_dataset
 from lerobot_avoid_everything.scenes.families import FAMILIES
+from lerobot_avoid_everything.task import GOAL_RULE
 
 SHARDS = "shard_[0-9][0-9][0-9][0-9][0-9].npz"  # finished shards, in `<root>.shards`
 PARTIAL_SHARDS = "shard_*.tmp.npz"  # a shard being written (renamed to its name when complete)
@@ -42,6 +43,9 @@ class GenerationConfig:
     max_cylinders: int = MAX_CYLINDERS
     split: tuple[float, float, float] = (0.8, 0.1, 0.1)
     expert: dict = field(default_factory=dict)  # ExpertConfig fields
+    # Recorded, not chosen: how each episode's goal configuration was chosen (`task.choose_goal`). Shards of
+    # another rule (or of none: earlier builds planned to any of 8 IK solutions) are never resumed into this one.
+    goal_rule: str = GOAL_RULE
 
     def __post_init__(self) -> None:
         bad = [f for f in self.family.split(",") if f not in FAMILIES]
@@ -90,8 +94,9 @@ def generate_shard(cfg: GenerationConfig, shard: int, shard_dir: str) -> dict:
     import torch
 
     from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
-    from lerobot_avoid_everything.expert import ExpertConfig, solve
+    from lerobot_avoid_everything.expert import ExpertConfig, ExpertResult, solve
     from lerobot_avoid_everything.scenes import sample_scene_and_problems
+    from lerobot_avoid_everything.task import NoAdmissibleGoalError, choose_goal, observed_checker
 
     torch.set_num_threads(1)
     expert_cfg = ExpertConfig(**cfg.expert)
@@ -112,11 +117,21 @@ def generate_shard(cfg: GenerationConfig, shard: int, shard_dir: str) -> dict:
             )
             continue
         checker = PlannerCollisionChecker(cub, cyl, margin=expert_cfg.margin)
+        goal_checker = observed_checker(cub, cyl)  # the scene is fully observed here
         arrays[f"cuboids_{scene_index}"], arrays[f"cylinders_{scene_index}"] = cub, cyl
         for k, problem in enumerate(problems):
             expert_cfg.seed = int(rng.integers(2**31 - 1))
-            result = solve(checker, problem.start, problem.goals, expert_cfg, rng)
             key = f"{scene_index}_{k}"
+            try:
+                goal = choose_goal(problem.target_pose, problem.start, goal_checker)
+            except NoAdmissibleGoalError:
+                result = ExpertResult(False, "no_admissible_goal", None, 0.0, 0.0)
+            else:
+                # The one goal of the rule, not any of the target's solutions: the data then agrees with the goal
+                # every rollout hands the policy. A problem whose chosen goal the expert cannot reach is dropped
+                # (kept in the records with its reason), never planned to another solution.
+                result = solve(checker, problem.start, goal[None], expert_cfg, rng)
+                arrays[f"goal_{key}"] = goal.astype(np.float32)
             if result.success:
                 arrays[f"traj_{key}"] = result.trajectory.astype(np.float32)
             arrays[f"target_{key}"] = problem.target_pose.astype(np.float32)
@@ -155,6 +170,7 @@ def load_shards(cfg: GenerationConfig, shard_dir: Path) -> tuple[list[Episode], 
                     Episode(
                         trajectory=data[f"traj_{key}"],
                         target=data[f"target_{key}"],
+                        goal=data[f"goal_{key}"],
                         cuboids=data[f"cuboids_{r['scene_index']}"],
                         cylinders=data[f"cylinders_{r['scene_index']}"],
                         task=f"{cfg.scene_family(r['scene_index'])}/{r['type']}",
@@ -255,6 +271,7 @@ def render_card(cfg: GenerationConfig, repo_id: str, stats: dict, splits: dict, 
         fps=fps,
         solve_rate=f"{100 * stats['solve_rate']:.1f}",
         episodes=stats["solved"],
+        goal_rule=cfg.goal_rule,
     )
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from lerobot.utils.constants import ACTION, OBS_STATE
 
-from lerobot_avoid_everything.contract import OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
+from lerobot_avoid_everything.contract import OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
 from lerobot_avoid_everything.geometry.scene import CUBOID_DIM, CYLINDER_DIM
 from lerobot_avoid_everything.robot.constants import JOINT_NAMES
 
@@ -38,6 +38,9 @@ class Episode:
     task: str  # "<family>/<problem type>"
     split: str = "train"
     scene_index: int = -1
+    # (7,) rad, the goal configuration of the problem (`task.choose_goal`); None: the trajectory's last state,
+    # where the expert ended (converted reference data, whose rule is unknown).
+    goal: np.ndarray | None = None
 
 
 def features(max_cuboids: int, max_cylinders: int) -> dict:
@@ -45,6 +48,7 @@ def features(max_cuboids: int, max_cylinders: int) -> dict:
     return {
         OBS_STATE: {"dtype": "float32", "shape": (7,), "names": joints},
         OBS_TARGET: {"dtype": "float32", "shape": (7,), "names": ["x", "y", "z", "qw", "qx", "qy", "qz"]},
+        OBS_GOAL: {"dtype": "float32", "shape": (7,), "names": joints},
         OBS_SCENE_CUBOIDS: {"dtype": "float32", "shape": (max_cuboids, CUBOID_DIM), "names": None},
         OBS_SCENE_CYLINDERS: {"dtype": "float32", "shape": (max_cylinders, CYLINDER_DIM), "names": None},
         ACTION: {"dtype": "float32", "shape": (7,), "names": joints},
@@ -129,11 +133,13 @@ def write_dataset(
         cyl = _pad(ep.cylinders, max_cylinders, CYLINDER_DIM, "cylinders")
         traj = np.asarray(ep.trajectory, dtype=np.float32)
         target = np.asarray(ep.target, dtype=np.float32)
+        goal = traj[-1] if ep.goal is None else np.asarray(ep.goal, dtype=np.float32)
         for t in range(len(traj)):
             ds.add_frame(
                 {
                     OBS_STATE: traj[t],
                     OBS_TARGET: target,
+                    OBS_GOAL: goal,
                     OBS_SCENE_CUBOIDS: cub,
                     OBS_SCENE_CYLINDERS: cyl,
                     ACTION: traj[min(t + 1, len(traj) - 1)],

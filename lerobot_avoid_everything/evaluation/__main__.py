@@ -66,9 +66,12 @@ def main(argv: list[str] | None = None) -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
     settings = parse_args(argv)
     results = evaluate(settings, progress=lambda msg: print(msg, flush=True))
-    from lerobot_avoid_everything.results_table import markdown_table
+    from lerobot_avoid_everything.results_table import markdown_table, summary_lines, type_table
 
+    print(type_table(results))
+    print()
     print(markdown_table(results))
+    print("\n".join(summary_lines(results)))
     print(f"results, plots and rollouts: {os.path.abspath(settings.output_dir)}")
 
 

@@ -1,6 +1,7 @@
 """The classical baselines of the paper, on the same problems as the policy (FACTS §7):
 
-- `expert_plan`: the data expert (sim-expert planner, smoothing, timing) on the true scene: an oracle;
+- `expert_plan`: the data expert (sim-expert planner, smoothing, timing) on the true scene: an oracle, planning
+  to the goal configuration the data's expert plans to (`task.choose_goal` on the true scene);
 - `octomap_rrtconnect_plan`: the paper's classical pipeline on a partial observation: an OctoMap (pyoctomap,
   5 mm) built from the depth camera's points with rays from the camera, RRTConnect (5 s) against it with the
   robot's collision spheres, goals by IK checked against the map; the plan is then executed and judged on the
@@ -11,76 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from lerobot_avoid_everything.collision.occupancy import OccupancyChecker
 from lerobot_avoid_everything.expert.planner import ExpertConfig, ExpertResult, solve
 from lerobot_avoid_everything.scenes.base import target_goals
 from lerobot_avoid_everything.sim.env import EpisodeProblem
-
-
-class OccupancyChecker:
-    """The planner checker interface (`is_valid`, `valid_batch`, `motion_valid`) against occupied voxels:
-    a configuration is valid when no scene-set sphere of the scene-checked links comes within half a voxel
-    diagonal of an occupied voxel's centre (clusters first, as the planner's checker), and no self-collision
-    sphere pair overlaps."""
-
-    def __init__(self, voxel_centres: np.ndarray, resolution: float, margin: float = 0.0):
-        from scipy.spatial import cKDTree
-
-        from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker, _RobotArrays
-        from lerobot_avoid_everything.robot.constants import GEOMETRY_LINKS, SCENE_COLLISION_LINKS
-
-        self._voxels, self._resolution, self.margin = voxel_centres, resolution, float(margin)
-        self._tree = cKDTree(np.asarray(voxel_centres, dtype=np.float64).reshape(-1, 3))
-        self._robot = r = _RobotArrays.get()
-        slack = 0.5 * np.sqrt(3) * resolution + margin
-        # The scene set by clusters, as the planner's checker: a cluster's bound first, its spheres if it is near.
-        link_of_cluster = np.repeat(np.arange(len(GEOMETRY_LINKS)), np.diff(r.link_clusters))
-        scene_links = [GEOMETRY_LINKS.index(n) for n in SCENE_COLLISION_LINKS]
-        keep = np.isin(link_of_cluster, scene_links)
-        self._cluster_frames = r.frame_of_link[link_of_cluster[keep]]
-        self._cluster_centres = r.clusters[keep, :3]
-        self._cluster_reach = r.clusters[keep, 3] + slack
-        self._members = [np.arange(int(a), int(b)) for a, b in r.clusters[keep, 4:6]]
-        sizes = (r.clusters[:, 5] - r.clusters[:, 4]).astype(np.int64)
-        self._sphere_frames = np.repeat(r.frame_of_link[link_of_cluster], sizes)  # per row of `r.scene`
-        self._reach = r.scene[:, 3] + slack
-        self._T = np.empty((len(r.kin_parent), 3, 4))
-        # Self-collision only: the far-away box is never near the robot.
-        far = np.array([[100.0, 100.0, 100.0, 1, 0, 0, 0, 0.1, 0.1, 0.1]])
-        self._self = PlannerCollisionChecker(far, np.zeros((0, 9)), self_collision=True)
-
-    def with_margin(self, margin: float) -> OccupancyChecker:
-        """The same map at another margin (m)."""
-        return OccupancyChecker(self._voxels, self._resolution, margin)
-
-    def is_valid(self, q: np.ndarray) -> bool:
-        from lerobot_avoid_everything.collision.fast import _fk
-
-        q = np.ascontiguousarray(q, dtype=np.float64)
-        if not self._self.is_valid(q):
-            return False
-        if self._tree.n == 0:
-            return True
-        r = self._robot
-        _fk(q, r.kin_parent, r.kin_origin, r.kin_joint, self._T)
-        T = self._T[self._cluster_frames]
-        world = np.einsum("sij,sj->si", T[:, :, :3], self._cluster_centres) + T[:, :, 3]
-        d, _ = self._tree.query(world, k=1, distance_upper_bound=float(self._cluster_reach.max()))
-        near = np.flatnonzero(d <= self._cluster_reach)
-        if len(near) == 0:
-            return True
-        spheres = np.concatenate([self._members[c] for c in near])
-        T = self._T[self._sphere_frames[spheres]]
-        world = np.einsum("sij,sj->si", T[:, :, :3], r.scene[spheres, :3]) + T[:, :, 3]
-        d, _ = self._tree.query(world, k=1, distance_upper_bound=float(self._reach[spheres].max()))
-        return bool((d > self._reach[spheres]).all())
-
-    def valid_batch(self, qs: np.ndarray) -> np.ndarray:
-        return np.array([self.is_valid(q) for q in qs], dtype=bool)
-
-    def motion_valid(self, q0: np.ndarray, q1: np.ndarray, resolution: float = 0.01) -> bool:
-        q0, q1 = np.asarray(q0, dtype=np.float64), np.asarray(q1, dtype=np.float64)
-        n = max(1, int(np.ceil(np.abs(q1 - q0).max() / resolution)))
-        return all(self.is_valid(q0 + (q1 - q0) * (k / n)) for k in range(1, n + 1))
 
 
 def octomap_voxels(points: np.ndarray, sensor_origin: np.ndarray, resolution: float = 0.005) -> np.ndarray:
@@ -95,19 +30,28 @@ def octomap_voxels(points: np.ndarray, sensor_origin: np.ndarray, resolution: fl
     return np.asarray(occupied, dtype=np.float64).reshape(-1, 3)
 
 
-def _plan(problem: EpisodeProblem, checker, cfg: ExpertConfig, seed: int) -> ExpertResult:
-    goals = target_goals(problem.target, checker)
+def _plan(problem: EpisodeProblem, checker, cfg: ExpertConfig, seed: int, goals: np.ndarray | None = None):
+    if goals is None:
+        goals = target_goals(problem.target, checker)
     if len(goals) == 0:
         return ExpertResult(False, "no_collision_free_ik", None, 0.0, 0.0)
     return solve(checker, problem.start, goals, cfg, np.random.default_rng(seed))
 
 
 def expert_plan(problem: EpisodeProblem, cfg: ExpertConfig | None = None, seed: int = 0) -> ExpertResult:
-    """The data expert on the true scene."""
+    """The data expert on the true scene, to the problem's goal configuration (its own, or the rule's)."""
     from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
+    from lerobot_avoid_everything.task import NoAdmissibleGoalError, choose_goal, observed_checker
 
     cfg = cfg or ExpertConfig()
-    return _plan(problem, PlannerCollisionChecker(problem.cuboids, problem.cylinders, margin=cfg.margin), cfg, seed)
+    goal = problem.goal
+    if goal is None:
+        try:
+            goal = choose_goal(problem.target, problem.start, observed_checker(problem.cuboids, problem.cylinders))
+        except NoAdmissibleGoalError:
+            return ExpertResult(False, "no_admissible_goal", None, 0.0, 0.0)
+    checker = PlannerCollisionChecker(problem.cuboids, problem.cylinders, margin=cfg.margin)
+    return _plan(problem, checker, cfg, seed, np.asarray(goal, dtype=np.float64)[None])
 
 
 def octomap_rrtconnect_plan(
@@ -118,7 +62,8 @@ def octomap_rrtconnect_plan(
     time_limit: float = 5.0,
     seed: int = 0,
 ) -> ExpertResult:
-    """RRTConnect against an OctoMap of the camera's points (the paper's classical pipeline)."""
+    """RRTConnect against an OctoMap of the camera's points (the paper's classical pipeline), to any of the
+    target's IK solutions that are clear in the map (a planner needs no single goal)."""
     checker = OccupancyChecker(octomap_voxels(points, sensor_origin, resolution), resolution)
     cfg = ExpertConfig(planner="rrtconnect", time_limit=time_limit, check_budget=None, margin=0.0, seed=seed)
     return _plan(problem, checker, cfg, seed)

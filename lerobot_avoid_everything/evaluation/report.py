@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_avoid_everything.results_table import markdown_table
+from lerobot_avoid_everything.results_table import markdown_table, type_table
 
 
 def _plots(results: dict, out: Path, horizon: int) -> list[str]:
@@ -77,6 +77,9 @@ def write_report(results: dict, rollouts: dict, out: Path, fps: int) -> None:
         f"# Evaluation ({s['obs_type']} observation, {s['episode_length']}-step protocol)\n\n"
         "Success (AE): reached (1 cm, 15°) with no sphere-model collision up to that step. Success (MπNets"
         " strict): reached at the end, no mesh collision, self-collision or joint-limit violation at any step.\n\n"
+        "## Success by problem type\n\n"
+        f"{type_table(results)}\n\n"
+        "## Every metric\n\n"
         f"{markdown_table(results)}\n"
     )
     (out / "results.md").write_text(md)

@@ -18,8 +18,8 @@ import numpy as np
 import torch
 from lerobot.utils.constants import OBS_STATE
 
-from lerobot_avoid_everything.contract import OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
-from lerobot_avoid_everything.finetune.rope import rollout
+from lerobot_avoid_everything.contract import OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
+from lerobot_avoid_everything.finetune.rope import PROBLEM_KEYS, rollout
 
 EXPERTS = {"default": 0.005, "conservative": 0.02}  # collision margin, m
 
@@ -49,23 +49,25 @@ class DaggerConfig:
 
 def _solve_one(job: tuple) -> tuple[np.ndarray | None, str, float, bool, bool]:
     """`(trajectory or None, reason, seconds, whether the start lay inside the margin and was left, whether the
-    goal lay inside it and was entered)`."""
+    goal lay inside it and was entered)`. The expert plans to the problem's goal configuration, the one the
+    rollout was handed (chosen once per target); a problem without one (a dataset built before goals were
+    recorded) gets the rule's choice from this state (`task.choose_goal`)."""
     from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
     from lerobot_avoid_everything.expert.planner import ExpertConfig, solve
-    from lerobot_avoid_everything.scenes.base import target_goals
+    from lerobot_avoid_everything.task import NoAdmissibleGoalError, choose_goal, observed_checker
 
-    start, target, cub, cyl, expert_kw, seed = job
+    start, target, goal, cub, cyl, expert_kw, seed = job
     t0 = time.perf_counter()
     cfg = ExpertConfig(**expert_kw)
     checker = PlannerCollisionChecker(cub, cyl, margin=cfg.margin)
-    goals = target_goals(target, checker)
-    if len(goals) == 0 and cfg.escape_start:
-        # No solution clear of the margin (targets near walls, for the 2 cm expert): the expert reaches one in
-        # no contact from outside its margin (`expert.planner.solve`).
-        goals = target_goals(target, checker.with_margin(0.0))
-    if len(goals) == 0:
-        return None, "no_collision_free_ik", time.perf_counter() - t0, False, False
-    r = solve(checker, start, goals, cfg, np.random.default_rng(seed))
+    if goal is None:
+        try:
+            goal = choose_goal(target, start, observed_checker(cub, cyl))
+        except NoAdmissibleGoalError:
+            return None, "no_admissible_goal", time.perf_counter() - t0, False, False
+    # A goal inside this expert's margin (the 2 cm expert near walls) is reached from outside the margin
+    # (`expert.planner.solve`).
+    r = solve(checker, start, np.asarray(goal, dtype=np.float64)[None], cfg, np.random.default_rng(seed))
     return r.trajectory, r.reason, time.perf_counter() - t0, r.escaped, r.approached
 
 
@@ -83,6 +85,7 @@ def relabel_jobs(policy, batch: dict[str, torch.Tensor], cfg: DaggerConfig, seed
                 (
                     out["states"][b, j].double().cpu().numpy(),
                     batch[OBS_TARGET][b].double().cpu().numpy(),
+                    batch[OBS_GOAL][b].double().cpu().numpy() if OBS_GOAL in batch else None,
                     batch[OBS_SCENE_CUBOIDS][b].double().cpu().numpy(),
                     batch[OBS_SCENE_CYLINDERS][b].double().cpu().numpy(),
                     expert_kw,
@@ -113,20 +116,22 @@ def write_relabelled(root: Path, repo_id: str, jobs: list[tuple], results: list,
     for job, (traj, *_) in zip(jobs, results, strict=True):
         if traj is None:
             continue
-        _, target, cub, cyl, _, _ = job
+        _, target, goal, cub, cyl, _, _ = job
         episodes.append(
             Episode(
                 trajectory=traj,
                 target=target,
+                goal=goal,
                 cuboids=cub[np.abs(cub).sum(1) > 0],
                 cylinders=cyl[np.abs(cyl).sum(1) > 0],
                 task=f"{family}/dagger",
             )
         )
     if episodes:
-        write_dataset(root, repo_id, episodes, fps, jobs[0][2].shape[0], jobs[0][3].shape[0], progress=False)
+        write_dataset(root, repo_id, episodes, fps, jobs[0][3].shape[0], jobs[0][4].shape[0], progress=False)
     return len(episodes)
 
 
 def states_of(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    return {k: batch[k] for k in (OBS_STATE, OBS_TARGET, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS)}
+    """What a rollout from the batch's states needs: the states and their problems (target, goal, scene)."""
+    return {k: batch[k] for k in (OBS_STATE, *PROBLEM_KEYS) if k in batch}

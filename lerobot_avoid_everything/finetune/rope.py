@@ -2,7 +2,7 @@
 
 From dataset states, the latest policy is rolled out for up to `horizon` steps. A rollout stops when its next
 configuration would collide (sphere model): that configuration is corrected by Adam on the collision hinge
-over the spheres (`correct_configurations`) and `(state, corrected next, target, scene)` goes to the
+over the spheres (`correct_configurations`) and `(state, corrected next, target, goal, scene)` goes to the
 correction buffer; or when it reaches the target or the horizon: the original expert sample goes to the
 collision-free buffer. Training batches hold a fraction `ratio` of corrections (`RopeBuffers.pop_batch`).
 """
@@ -16,11 +16,19 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor
 
 from lerobot_avoid_everything.collision.batched import sphere_clearances
-from lerobot_avoid_everything.contract import OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
+from lerobot_avoid_everything.contract import OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
 from lerobot_avoid_everything.robot import constants as C
 from lerobot_avoid_everything.task import is_reached, pose_errors_batched
 
-SAMPLE_KEYS = (OBS_STATE, ACTION, OBS_TARGET, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS)
+# What a sample's problem carries, copied with each of its states. The goal configuration stays the problem's
+# (chosen once per target, `task.choose_goal`): a rollout from a dataset state is handed its episode's goal.
+PROBLEM_KEYS = (OBS_TARGET, OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS)
+SAMPLE_KEYS = (OBS_STATE, ACTION, *PROBLEM_KEYS)
+
+
+def sample_keys(batch: dict) -> tuple[str, ...]:
+    """The `SAMPLE_KEYS` a batch holds (a dataset built before goals were recorded has no `observation.goal`)."""
+    return tuple(k for k in SAMPLE_KEYS if k in batch)
 
 
 @dataclass
@@ -95,12 +103,13 @@ def rollout(policy, batch: dict[str, Tensor], horizon: int) -> dict[str, Tensor]
     done_reached = torch.zeros_like(active)
     was_training = policy.training
     policy.eval()
-    cub, cyl, tgt = batch[OBS_SCENE_CUBOIDS].float(), batch[OBS_SCENE_CYLINDERS].float(), batch[OBS_TARGET].float()
+    problem = {k: batch[k].float() for k in PROBLEM_KEYS if k in batch}
+    cub, cyl, tgt = problem[OBS_SCENE_CUBOIDS], problem[OBS_SCENE_CYLINDERS], problem[OBS_TARGET]
     for j in range(1, horizon + 1):
         idx = active.nonzero()[:, 0]
         if len(idx) == 0:
             break
-        sub = {OBS_STATE: q[idx], OBS_TARGET: tgt[idx], OBS_SCENE_CUBOIDS: cub[idx], OBS_SCENE_CYLINDERS: cyl[idx]}
+        sub = {OBS_STATE: q[idx], **{k: v[idx] for k, v in problem.items()}}
         nxt = policy.predict_action_chunk(sub)[:, 0].float()
         states[idx, j] = nxt
         steps[idx] = j
@@ -120,13 +129,14 @@ class RopeBuffers:
 
     def __init__(self, cfg: RopeConfig):
         self.cfg = cfg
-        self.corrected: dict[str, list[Tensor]] = {k: [] for k in SAMPLE_KEYS}
-        self.free: dict[str, list[Tensor]] = {k: [] for k in SAMPLE_KEYS}
+        self.keys: tuple[str, ...] | None = None  # those of the first batch collected (`sample_keys`)
+        self.corrected: dict[str, list[Tensor]] = {}
+        self.free: dict[str, list[Tensor]] = {}
         self.stats = {"rollouts": 0, "collided": 0, "corrected": 0, "gave_up": 0, "reached": 0}
 
     @staticmethod
     def _size(buf) -> int:
-        return sum(len(t) for t in buf[OBS_STATE])
+        return sum(len(t) for t in buf.get(OBS_STATE, []))
 
     def __len__(self) -> int:
         return self._size(self.corrected) + self._size(self.free)
@@ -138,7 +148,10 @@ class RopeBuffers:
         self.stats["rollouts"] += B
         self.stats["collided"] += int(out["collided"].sum())
         self.stats["reached"] += int(out["reached"].sum())
-        cpu = {k: batch[k].detach().float().cpu() for k in SAMPLE_KEYS}
+        if self.keys is None:
+            self.keys = sample_keys(batch)
+            self.corrected, self.free = {k: [] for k in self.keys}, {k: [] for k in self.keys}
+        cpu = {k: batch[k].detach().float().cpu() for k in self.keys}
         hit = out["collided"].nonzero()[:, 0].cpu()
         if len(hit):
             steps = out["steps"][hit.to(out["steps"].device)]
@@ -154,11 +167,11 @@ class RopeBuffers:
             if len(keep):
                 self.corrected[OBS_STATE].append(prev[ok])
                 self.corrected[ACTION].append(fixed[ok].float())
-                for k in (OBS_TARGET, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS):
+                for k in self.keys[2:]:  # the problem's keys
                     self.corrected[k].append(cpu[k][keep])
         free = (~out["collided"]).nonzero()[:, 0].cpu()
         if len(free):
-            for k in SAMPLE_KEYS:
+            for k in self.keys:
                 self.free[k].append(cpu[k][free])
 
     def ready(self, batch_size: int) -> bool:
@@ -176,6 +189,6 @@ class RopeBuffers:
             parts.append({k: t[:n] for k, t in cat.items()})
             for k in buf:
                 buf[k] = [cat[k][n:]] if len(cat[k]) > n else []
-        batch = {k: torch.cat([p[k] for p in parts]) for k in SAMPLE_KEYS}
+        batch = {k: torch.cat([p[k] for p in parts]) for k in self.keys}
         batch["is_correction"] = torch.arange(batch_size) < n_corr
         return batch

@@ -46,7 +46,7 @@ def _table(rows: list[tuple[str, object]]) -> str:
 def evaluation_tables(eval_dir: Path) -> str:
     """The metrics table of every evaluation stored under `eval_dir` (`results.json`, or one per subfolder,
     e.g. `eval/cubby_depth/results.json`), each under a heading that says its problems and observation."""
-    from lerobot_avoid_everything.results_table import markdown_table
+    from lerobot_avoid_everything.results_table import markdown_table, type_table
 
     parts = []
     for path in sorted(eval_dir.glob("**/results.json")):
@@ -57,7 +57,10 @@ def evaluation_tables(eval_dir: Path) -> str:
             if not s.get("dataset_root")
             else (f"the {s.get('split')} split of {s.get('dataset_root')}")
         )
-        parts.append(f"### {where}, {s.get('obs_type', 'scene')} observation\n\n{markdown_table(results)}")
+        parts.append(
+            f"### {where}, {s.get('obs_type', 'scene')} observation\n\nSuccess by problem type:\n\n"
+            f"{type_table(results)}\n\nEvery metric:\n\n{markdown_table(results)}"
+        )
     return "\n\n".join(parts)
 
 

@@ -6,6 +6,9 @@ FACTS.md §2–4). The `configs/` presets scale the network down for CPU work.
 Input/output contract (keys from the data contract of shared/DESIGN.md):
 - `observation.state (B, 7)`: joint angles, rad.
 - `observation.target (B, 7)`: target `right_gripper` pose, xyz + quaternion wxyz, base frame.
+- `observation.goal (B, 7)` (with `goal_token`, the default): the goal configuration, rad, the one IK solution
+  of the target that `task.choose_goal` chose for the problem (datasets carry it; the env, the evaluation,
+  ROPE/DAgger and the reach loop compute it once per target with the same rule).
 - obstacles, either `observation.scene.cuboids (B, K, 10)` + `observation.scene.cylinders (B, M, 9)` (fully
   observed; the policy samples the surface) or `observation.environment_state (B, N, 3)` (a point cloud).
 - `action (B, 7)`: the next absolute joint configuration, rad (training target, and `select_action`'s output).
@@ -20,7 +23,7 @@ from lerobot.optim import AdamWConfig
 from lerobot.optim.schedulers import LRSchedulerConfig
 from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
 
-from lerobot_avoid_everything.contract import OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
+from lerobot_avoid_everything.contract import OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
 from lerobot_avoid_everything.policy.schedulers import LinearWarmupConstantSchedulerConfig
 
 
@@ -51,6 +54,11 @@ class AvoidEverythingConfig(PreTrainedConfig):
     # A target-pose token beside the joint token: the one deviation from the appendix (see `MPiFormer`'s
     # docstring and benchmarks/RESULTS.md, "Learning"); False gives the appendix's model.
     target_token: bool = True
+    # A goal-configuration token beside them: the second deviation, on by default. A target pose has many IK
+    # solutions and the expert's choice among them differs between episodes; given the one chosen by a rule the
+    # policy can repeat (`task.choose_goal`), an MLP control goes from 24 % to 91 % closed-loop success on
+    # tabletop problems (benchmarks/RESULTS.md, "goal"). Needs `observation.goal`; False gives a model without it.
+    goal_token: bool = True
     # The head outputs Δq (normalised joints) in units of this step; 0.05 is about the largest normalised step
     # of the expert at the velocity limits and 18 fps (2 · 2.175 / 18 / 5.79 = 0.042 for joint 1).
     delta_scale: float = 0.05
@@ -139,6 +147,14 @@ class AvoidEverythingConfig(PreTrainedConfig):
         missing = [k for k in (OBS_STATE, OBS_TARGET) if k not in self.input_features]
         if missing:
             raise ValueError(f"avoid_everything needs input feature(s) {missing}; got {sorted(self.input_features)}")
+        if self.goal_token and OBS_GOAL not in self.input_features:
+            raise ValueError(
+                f"`policy.goal_token=true` needs the input feature `{OBS_GOAL}` (the goal configuration), which this"
+                " dataset lacks: it was built before goals were recorded. Rebuild it with"
+                " `python -m dataset_builders.generate` (or `dataset_builders.convert_reference`, which derives the"
+                " goal from each episode's last configuration), or train without the goal token:"
+                " `--policy.goal_token=false`"
+            )
         has_scene = OBS_SCENE_CUBOIDS in self.input_features and OBS_SCENE_CYLINDERS in self.input_features
         if not has_scene and OBS_ENV_STATE not in self.input_features:
             raise ValueError(

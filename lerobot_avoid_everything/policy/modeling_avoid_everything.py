@@ -20,7 +20,7 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor, nn
 
 from lerobot_avoid_everything._validation import check_tensor
-from lerobot_avoid_everything.contract import OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
+from lerobot_avoid_everything.contract import OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
 from lerobot_avoid_everything.geometry.sampling import sample_scene_surface
 from lerobot_avoid_everything.geometry.sdf import scene_sdf
 from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
@@ -85,7 +85,7 @@ WORKSPACE_RADIUS_M = 5.0  # no target, obstacle or cloud point of a Panda's task
 def _check_batch(batch: dict) -> None:
     """Refuse a meaningless batch with the key named: differing batch sizes, a target quaternion of zero norm,
     an empty obstacle cloud, or positions further than `WORKSPACE_RADIUS_M` from the base."""
-    keys = (OBS_STATE, OBS_TARGET, ACTION, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_ENV_STATE)
+    keys = (OBS_STATE, OBS_TARGET, OBS_GOAL, ACTION, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_ENV_STATE)
     tensors = {k: batch[k] for k in keys if isinstance(batch.get(k), Tensor) and batch[k].ndim > 0}
     sizes = {k: v.shape[0] for k, v in tensors.items()}
     if len(set(sizes.values())) > 1:
@@ -192,11 +192,14 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
         xyz, feats = self._point_cloud(T_base_frames[:, :-1], T_base_target, batch)
         T_gripper_target = rigid_inverse(T_base_frames[:, -1]) @ T_base_target
         q_n = normalize_joints(q)
+        goal_n = None
+        if self.config.goal_token:
+            goal_n = normalize_joints(_check_key(batch, OBS_GOAL, (7,)).to(q.dtype))
         low_precision = not self.training and self.config.inference_precision == "bfloat16"
         model = self.model if self.training or torch.is_grad_enabled() else self._inference_model()
         with torch.autocast(q.device.type, dtype=torch.bfloat16, enabled=low_precision):
             random_start = not self.config.deterministic and self.training
-            delta = model(xyz, feats, q_n, T_base_target, T_gripper_target, random_start=random_start)
+            delta = model(xyz, feats, q_n, T_base_target, T_gripper_target, goal_n, random_start=random_start)
         delta = delta.to(q.dtype)
         return unnormalize_joints((q_n + delta).clamp(-1.0, 1.0))
 

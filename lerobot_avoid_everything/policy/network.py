@@ -241,7 +241,7 @@ class MPiFormer(nn.Module):
     token's output → one linear layer → Δq (appendix A).
 
     `forward(xyz (B, P, 3), features (B, P, F), q_normalized (B, 7), T_base_target (B, 4, 4),
-    T_gripper_target (B, 4, 4))` returns the normalised step `(B, 7)`.
+    T_gripper_target (B, 4, 4), goal_normalized (B, 7) | None)` returns the normalised step `(B, 7)`.
 
     One deviation from the appendix, on by default (`cfg.target_token`; off gives the appendix's model): a
     target token, a linear map of the target pose in the base frame and in the current gripper's frame (each
@@ -251,6 +251,14 @@ class MPiFormer(nn.Module):
     handful of tokens, and the CPU preset learns the step's direction several times slower per sample than
     with the token. The gripper-frame pose is zero error at the goal: a policy that must stop within 1 cm reads
     how far it still is without re-deriving the forward kinematics from the joints.
+
+    A second deviation, on by default (`cfg.goal_token`): a goal token, a linear map of the normalised goal
+    configuration and of its difference from the current joints. A target pose has many IK solutions (a median
+    of 21); the expert ends at one of them, and which one differs from episode to episode, so a network given
+    only the pose must learn the inverse kinematics and average over that choice. Given the goal of one rule
+    (`task.choose_goal`, which the data's expert planned to), the step's direction in joint space is read off
+    the token. Measured reason (benchmarks/RESULTS.md, "goal"): with the goal, a blind MLP control reaches 91 %
+    of tabletop problems against 24 % without it.
 
     Two choices of scale, measured in benchmarks/RESULTS.md ("Learning"), make it learn as fast per sample as an
     MLP on the joints and target pose; the layers are the appendix's:
@@ -277,8 +285,11 @@ class MPiFormer(nn.Module):
         self.point_proj = nn.Linear(in_features, d) if in_features != d else nn.Identity()
         self.joint_token = nn.Linear(7, d)
         self.target_token = nn.Linear(18, d) if cfg.target_token else None
+        self.goal_token = nn.Linear(14, d) if cfg.goal_token else None
         self.action_token = nn.Parameter(torch.zeros(1, 1, d))
-        self.token_type = nn.Embedding(4, d)  # point tokens, joint token, action token, target token
+        # point tokens, joint token, action token, target token (and goal token): a model without the goal token
+        # keeps the state dict it had before there was one.
+        self.token_type = nn.Embedding(5 if cfg.goal_token else 4, d)
         layer = nn.TransformerEncoderLayer(
             d, cfg.n_heads, cfg.dim_feedforward, cfg.dropout, activation="gelu", batch_first=True, norm_first=True
         )
@@ -299,6 +310,7 @@ class MPiFormer(nn.Module):
         q_normalized: torch.Tensor,
         T_base_target: torch.Tensor,
         T_gripper_target: torch.Tensor,
+        goal_normalized: torch.Tensor | None = None,
         random_start: bool = False,
     ) -> torch.Tensor:
         for sa in self.sa:
@@ -310,6 +322,11 @@ class MPiFormer(nn.Module):
         if self.target_token is not None:
             pose = torch.cat([_pose_features(T_base_target), _pose_features(T_gripper_target)], dim=-1)
             seq.append(self.target_token(pose)[:, None] + types[3])
+        if self.goal_token is not None:
+            if goal_normalized is None:
+                raise ValueError("this model has a goal token: pass the normalised goal configuration")
+            goal = torch.cat([goal_normalized, goal_normalized - q_normalized], dim=-1)
+            seq.append(self.goal_token(goal)[:, None] + types[4])
         seq = torch.cat([*seq, self.action_token.expand(B, -1, -1) + types[2]], dim=1)  # action token last
         *layers, last = self.transformer.layers
         for layer in layers:

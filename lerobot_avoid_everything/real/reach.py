@@ -6,7 +6,9 @@
         --robot.calibration_file=cams.json
     python -m lerobot_avoid_everything.real.reach --policy_path=... --dry_run=true --family=cubby
 
-Each tick (`rate_hz`, the paper ran ~25 Hz): read joints and the newest depth frames (camera), build the
+The goal configuration (the one IK solution of the target the policy is handed, `task.choose_goal`) is chosen
+once, on the first tick, from the joints and the camera's cloud then (or given: `--goal`). Each tick (`rate_hz`,
+the paper ran ~25 Hz): read joints and the newest depth frames (camera), build the
 obstacle cloud (`DepthToCloudProcessorStep`), run the policy (model), send its next configuration through the
 robot's safety layer (send); then wait for the next tick. The per-tick latency of each stage is logged and
 summarised; the loop stops when the gripper reaches the target (1 cm, 15°, the paper's success thresholds), at
@@ -25,11 +27,18 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_avoid_everything.contract import OBS_TARGET
+from lerobot_avoid_everything.contract import OBS_GOAL, OBS_TARGET
 from lerobot_avoid_everything.real.config_franka_panda import FrankaPandaConfig
 from lerobot_avoid_everything.real.safety import StaleInputError, StepLimiter, StepLimits, UnsafeCommandError
 from lerobot_avoid_everything.robot import constants as C
-from lerobot_avoid_everything.task import is_reached, pose_errors
+from lerobot_avoid_everything.task import (
+    NoAdmissibleGoalError,
+    choose_goal,
+    goal_candidates,
+    is_reached,
+    observed_checker,
+    pose_errors,
+)
 
 logger = logging.getLogger(__name__)
 STAGES = ("camera", "cloud", "model", "send")
@@ -40,6 +49,9 @@ class ReachConfig:
     policy_path: str = ""
     # Target gripper pose in the base frame: x y z (m) + quaternion w x y z. Dry run: the scene's own target.
     target: list[float] | None = None
+    # A joint goal (7 rad) the user already has, instead of the rule's choice; with no --target, its gripper
+    # pose is the target.
+    goal: list[float] | None = None
     rate_hz: float | None = None  # default: the robot's control_rate_hz, which the safety limits are derived for
     timeout_s: float = 20.0
     device: str = "cpu"
@@ -58,10 +70,21 @@ class ReachConfig:
     def __post_init__(self):
         if not self.policy_path:
             raise ValueError("--policy_path is required (a checkpoint's pretrained_model folder or a Hub id)")
+        if self.goal is not None:
+            self.goal = check_reach_goal(self.goal)
+            if self.target is None:
+                self.target = goal_pose(self.goal)
         if self.target is None and not self.dry_run:
-            raise ValueError("--target is required on the arm (x y z qw qx qy qz in the base frame)")
+            raise ValueError("--target (x y z qw qx qy qz in the base frame) or --goal (7 joints, rad) is required")
         if self.target is not None:
             self.target = check_reach_target(self.target)
+        if self.goal is not None:
+            pos, ori = pose_errors(np.asarray(self.goal)[None], np.asarray(self.target))
+            if not is_reached(pos[0], ori[0]):
+                raise ValueError(
+                    f"--goal {self.goal} puts the gripper {pos[0] * 100:.1f} cm and {ori[0]:.1f} deg from --target:"
+                    " give one of them, or a goal that reaches the target"
+                )
         if self.rate_hz is None:
             self.rate_hz = self.robot.control_rate_hz
         if not self.rate_hz >= 1 or not self.timeout_s > 0:
@@ -73,14 +96,35 @@ class ReachConfig:
             )
 
 
-def check_reach_target(target) -> list[float]:
-    """`--target` as 7 floats (x y z, unit quaternion w x y z) if finite, of non-zero quaternion and reachable
-    (an IK solution inside the joint limits); else `ValueError` naming what is wrong. Checked before connecting."""
+def check_reach_goal(goal) -> list[float]:
+    """`--goal` as 7 finite joint positions inside the joint limits; else `ValueError` naming the joint."""
+    g = np.asarray(goal, dtype=np.float64).reshape(-1)
+    if g.shape != (7,) or not np.isfinite(g).all():
+        raise ValueError(f"--goal needs 7 finite joint positions (rad), got {np.asarray(goal).tolist()}")
+    outside = np.flatnonzero((g < C.JOINT_LIMITS_LOWER) | (g > C.JOINT_LIMITS_UPPER))
+    if len(outside):
+        j = int(outside[0])
+        raise ValueError(
+            f"--goal joint {j + 1} = {g[j]:.4f} rad is outside its limits"
+            f" [{C.JOINT_LIMITS_LOWER[j]:.4f}, {C.JOINT_LIMITS_UPPER[j]:.4f}]"
+        )
+    return g.tolist()
+
+
+def goal_pose(goal) -> list[float]:
+    """The `right_gripper` pose (x y z qw qx qy qz) of a joint configuration."""
     import torch
 
-    from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
-    from lerobot_avoid_everything.robot.ik import inverse_kinematics
+    from lerobot_avoid_everything.robot.kinematics import frame_pose
+    from lerobot_avoid_everything.scenes.base import pose_to_vector
 
+    return pose_to_vector(frame_pose(torch.as_tensor(goal, dtype=torch.float64)[None])[0].numpy()).tolist()
+
+
+def check_reach_target(target) -> list[float]:
+    """`--target` as 7 floats (x y z, unit quaternion w x y z) if finite, of non-zero quaternion and reachable
+    (an IK solution the goal rule may choose, `task.goal_candidates`); else `ValueError` naming what is wrong.
+    Checked before connecting."""
     t = np.asarray(target, dtype=np.float64).reshape(-1)
     if t.shape != (7,):
         raise ValueError(f"--target needs 7 numbers (x y z qw qx qy qz), got {t.size}")
@@ -90,16 +134,16 @@ def check_reach_target(target) -> list[float]:
     if norm < 1e-6:
         raise ValueError(f"--target's quaternion (qw qx qy qz) {t[3:].tolist()} has zero norm: no orientation")
     t[3:] /= norm
-    T = pose_to_matrix(torch.as_tensor(t)).numpy()
-    (solutions,) = inverse_kinematics(T[None], num_q7_samples=16)
-    inside = ((solutions >= C.JOINT_LIMITS_LOWER) & (solutions <= C.JOINT_LIMITS_UPPER)).all(axis=1)
-    if not inside.any():
-        raise ValueError(f"--target {t.tolist()} is out of reach: no IK solution inside the joint limits")
+    if len(goal_candidates(t)) == 0:
+        raise ValueError(
+            f"--target {t.tolist()} is out of reach: no IK solution inside 95 % of the joint range, so no goal"
+            " configuration can be chosen for it"
+        )
     return t.tolist()
 
 
 class PolicyStep:
-    """One policy call: `(q, cloud, target) -> next configuration (7,)`, on the checkpoint's own processors."""
+    """One policy call: `(q, cloud, target, goal) -> next configuration (7,)`, on the checkpoint's own processors."""
 
     def __init__(self, policy_path: str, device: str = "cpu"):
         from lerobot_avoid_everything.policy.loading import load_policy
@@ -108,16 +152,17 @@ class PolicyStep:
         # One call before the loop: the first pays for JIT compilation (numba ball query) and allocator warm-up,
         # hundreds of ms that would otherwise trip the watchdog on the first tick.
         rng = np.random.default_rng(0)
-        self(C.NEUTRAL_CONFIG, rng.uniform(-1, 1, (4096, 3)), np.array([0.5, 0, 0.4, 0, 1, 0, 0]))
+        self(C.NEUTRAL_CONFIG, rng.uniform(-1, 1, (4096, 3)), np.array([0.5, 0, 0.4, 0, 1, 0, 0]), C.NEUTRAL_CONFIG)
         self.policy.reset()
 
-    def __call__(self, q: np.ndarray, cloud: np.ndarray, target: np.ndarray) -> np.ndarray:
+    def __call__(self, q: np.ndarray, cloud: np.ndarray, target: np.ndarray, goal: np.ndarray) -> np.ndarray:
         import torch
         from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
 
         batch = {
             OBS_STATE: torch.as_tensor(q, dtype=torch.float32)[None],
             OBS_TARGET: torch.as_tensor(target, dtype=torch.float32)[None],
+            OBS_GOAL: torch.as_tensor(goal, dtype=torch.float32)[None],
             OBS_ENV_STATE: torch.as_tensor(cloud, dtype=torch.float32)[None],
         }
         with torch.inference_mode():
@@ -150,6 +195,7 @@ class ArmSession:
             self.robot.disconnect()
             raise
         self.target = np.asarray(cfg.target, dtype=np.float64)
+        self.goal = None if cfg.goal is None else np.asarray(cfg.goal, dtype=np.float64)  # else chosen on tick 1
 
     def observe(self) -> tuple[np.ndarray, np.ndarray, float]:
         t0 = time.perf_counter()
@@ -181,6 +227,7 @@ class DryRunSession:
         self.env = AvoidEverythingEnv(task=cfg.family, obs_type="depth", fps=round(cfg.rate_hz))
         obs, _ = self.env.reset(seed=cfg.seed)
         self.target = np.asarray(cfg.target if cfg.target is not None else obs["target"], dtype=np.float64)
+        self.goal = None if cfg.goal is None else np.asarray(cfg.goal, dtype=np.float64)  # else chosen on tick 1
         self.camera = MujocoDepthRenderer(self.env.model, DEPTH_CAMERA)
         calib = self.camera.calibration(self.env.data)
         self.to_cloud = CloudBuilder(
@@ -212,14 +259,22 @@ class DryRunSession:
 
 def control_loop(session, policy: PolicyStep, rate_hz: float, timeout_s: float, ticks: list[dict]) -> str:
     """Run ticks until reached, timeout or a refused command (the arm is then held); appends one record per tick
-    to `ticks` (so a crash keeps the finished ones) and returns why it stopped."""
+    to `ticks` (so a crash keeps the finished ones) and returns why it stopped. Without a `session.goal`, the rule
+    chooses it on the first tick from the joints and the cloud (`task.choose_goal`), once for the reach; a target
+    with no admissible goal stops the loop before any command is sent."""
     period = 1.0 / rate_hz
     start = next_tick = time.perf_counter()
     while time.perf_counter() - start < timeout_s:
         t0 = time.perf_counter()
         q, cloud, camera_s = session.observe()
+        if session.goal is None:
+            try:
+                session.goal = choose_goal(session.target, q, observed_checker(cloud=cloud))
+            except NoAdmissibleGoalError as e:
+                logger.error("no goal configuration, nothing sent: %s", e)
+                return f"no_admissible_goal: {e}"
         t1 = time.perf_counter()
-        q_next = policy(q, cloud, session.target)
+        q_next = policy(q, cloud, session.target, session.goal)
         t2 = time.perf_counter()
         try:
             sent = session.send(q_next)
@@ -301,6 +356,7 @@ def run(cfg: ReachConfig) -> dict:
             "summary": summarize(ticks, cfg.rate_hz, stop_reason),
             "ticks": ticks,
             "target": session.target.tolist(),
+            "goal": None if session.goal is None else np.asarray(session.goal).tolist(),
             "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(cfg).items() if k != "robot"},
         }
         if cfg.log_file is not None:  # written on every exit, a crash included

@@ -7,6 +7,9 @@ it exactly, clipped to the joint limits (the paper's rollout protocol, FACTS §7
 contacts, it does not filter the command; dynamics belong to the real arm only. Observations (LeRobot's
 `preprocess_observation` maps them):
 - `agent_pos (7,)` → `observation.state`; `target (7,)` → `observation.target`;
+- `goal (7,)` → `observation.goal`: the problem's goal configuration, chosen once per episode at reset by
+  `task.choose_goal` from the start and what this observation type shows (the primitives, or the camera's
+  cloud: never the true scene behind it), unless the problem gives one (`EpisodeProblem.goal`);
 - `obs_type="scene"`: `scene.cuboids (40, 10)`, `scene.cylinders (16, 9)` → `observation.scene.*`;
 - `obs_type="depth"`: `environment_state (4096, 3)` from the randomised depth camera (sim/depth.py).
 An episode terminates when the gripper reaches the target (1 cm, 15°; FACTS §7) and is truncated after
@@ -24,6 +27,7 @@ import numpy as np
 from lerobot_avoid_everything.collision.mujoco_validation import MeshCollisions
 from lerobot_avoid_everything.contract import (
     ENV_CLOUD,
+    ENV_GOAL,
     ENV_SCENE_CUBOIDS,
     ENV_SCENE_CYLINDERS,
     ENV_STATE,
@@ -33,12 +37,20 @@ from lerobot_avoid_everything.contract import (
 )
 from lerobot_avoid_everything.geometry.scene import CUBOID_DIM, CYLINDER_DIM
 from lerobot_avoid_everything.robot import constants as C
-from lerobot_avoid_everything.task import DEFAULT_FPS, EPISODE_LENGTH, is_reached, pose_errors
+from lerobot_avoid_everything.task import (
+    DEFAULT_FPS,
+    EPISODE_LENGTH,
+    choose_goal,
+    is_reached,
+    observed_checker,
+    pose_errors,
+)
 
 
 @dataclass
 class EpisodeProblem:
-    """What an episode needs: the scene as contract arrays, the start and the target pose (xyz + wxyz)."""
+    """What an episode needs: the scene as contract arrays, the start and the target pose (xyz + wxyz); a
+    goal configuration (7,) when the caller already has one (else the env chooses it by `task.choose_goal`)."""
 
     cuboids: np.ndarray
     cylinders: np.ndarray
@@ -46,6 +58,7 @@ class EpisodeProblem:
     target: np.ndarray
     family: str = ""
     problem_type: str = ""
+    goal: np.ndarray | None = None
 
 
 def sample_problem(family: str, rng: np.random.Generator) -> EpisodeProblem:
@@ -87,6 +100,7 @@ class AvoidEverythingEnv(gym.Env):
         spaces = {
             ENV_STATE: gym.spaces.Box(lo, hi, dtype=np.float32),
             ENV_TARGET: gym.spaces.Box(-np.inf, np.inf, (7,), np.float32),
+            ENV_GOAL: gym.spaces.Box(lo, hi, dtype=np.float32),
         }
         if obs_type == "scene":
             spaces[ENV_SCENE_CUBOIDS] = gym.spaces.Box(-np.inf, np.inf, (MAX_CUBOIDS, CUBOID_DIM), np.float32)
@@ -122,6 +136,7 @@ class AvoidEverythingEnv(gym.Env):
         if self.obs_type == "depth":
             self._camera = DepthCamera(self.model, obstacle_ids, *self.camera_size)
             self._cloud = None
+        self.goal = self._choose_goal()
         self._steps, self._collided, self._reached = 0, False, False
         info = self._step_info()
         return self._observation(), info
@@ -140,6 +155,19 @@ class AvoidEverythingEnv(gym.Env):
         terminated = bool(info["reached"])
         truncated = not terminated and self._steps >= self._max_episode_steps
         return self._observation(), float(terminated and not self._collided), terminated, truncated, info
+
+    def _choose_goal(self) -> np.ndarray:
+        """The episode's goal configuration, once per episode: the problem's own, or the rule's from what this
+        observation type shows."""
+        if self.problem.goal is not None:
+            from lerobot_avoid_everything._validation import check_array
+
+            return check_array("problem.goal", self.problem.goal, (7,))
+        if self.obs_type == "scene":
+            checker = observed_checker(self.problem.cuboids, self.problem.cylinders)
+        else:
+            checker = observed_checker(cloud=self.cloud())
+        return choose_goal(np.asarray(self.problem.target, dtype=np.float64), self.data.qpos[:7].copy(), checker)
 
     def _step_info(self) -> dict:
         q = self.data.qpos[:7].copy()
@@ -163,6 +191,7 @@ class AvoidEverythingEnv(gym.Env):
         obs = {
             ENV_STATE: self.data.qpos[:7].astype(np.float32),
             ENV_TARGET: np.asarray(self.problem.target, dtype=np.float32),
+            ENV_GOAL: self.goal.astype(np.float32),
         }
         if self.obs_type == "scene":
             obs[ENV_SCENE_CUBOIDS] = np.asarray(self.problem.cuboids, dtype=np.float32)

@@ -14,6 +14,7 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 
 from lerobot_avoid_everything.contract import (
     ENV_CLOUD,
+    ENV_GOAL,
     ENV_SCENE_CUBOIDS,
     ENV_SCENE_CYLINDERS,
     ENV_STATE,
@@ -40,6 +41,7 @@ class AvoidEverythingEnvConfig(EnvConfig):
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(7,)),
             ENV_STATE: PolicyFeature(type=FeatureType.STATE, shape=(7,)),
             ENV_TARGET: PolicyFeature(type=FeatureType.STATE, shape=(7,)),
+            ENV_GOAL: PolicyFeature(type=FeatureType.STATE, shape=(7,)),
         }
     )
     features_map: dict[str, str] = field(

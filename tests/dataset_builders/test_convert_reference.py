@@ -57,6 +57,8 @@ def test_both_layouts_convert(tmp_path, layout, horizon):
 
     T = frame_pose(torch.as_tensor(sols[0, lengths[0] - 1])[None])[0]
     torch.testing.assert_close(pose_to_matrix(item["observation.target"].double()), T, atol=1e-5, rtol=0)
+    # The reference's goal rule is unknown: the goal is derived as where its expert ended, the last state.
+    torch.testing.assert_close(item["observation.goal"].double(), torch.as_tensor(sols[0, lengths[0] - 1]))
 
 
 def test_unknown_layout_names_the_missing_key(tmp_path):

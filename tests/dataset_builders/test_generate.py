@@ -19,6 +19,7 @@ from lerobot_avoid_everything.robot.kinematics import frame_pose
 CONTRACT = {
     "observation.state": (7,),
     "observation.target": (7,),
+    "observation.goal": (7,),
     "observation.scene.cuboids": (40, 10),
     "observation.scene.cylinders": (16, 9),
     "action": (7,),
@@ -39,12 +40,36 @@ def _episodes(ds):
                 "states": np.stack([np.asarray(v) for v in hf[rows]["observation.state"]]),
                 "actions": np.stack([np.asarray(v) for v in hf[rows]["action"]]),
                 "target": first["observation.target"].numpy(),
+                "goals": np.stack([np.asarray(v) for v in hf[rows]["observation.goal"]]),
                 "cuboids": first["observation.scene.cuboids"].numpy(),
                 "cylinders": first["observation.scene.cylinders"].numpy(),
                 "task": first["task"],
             }
         )
     return out
+
+
+def test_every_episode_carries_the_rules_goal_and_ends_there(generated):
+    """The dataset's goal feature is `task.choose_goal` of the episode's start, target and scene (recomputed
+    here: no mismatch), constant over the episode, and the expert's trajectory ends exactly at it."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_avoid_everything.task import GOAL_RULE, choose_goal, observed_checker
+
+    root, summary = generated
+    ds = LeRobotDataset("local/test_cubby", root=root)
+    assert summary["generation"]["goal_rule"] == GOAL_RULE
+    for ep in _episodes(ds):
+        goal = ep["goals"][0]
+        np.testing.assert_array_equal(ep["goals"], np.broadcast_to(goal, ep["goals"].shape))
+        np.testing.assert_allclose(ep["states"][-1], goal, atol=1e-6)
+        chosen = choose_goal(
+            ep["target"].astype(np.float64),
+            ep["states"][0].astype(np.float64),
+            observed_checker(ep["cuboids"].astype(np.float64), ep["cylinders"].astype(np.float64)),
+        )
+        np.testing.assert_allclose(goal, chosen, atol=1e-5)
+    assert "goal" in (root / "README.md").read_text()  # the card says how the goal was chosen
 
 
 @pytest.fixture(scope="module")

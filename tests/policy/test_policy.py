@@ -81,7 +81,7 @@ def test_point_cloud_input_path(cubby_dataset, tiny_overrides, scene_policy):
     batch = _batch(cubby_dataset, 2)
 
     def act(cloud):
-        obs = {k: batch[k] for k in ("observation.state", "observation.target")}
+        obs = {k: batch[k] for k in ("observation.state", "observation.target", "observation.goal")}
         return policy.select_action({**obs, "observation.environment_state": cloud})
 
     cloud = torch.rand(2, 300, 3)  # a cube of obstacle points in front of the robot
@@ -98,6 +98,8 @@ def test_bad_batches_are_named(cubby_dataset, tiny_overrides, scene_policy):
     batch = _batch(cubby_dataset, 2)
     with pytest.raises(KeyError, match="observation.target"):
         policy.select_action({k: v for k, v in batch.items() if k != "observation.target"})
+    with pytest.raises(KeyError, match="observation.goal"):
+        policy.select_action({k: v for k, v in batch.items() if k != "observation.goal"})
     with pytest.raises(ValueError, match="observation.scene.cuboids"):
         policy.select_action({**batch, "observation.scene.cuboids": torch.zeros(2, 40, 9)})
     with pytest.raises(ValueError, match="observation.state"):
@@ -122,7 +124,7 @@ def test_meaningless_inputs_are_refused_with_the_key_named(cubby_dataset, tiny_o
     far[0, 0] = 1e6
     with pytest.raises(ValueError, match=r"observation.target.*1e\+06 m"):
         policy.select_action({**batch, "observation.target": far})
-    cloud_only = {k: batch[k] for k in ("observation.state", "observation.target")}
+    cloud_only = {k: batch[k] for k in ("observation.state", "observation.target", "observation.goal")}
     with pytest.raises(ValueError, match="empty obstacle cloud"):
         policy.select_action({**cloud_only, "observation.environment_state": torch.zeros(2, 0, 3)})
     with pytest.raises(ValueError, match="observation.environment_state.*m from the robot base"):
@@ -300,3 +302,39 @@ def test_lerobot_train_checkpoints_resume_and_reload(cubby_dataset, tiny_train_a
     policy.config.deterministic = again.config.deterministic = True
     batch = _batch(cubby_dataset, 2)
     torch.testing.assert_close(policy.select_action(batch), again.select_action(batch), rtol=0, atol=0)
+    assert again.config.goal_token and "model.goal_token.weight" in saved  # the goal token is saved and reloaded
+
+
+def test_the_goal_token_reads_the_goal(cubby_dataset, tiny_overrides, scene_policy):
+    """The default model reads `observation.goal`: another goal gives another step; the model without the
+    token ignores it and keeps the state dict the appendix's model had before there was one."""
+    batch = _batch(cubby_dataset, 2)
+    policy = scene_policy(deterministic=True, **tiny_overrides)
+    torch.nn.init.normal_(policy.model.goal_token.weight, std=0.5)  # an untrained head is nearly blind
+    out = policy.select_action(batch)
+    other = policy.select_action({**batch, "observation.goal": torch.as_tensor(C.NEUTRAL_CONFIG).float().expand(2, 7)})
+    assert (other - out).abs().max() > 1e-5
+    without = scene_policy(deterministic=True, goal_token=False, **tiny_overrides)
+    assert not any("goal" in k for k in without.state_dict())
+    assert without.model.token_type.num_embeddings == 4
+    plain = {k: v for k, v in batch.items() if k != "observation.goal"}
+    torch.testing.assert_close(without.select_action(plain), without.select_action(batch), rtol=0, atol=0)
+
+
+def test_a_dataset_without_goals_is_refused_with_how_to_rebuild(tiny_overrides):
+    from lerobot.configs.types import FeatureType, PolicyFeature
+
+    features = {
+        k: PolicyFeature(FeatureType.STATE, s)
+        for k, s in {
+            "observation.state": (7,),
+            "observation.target": (7,),
+            "observation.scene.cuboids": (40, 10),
+            "observation.scene.cylinders": (16, 9),
+        }.items()
+    }
+    cfg = AvoidEverythingConfig(input_features=features, output_features={"action": PolicyFeature(FeatureType.ACTION, (7,))})
+    with pytest.raises(ValueError, match=r"observation.goal.*dataset_builders.generate.*--policy.goal_token=false"):
+        AvoidEverythingPolicy(cfg)
+    cfg.goal_token = False
+    AvoidEverythingPolicy(cfg)  # the appendix's inputs suffice without the token
