@@ -51,15 +51,19 @@ def main() -> None:
         rows.append(row)
         print(json.dumps(row), flush=True)
     (Path(args.run) / "curve.json").write_text(json.dumps(rows, indent=2))
+    types = ("neutral-goal", "neutral-start", "task-oriented")
     head = (
         "| step | samples | held-out cosine | step ratio | "
-        + " | ".join(f"{f}: success / reached / collided" for f in args.families)
+        + " | ".join(
+            f"{f}: success by type ({' / '.join(types)}) | {f}: all success / reached / collided" for f in args.families
+        )
         + " |"
     )
-    lines = [head, "|---" * (4 + len(args.families)) + "|"]
+    lines = [head, "|---" * (4 + 2 * len(args.families)) + "|"]
     for r in rows:
         cells = [
-            f"{100 * r[f]['success']:.0f} % / {100 * r[f]['reached']:.0f} % / {100 * r[f]['collided']:.0f} %"
+            " / ".join(f"{100 * r[f]['success_by_type'].get(t, float('nan')):.0f} %" for t in types)
+            + f" | {100 * r[f]['success']:.0f} % / {100 * r[f]['reached']:.0f} % / {100 * r[f]['collided']:.0f} %"
             for f in args.families
         ]
         lines.append(

@@ -79,7 +79,7 @@ def intervals(results: dict) -> str:
 
 def main() -> None:
     from lerobot_avoid_everything.evaluation.runner import EvalSettings, evaluate
-    from lerobot_avoid_everything.results_table import markdown_table
+    from lerobot_avoid_everything.results_table import markdown_table, type_table
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--run", type=Path, required=True, help="the lerobot-train output_dir of the CPU recipe")
@@ -119,7 +119,7 @@ def main() -> None:
                 minutes = (time.perf_counter() - t0) / 60
                 sections.append(
                     f"### {family}, {obs_type} observation: {method} on {n} fresh problems "
-                    f"({minutes:.1f} min)\n\n{markdown_table(results)}\n\n{intervals(results)}"
+                    f"({minutes:.1f} min)\n\n{type_table(results)}\n\n{markdown_table(results)}\n\n{intervals(results)}"
                 )
                 print(sections[-1], flush=True)
     write_section(

@@ -2,8 +2,9 @@
 
 Both train with the policy's own loss (`AvoidEverythingPolicy.forward`: task-space BC + collision hinge, the
 same input noise), the same batches, optimiser and schedule; only the network that maps the inputs to Δq
-differs. The control is a 3-layer MLP on (normalised joints, target pose): it sees the target exactly and no
-obstacles, so it bounds how fast the target-reaching part of the task can be learnt from these frames.
+differs. The control is a 3-layer MLP on (normalised joints, target pose), and with `goal=True` also the
+normalised goal configuration and its difference from the joints: it sees the target exactly and no obstacles,
+so it bounds how fast the target-reaching part of the task can be learnt from these frames.
 
 Teacher-forced figures on held-out episodes: the cosine between the predicted and the expert joint step, and
 the ratio of their lengths (1 = the expert's speed), for frames where the expert moves.
@@ -20,12 +21,12 @@ import torch
 from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import nn
 
-from lerobot_avoid_everything.contract import OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
+from lerobot_avoid_everything.contract import OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
 from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
 from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
 from lerobot_avoid_everything.robot.constants import normalize_joints, unnormalize_joints
 
-KEYS = (OBS_STATE, OBS_TARGET, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, ACTION)
+KEYS = (OBS_STATE, OBS_TARGET, OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, ACTION)
 
 
 def load_frames(root: str | Path) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
@@ -47,15 +48,20 @@ def split_by_episode(frames: dict, episodes: torch.Tensor, held_out: float = 0.1
 class MLPControl(AvoidEverythingPolicy):
     """The control network: Δq = MLP(q_n, target pose); the rest (loss, noise, clamp) is the policy's."""
 
-    def __init__(self, config: AvoidEverythingConfig, width: int = 256):
+    def __init__(self, config: AvoidEverythingConfig, width: int = 256, goal: bool = False):
         super().__init__(config)
+        self.goal = goal
         self.model = nn.Sequential(
-            nn.Linear(14, width), nn.ReLU(), nn.Linear(width, width), nn.ReLU(), nn.Linear(width, 7)
+            nn.Linear(28 if goal else 14, width), nn.ReLU(), nn.Linear(width, width), nn.ReLU(), nn.Linear(width, 7)
         )
 
     def _next_configuration(self, q, batch):
         q_n = normalize_joints(q)
-        delta = self.model(torch.cat([q_n, batch[OBS_TARGET].to(q.dtype)], dim=-1))
+        inputs = [q_n, batch[OBS_TARGET].to(q.dtype)]
+        if self.goal:
+            g_n = normalize_joints(batch[OBS_GOAL].to(q.dtype))
+            inputs += [g_n, g_n - q_n]
+        delta = self.model(torch.cat(inputs, dim=-1))
         return unnormalize_joints((q_n + delta).clamp(-1.0, 1.0))
 
 
@@ -65,6 +71,7 @@ def features() -> tuple[dict, dict]:
     inputs = {
         "observation.state": PolicyFeature(FeatureType.STATE, (7,)),
         OBS_TARGET: PolicyFeature(FeatureType.STATE, (7,)),
+        OBS_GOAL: PolicyFeature(FeatureType.STATE, (7,)),
         OBS_SCENE_CUBOIDS: PolicyFeature(FeatureType.ENV, (40, 10)),
         OBS_SCENE_CYLINDERS: PolicyFeature(FeatureType.ENV, (16, 9)),
     }
@@ -72,10 +79,11 @@ def features() -> tuple[dict, dict]:
 
 
 def make_policy(kind: str, overrides: dict, seed: int = 0) -> AvoidEverythingPolicy:
+    """`kind`: "mpiformer", "mlp" (joints + target pose) or "mlp_goal" (+ the goal configuration)."""
     torch.manual_seed(seed)
     inputs, outputs = features()
     cfg = AvoidEverythingConfig(input_features=inputs, output_features=outputs, device="cpu", **overrides)
-    return MLPControl(cfg) if kind == "mlp" else AvoidEverythingPolicy(cfg)
+    return MLPControl(cfg, goal=kind == "mlp_goal") if kind.startswith("mlp") else AvoidEverythingPolicy(cfg)
 
 
 @torch.no_grad()
@@ -146,7 +154,8 @@ def train(
 @torch.no_grad()
 def closed_loop(policy: AvoidEverythingPolicy, problems: list, horizon: int = 70) -> dict:
     """Batched closed-loop rollouts through the env's step (the evaluation protocol): shares of problems
-    reached (1 cm, 15°), collided (sphere model) and solved (reached with no collision so far)."""
+    reached (1 cm, 15°), collided (sphere model) and solved (reached with no collision so far), and the share
+    solved per problem type (`success_by_type`)."""
     from lerobot_avoid_everything.sim.env import AvoidEverythingEnv
 
     was = policy.config.deterministic
@@ -161,6 +170,7 @@ def closed_loop(policy: AvoidEverythingPolicy, problems: list, horizon: int = 70
     keys = {
         "agent_pos": "observation.state",
         "target": OBS_TARGET,
+        "goal": OBS_GOAL,
         "scene.cuboids": OBS_SCENE_CUBOIDS,
         "scene.cylinders": OBS_SCENE_CYLINDERS,
     }
@@ -184,7 +194,14 @@ def closed_loop(policy: AvoidEverythingPolicy, problems: list, horizon: int = 70
         env.close()
     policy.config.deterministic = was
     policy.train()
-    return {"success": float(solved.mean()), "reached": float(reached.mean()), "collided": float(collided.mean())}
+    types = sorted({p.problem_type for p in problems})
+    by_type = {t: float(np.mean([solved[i] for i, p in enumerate(problems) if p.problem_type == t])) for t in types}
+    return {
+        "success": float(solved.mean()),
+        "reached": float(reached.mean()),
+        "collided": float(collided.mean()),
+        "success_by_type": by_type,
+    }
 
 
 def cpu_preset(**extra) -> dict:

@@ -16,6 +16,7 @@ BENCHMARKS = [
     "bench_foundation.py",
     "bench_collision_model.py",
     "bench_data.py",
+    "bench_goal.py",
     "bench_timing.py",
     "bench_clouds.py",
     "bench_policy.py",

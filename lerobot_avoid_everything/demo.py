@@ -2,11 +2,11 @@
 
 The chain: check the robot model (spheres, IK, the collision model against MuJoCo, the planner checker),
 generate a small cubby dataset with the expert (LeRobotDataset v3), train the CPU preset on it with
-`lerobot-train` (a short run: it shows the pipeline, it does not reach yet), and evaluate in MuJoCo on fresh
-cubby problems the checkpoint shipped inside the package (trained on 2 cores by `configs/train_cpu.json`)
-beside the short run's: fully observed next to the expert on the true scene, and from the randomised depth
-camera next to OctoMap + RRTConnect. Tables are printed; the report (JSON), plots and rendered rollouts land
-under `--output-dir`. Runs headless (the package picks MuJoCo's EGL backend when there is no display).
+`lerobot-train` (a short run: it shows the pipeline, it does not reach yet), and evaluate in MuJoCo the
+checkpoint shipped inside the package (trained on 2 cores by the README's recipe) on fresh tabletop and cubby
+problems, beside the short run's on cubby: fully observed next to the expert on the true scene, and from the
+randomised depth camera next to OctoMap + RRTConnect. Tables are printed, success per problem type first; the
+report (JSON), plots and rendered rollouts land under `--output-dir`. Runs headless (the package picks MuJoCo's EGL backend when there is no display).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ def _stage(name: str) -> None:
     print(f"\n== {name}", flush=True)
 
 
-def run(output_dir: Path, seed: int = 0, train_steps: int = 300, eval_problems: int = 6) -> dict:
+def run(output_dir: Path, seed: int = 0, train_steps: int = 300, eval_problems: int = 9) -> dict:
     import torch
 
     from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
@@ -99,33 +99,46 @@ def run(output_dir: Path, seed: int = 0, train_steps: int = 300, eval_problems: 
 
     from lerobot_avoid_everything.checkpoints import cpu_checkpoint
     from lerobot_avoid_everything.evaluation.runner import EvalSettings, evaluate
-    from lerobot_avoid_everything.results_table import markdown_table
+    from lerobot_avoid_everything.results_table import markdown_table, summary_lines, type_table
 
     report["evaluation"] = {}
-    policies = (("shipped CPU checkpoint", str(cpu_checkpoint())), (f"{train_steps}-step run", t["checkpoint"]))
+    # The shipped checkpoint on both families it was trained on; the short run (it does not reach yet) on the
+    # demo dataset's family only.
+    runs = (
+        ("shipped CPU checkpoint", str(cpu_checkpoint()), ("tabletop", "cubby"), "shipped"),
+        (f"{train_steps}-step run", t["checkpoint"], ("cubby",), "short_run"),
+    )
     for obs_type, baseline, title in (
         ("scene", "expert", "fully observed, beside the expert on the true scene (oracle)"),
         ("depth", "octomap_rrtconnect", "from the depth camera, beside OctoMap + RRTConnect"),
     ):
         report["evaluation"][obs_type] = {}
-        for k, (name, path) in enumerate(policies):
-            _stage(f"MuJoCo evaluation of the {name}, {title}")
-            out = output_dir / f"eval_{obs_type}_{'shipped' if k == 0 else 'short_run'}"
-            settings = EvalSettings(
-                methods=("policy", baseline) if k == 0 else ("policy",),
-                policy_path=path,
-                family="cubby",
-                num_problems=eval_problems,
-                seed=seed + 1000,
-                obs_type=obs_type,
-                render_episodes=1,
-                output_dir=str(out),
-            )
-            results = evaluate(settings, progress=lambda m: print(m, flush=True))
-            for m, e in results["methods"].items():
-                report["evaluation"][obs_type][name if m == "policy" else m] = e["summary"]
-            print(markdown_table(results))
-            print(f"plots and rollouts: {out.resolve()}")
+        for name, path, families, tag in runs:
+            for family in families:
+                _stage(f"MuJoCo evaluation of the {name} on {family} problems, {title}")
+                out = output_dir / f"eval_{obs_type}_{tag}_{family}"
+                settings = EvalSettings(
+                    methods=("policy", baseline) if tag == "shipped" else ("policy",),
+                    policy_path=path,
+                    family=family,
+                    num_problems=eval_problems,
+                    seed=seed + 1000,
+                    obs_type=obs_type,
+                    render_episodes=1,
+                    output_dir=str(out),
+                )
+                results = evaluate(settings, progress=lambda m: print(m, flush=True))
+                for m, e in results["methods"].items():
+                    who = name if m == "policy" else m
+                    report["evaluation"][obs_type].setdefault(family, {})[who] = {
+                        "summary": e["summary"],
+                        "by_group": {g: v["success_pct"] for g, v in e["by_group"].items()},
+                    }
+                print(type_table(results))
+                print()
+                print(markdown_table(results))
+                print("\n".join(summary_lines(results)))
+                print(f"plots and rollouts: {out.resolve()}")
 
     output_dir.mkdir(parents=True, exist_ok=True)
     path = output_dir / "report.json"
@@ -180,7 +193,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--train-steps", type=int, default=300)
-    parser.add_argument("--eval-problems", type=int, default=6)
+    parser.add_argument("--eval-problems", type=int, default=9, help="fresh problems per family")
     args = parser.parse_args(argv)
     run(args.output_dir, args.seed, args.train_steps, args.eval_problems)
 

@@ -3,6 +3,7 @@ HF_HUB_OFFLINE), small settings, every stage through to the metrics tables."""
 
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -31,7 +32,11 @@ def test_demo_runs_end_to_end_in_a_clean_environment(tmp_path):
     assert r.returncode == 0, (r.stdout[-3000:], r.stderr[-3000:])
     report = json.loads((out / "report.json").read_text())
     for obs_type, baseline in (("scene", "expert"), ("depth", "octomap_rrtconnect")):
-        methods = report["evaluation"][obs_type]
-        assert {"shipped CPU checkpoint", "4-step run", baseline} <= set(methods)
+        families = report["evaluation"][obs_type]
+        assert {"shipped CPU checkpoint", baseline} <= set(families["tabletop"])
+        assert {"shipped CPU checkpoint", "4-step run", baseline} <= set(families["cubby"])
     assert "| **policy** |" in r.stdout  # the metrics tables were printed
-    assert list(out.glob("eval_depth_shipped/rollout_*.gif"))  # rendered headless
+    # Success per problem type is printed, before the table of every metric.
+    assert re.search(r"\| (neutral-goal|neutral-start|task-oriented) success %", r.stdout)
+    assert "success by type" in r.stdout
+    assert list(out.glob("eval_depth_shipped_cubby/rollout_*.gif"))  # rendered headless

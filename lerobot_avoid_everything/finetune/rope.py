@@ -26,9 +26,10 @@ PROBLEM_KEYS = (OBS_TARGET, OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS)
 SAMPLE_KEYS = (OBS_STATE, ACTION, *PROBLEM_KEYS)
 
 
-def sample_keys(batch: dict) -> tuple[str, ...]:
-    """The `SAMPLE_KEYS` a batch holds (a dataset built before goals were recorded has no `observation.goal`)."""
-    return tuple(k for k in SAMPLE_KEYS if k in batch)
+def sample_keys(features) -> tuple[str, ...]:
+    """The `SAMPLE_KEYS` among a dataset's features or a batch's keys (a dataset built before goals were
+    recorded has no `observation.goal`)."""
+    return tuple(k for k in SAMPLE_KEYS if k in features)
 
 
 @dataclass
@@ -127,16 +128,15 @@ def rollout(policy, batch: dict[str, Tensor], horizon: int) -> dict[str, Tensor]
 class RopeBuffers:
     """The two buffers of Algorithm 1: corrected samples and collision-free expert samples (CPU tensors)."""
 
-    def __init__(self, cfg: RopeConfig):
-        self.cfg = cfg
-        self.keys: tuple[str, ...] | None = None  # those of the first batch collected (`sample_keys`)
-        self.corrected: dict[str, list[Tensor]] = {}
-        self.free: dict[str, list[Tensor]] = {}
+    def __init__(self, cfg: RopeConfig, keys: tuple[str, ...] = SAMPLE_KEYS):
+        self.cfg, self.keys = cfg, keys  # what each sample carries (`sample_keys` of the dataset)
+        self.corrected: dict[str, list[Tensor]] = {k: [] for k in keys}
+        self.free: dict[str, list[Tensor]] = {k: [] for k in keys}
         self.stats = {"rollouts": 0, "collided": 0, "corrected": 0, "gave_up": 0, "reached": 0}
 
     @staticmethod
     def _size(buf) -> int:
-        return sum(len(t) for t in buf.get(OBS_STATE, []))
+        return sum(len(t) for t in buf[OBS_STATE])
 
     def __len__(self) -> int:
         return self._size(self.corrected) + self._size(self.free)
@@ -148,9 +148,6 @@ class RopeBuffers:
         self.stats["rollouts"] += B
         self.stats["collided"] += int(out["collided"].sum())
         self.stats["reached"] += int(out["reached"].sum())
-        if self.keys is None:
-            self.keys = sample_keys(batch)
-            self.corrected, self.free = {k: [] for k in self.keys}, {k: [] for k in self.keys}
         cpu = {k: batch[k].detach().float().cpu() for k in self.keys}
         hit = out["collided"].nonzero()[:, 0].cpu()
         if len(hit):

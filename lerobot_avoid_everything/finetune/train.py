@@ -24,7 +24,7 @@ from lerobot.configs import parser
 from lerobot.configs.train import TrainPipelineConfig
 
 from lerobot_avoid_everything.finetune.dagger import DaggerConfig, relabel_jobs, run_expert, states_of, write_relabelled
-from lerobot_avoid_everything.finetune.rope import RopeBuffers, RopeConfig, rollout
+from lerobot_avoid_everything.finetune.rope import RopeBuffers, RopeConfig, rollout, sample_keys
 
 METHODS = ("rope", "dagger", "dagger_rope")
 STATE_FILE = "finetune_state.json"
@@ -222,7 +222,7 @@ class Finetuner:
     # -- ROPE --------------------------------------------------------------------------------------------
     def rope(self) -> None:
         rc = self.cfg.rope
-        buffers = RopeBuffers(rc)
+        buffers = RopeBuffers(rc, sample_keys(self.dataset.meta.features))
         starts = self.loader([self.dataset], min(rc.rollout_batch_size, len(self.dataset)))
         idle = 0
         while not self.out_of_budget():

@@ -20,19 +20,40 @@ NETWORK_FIELDS = (
     "n_layers",
     "dim_feedforward",
     "target_token",
+    "goal_token",
     "delta_scale",
     "collision_loss_weight",
     "inference_precision",
 )
 
-DEVIATIONS = {
-    True: "Deviation from the paper's appendix A: a **target-pose token** (a linear map of the target position and"
-    " the first two columns of its rotation) joins the joint token; the target's gripper points stay in the cloud."
-    " Measured reason: with the target only in the cloud, the CPU preset learns the step's direction several"
-    " times slower per sample (benchmarks/RESULTS.md of the project, 'Learning'). `target_token=false` gives the"
-    " appendix's token set.",
-    False: "Token set as in the paper's appendix A (point tokens, joint token, learned action token).",
-}
+TARGET_TOKEN = (
+    "a **target-pose token** (a linear map of the target position and the first two columns of its rotation)"
+    " joins the joint token; the target's gripper points stay in the cloud. Measured reason: with the target only"
+    " in the cloud, the CPU preset learns the step's direction several times slower per sample"
+    " (benchmarks/RESULTS.md of the project, 'Learning')."
+)
+GOAL_TOKEN = (
+    "a **goal-configuration token** (a linear map of the normalised goal configuration `observation.goal` and"
+    " of its difference from the joints). A target pose has many IK solutions; the goal is the one chosen by the"
+    " project's rule (`task.choose_goal`: the solution nearest the start among those clear of the observed"
+    " obstacles, once per problem), which the data's expert planned to and every rollout hands the policy."
+    " Measured reason: an expert free to end at any solution gives the same kind of target different arm"
+    " shapes in different episodes, and a network given only the pose averages over them; with the goal, the"
+    " MLP control and the Mπformer reach the non-neutral targets they missed (benchmarks/RESULTS.md of the"
+    " project, 'learning_goal', per problem type)."
+)
+
+
+def deviations(config) -> str:
+    """The card's paragraph on how the token set differs from the paper's appendix A."""
+    found = [d for flag, d in (("target_token", TARGET_TOKEN), ("goal_token", GOAL_TOKEN)) if getattr(config, flag, False)]
+    if not found:
+        return "Token set as in the paper's appendix A (point tokens, joint token, learned action token)."
+    return (
+        "Deviations from the paper's appendix A: "
+        + "; and ".join(found)
+        + " `target_token=false goal_token=false` gives the appendix's token set."
+    )
 
 
 def _json(value, indent: int | None = None) -> str:
@@ -76,7 +97,7 @@ def render_model_card(policy, cfg=None, dataset_meta=None, license: str | None =
     network = (
         _table([(f, getattr(pc, f)) for f in NETWORK_FIELDS if hasattr(pc, f)] + [("parameters", f"{n_params:,}")])
         + "\n\n"
-        + DEVIATIONS[bool(getattr(pc, "target_token", False))]
+        + deviations(pc)
     )
     dataset_id = cfg.dataset.repo_id if cfg is not None and cfg.dataset is not None else None
     training, finetune, evaluation, generation = "Not recorded (card rendered without a training config).", "", "", ""

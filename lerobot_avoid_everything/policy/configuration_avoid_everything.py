@@ -51,13 +51,14 @@ class AvoidEverythingConfig(PreTrainedConfig):
     n_layers: int = 8
     dim_feedforward: int = 2048
     dropout: float = 0.1
-    # A target-pose token beside the joint token: the one deviation from the appendix (see `MPiFormer`'s
-    # docstring and benchmarks/RESULTS.md, "Learning"); False gives the appendix's model.
+    # A target-pose token beside the joint token: the first deviation from the appendix (see `MPiFormer`'s
+    # docstring and benchmarks/RESULTS.md, "Learning"). False for both tokens gives the appendix's model.
     target_token: bool = True
     # A goal-configuration token beside them: the second deviation, on by default. A target pose has many IK
-    # solutions and the expert's choice among them differs between episodes; given the one chosen by a rule the
-    # policy can repeat (`task.choose_goal`), an MLP control goes from 24 % to 91 % closed-loop success on
-    # tabletop problems (benchmarks/RESULTS.md, "goal"). Needs `observation.goal`; False gives a model without it.
+    # solutions and an expert free to choose among them ends at different ones from episode to episode; given
+    # the one goal of a rule the policy can repeat (`task.choose_goal`, which the data's expert plans to), the
+    # step's direction in joint space is read off the token (benchmarks/RESULTS.md, "learning_goal": the MLP
+    # control and the Mπformer with and without it, per problem type). Needs `observation.goal`.
     goal_token: bool = True
     # The head outputs Δq (normalised joints) in units of this step; 0.05 is about the largest normalised step
     # of the expert at the velocity limits and 18 fps (2 · 2.175 / 18 / 5.79 = 0.042 for joint 1).

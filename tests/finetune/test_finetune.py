@@ -6,7 +6,7 @@ import torch
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 from lerobot_avoid_everything.collision.batched import sphere_clearances
-from lerobot_avoid_everything.contract import OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
+from lerobot_avoid_everything.contract import OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
 from lerobot_avoid_everything.finetune.rope import (
     RopeBuffers,
     RopeConfig,
@@ -46,6 +46,7 @@ def _sample(n: int, value: float) -> dict:
         OBS_STATE: torch.full((n, 7), value),
         ACTION: torch.full((n, 7), value),
         OBS_TARGET: torch.zeros(n, 7),
+        OBS_GOAL: torch.full((n, 7), value),
         OBS_SCENE_CUBOIDS: torch.zeros(n, 40, 10),
         OBS_SCENE_CYLINDERS: torch.zeros(n, 16, 9),
     }
@@ -164,10 +165,21 @@ def test_conservative_dagger_relabels_collisions_into_a_reusable_dataset(
     relabelled = LeRobotDataset(rel_repo, root=rel_root)
     original = LeRobotDataset(repo_id, root=root)
     assert relabelled.num_episodes == round_log["relabelled_episodes"]
-    for key in ("observation.state", "observation.target", "observation.scene.cuboids", "action"):
+    for key in ("observation.state", "observation.target", "observation.goal", "observation.scene.cuboids", "action"):
         assert relabelled.meta.features[key] == original.meta.features[key]
     frame = relabelled[0]
     assert np.isfinite(frame["action"].numpy()).all()
+    # The expert planned to the goal the rollout was handed (its episode's, chosen once per target), and every
+    # relabelled trajectory ends there.
+    from lerobot_avoid_everything.data.frames import read_frames
+
+    ours, theirs = read_frames(rel_root), read_frames(root)
+    episode_goals = np.unique(theirs["observation.goal"], axis=0)
+    for e in np.unique(ours["episode_index"]):
+        rows = np.flatnonzero(ours["episode_index"] == e)
+        goal = ours["observation.goal"][rows[0]]
+        assert np.abs(episode_goals - goal).max(axis=1).min() < 1e-6
+        np.testing.assert_allclose(ours["observation.state"][rows[-1]], goal, atol=1e-5)
     # The relabelled data was trained on: the fine-tuned weights moved away from the pretrained ones.
     tuned = AvoidEverythingPolicy.from_pretrained(out / "checkpoints" / "last" / "pretrained_model").state_dict()
     pretrained = AvoidEverythingPolicy.from_pretrained(tiny_checkpoint).state_dict()

@@ -158,8 +158,15 @@ def test_dry_run_drives_the_mujoco_env(tiny_checkpoint, run_module, tmp_path):
     )
     assert r.returncode == 0, r.stderr[-3000:]
     assert "ticks" in r.stdout and "model" in r.stdout
-    ticks = json.loads(log.read_text())["ticks"]
+    result = json.loads(log.read_text())
+    ticks = result["ticks"]
     assert len(ticks) >= 3 and all(t["cloud_ms"] > 0 for t in ticks)
+    # The goal configuration was chosen once, from the first tick's joints and cloud, and reaches the target.
+    from lerobot_avoid_everything.task import is_reached, pose_errors
+
+    goal = np.asarray(result["goal"])
+    pos, ori = pose_errors(goal[None], np.asarray(result["target"]))
+    assert is_reached(pos[0], ori[0])
 
 
 def _bound_addresses(pid: int) -> set[str]:

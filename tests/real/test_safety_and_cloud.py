@@ -150,6 +150,22 @@ def test_reach_checks_its_target_and_rate_before_connecting(target, message):
     assert ok.rate_hz == ok.robot.control_rate_hz and ok.target[4] == 1.0  # normalised quaternion
 
 
+def test_reach_takes_a_joint_goal_instead_of_a_pose():
+    from lerobot_avoid_everything.real.reach import ReachConfig
+    from lerobot_avoid_everything.task import pose_errors
+
+    goal = list(C.NEUTRAL_CONFIG)
+    cfg = ReachConfig(policy_path="p", goal=goal)
+    pos, ori = pose_errors(np.asarray(goal)[None], np.asarray(cfg.target))  # the target is the goal's pose
+    assert pos[0] < 1e-6 and ori[0] < 0.01
+    with pytest.raises(ValueError, match="--goal joint 4 = 0.5000 rad is outside its limits"):
+        ReachConfig(policy_path="p", goal=[0, 0, 0, 0.5, 0, 1.5, 0])
+    with pytest.raises(ValueError, match="--goal needs 7"):
+        ReachConfig(policy_path="p", goal=[0, 0, 0])
+    with pytest.raises(ValueError, match="cm and .* deg from --target"):
+        ReachConfig(policy_path="p", goal=goal, target=[0.5, 0, 0.4, 0, 1, 0, 0])
+
+
 @pytest.fixture(scope="module")
 def rendered():
     cub = np.zeros((3, 10))
