@@ -43,6 +43,7 @@ def test_policy_answers_or_names_the_key(tiny_policy, state, target, dtype):
     obs = {
         "observation.state": torch.as_tensor(state).to(dtype),
         "observation.target": torch.as_tensor(target, dtype=torch.float32),
+        "observation.goal": torch.as_tensor(C.NEUTRAL_CONFIG, dtype=torch.float32).expand(2, 7),
         "observation.scene.cuboids": cub,
         "observation.scene.cylinders": torch.zeros(2, 16, 9),
     }

@@ -13,7 +13,14 @@ from lerobot_avoid_everything.data.generation import GenerationConfig, build
 
 ROOT = Path(__file__).resolve().parents[2]
 STEPS = 700  # AdamW steps of batch 32 (about 3 minutes on 2 cores)
-KEYS = ("observation.state", "observation.target", "observation.scene.cuboids", "observation.scene.cylinders", "action")
+KEYS = (
+    "observation.state",
+    "observation.target",
+    "observation.goal",
+    "observation.scene.cuboids",
+    "observation.scene.cylinders",
+    "action",
+)
 
 
 @pytest.fixture(scope="module")

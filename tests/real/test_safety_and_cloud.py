@@ -157,7 +157,7 @@ def test_reach_takes_a_joint_goal_instead_of_a_pose():
     goal = list(C.NEUTRAL_CONFIG)
     cfg = ReachConfig(policy_path="p", goal=goal)
     pos, ori = pose_errors(np.asarray(goal)[None], np.asarray(cfg.target))  # the target is the goal's pose
-    assert pos[0] < 1e-6 and ori[0] < 0.01
+    assert pos[0] < 1e-6 and ori[0] < 0.05  # arccos near 1 resolves ~0.01° in float64
     with pytest.raises(ValueError, match="--goal joint 4 = 0.5000 rad is outside its limits"):
         ReachConfig(policy_path="p", goal=[0, 0, 0, 0.5, 0, 1.5, 0])
     with pytest.raises(ValueError, match="--goal needs 7"):
