@@ -6,9 +6,12 @@ import sys
 
 from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT, cpu_checkpoint
 
-# The shipped checkpoint solves about 30 % of fresh tabletop problems (benchmarks/RESULTS.md, "shipped"); an
-# untrained or broken one solves none. The problem sets below are fixed (seeded), so the figure is exact.
-MIN_SUCCESS_PCT = 10.0
+# The shipped checkpoint solves about 70 % of fresh tabletop problems and reaches every one of them
+# (benchmarks/RESULTS.md, "shipped"); an untrained or broken one solves none, and the checkpoint it replaced
+# (trained without goal configurations) reached the neutral pose only: 0 % of the other two problem types. The
+# problem sets below are fixed (seeded), so the figures are exact (70 % overall, 67-75 % per type here).
+MIN_SUCCESS_PCT = 40.0
+MIN_SUCCESS_PCT_PER_TYPE = 30.0
 
 
 def test_the_command_prints_a_loadable_checkpoint():
@@ -39,6 +42,9 @@ def test_shipped_checkpoint_solves_fresh_tabletop_problems(tmp_path):
     )
     summary = results["methods"]["policy"]["summary"]
     assert summary["success_pct"] >= MIN_SUCCESS_PCT, summary
+    by_type = {g: v["success_pct"] for g, v in results["methods"]["policy"]["by_group"].items()}
+    assert set(by_type) == {"tabletop/neutral-goal", "tabletop/neutral-start", "tabletop/task-oriented"}
+    assert min(by_type.values()) >= MIN_SUCCESS_PCT_PER_TYPE, by_type  # every target, not only home
 
 
 def test_lerobot_eval_runs_the_shipped_checkpoint_and_it_reaches(lerobot_cli, tmp_path):
