@@ -164,7 +164,7 @@ class RopeBuffers:
             if len(keep):
                 self.corrected[OBS_STATE].append(prev[ok])
                 self.corrected[ACTION].append(fixed[ok].float())
-                for k in self.keys[2:]:  # the problem's keys
+                for k in (k for k in self.keys if k in PROBLEM_KEYS):
                     self.corrected[k].append(cpu[k][keep])
         free = (~out["collided"]).nonzero()[:, 0].cpu()
         if len(free):
