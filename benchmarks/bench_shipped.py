@@ -117,6 +117,8 @@ def main() -> None:
                     )
                     results = evaluate(settings, progress=lambda m: print(m, flush=True))
                 minutes = (time.perf_counter() - t0) / 60
+                if minutes < 0.05:  # kept from an earlier run: its own rate says how long it took
+                    minutes = n / results["methods"][method]["problems_per_minute"]
                 sections.append(
                     f"### {family}, {obs_type} observation: {method} on {n} fresh problems "
                     f"({minutes:.1f} min)\n\n{type_table(results)}\n\n{markdown_table(results)}\n\n{intervals(results)}"
