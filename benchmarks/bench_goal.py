@@ -48,7 +48,11 @@ def planning_rows(scenes: int, seed: int) -> list[dict]:
                 for name, goals in (("any", p.goals), ("rule", None if goal is None else goal[None])):
                     cfg.seed = 1000 * i + k
                     t0 = time.perf_counter()
-                    r = solve(checker, p.start, goals, cfg, np.random.default_rng([seed, i, k])) if goals is not None else None
+                    r = (
+                        solve(checker, p.start, goals, cfg, np.random.default_rng([seed, i, k]))
+                        if goals is not None
+                        else None
+                    )
                     row[f"{name}_s"] = time.perf_counter() - t0
                     row[f"{name}_ok"] = bool(r is not None and r.success)
                     row[f"{name}_len"] = path_length(r.trajectory) if row[f"{name}_ok"] else float("nan")
@@ -120,12 +124,19 @@ def main() -> None:
             table.append(
                 f"| {family} | {t} | {len(g)} | {pct(g, 'any_ok')} | {pct(g, 'rule_ok')} | "
                 f"{np.mean([r['any_s'] for r in g]):.2f} / {np.mean([r['rule_s'] for r in g]):.2f} | "
-                + (f"{np.mean([r['any_len'] for r in both]):.2f} / {np.mean([r['rule_len'] for r in both]):.2f}" if both else "–")
+                + (
+                    f"{np.mean([r['any_len'] for r in both]):.2f} / {np.mean([r['rule_len'] for r in both]):.2f}"
+                    if both
+                    else "–"
+                )
                 + f" | {pct(solved_any, 'any_ended_at_rule')} | {pct(solved_any, 'any_ended_at_nearest_of_8')} |"
             )
     print("\n".join(table), flush=True)
     agree = depth_agreement(args.depth_problems, args.seed)
-    depth_rows = ["| family | problems | same goal from the cloud | cloud's goal within 5 mm of the true scene |", "|---|---|---|---|"]
+    depth_rows = [
+        "| family | problems | same goal from the cloud | cloud's goal within 5 mm of the true scene |",
+        "|---|---|---|---|",
+    ]
     for family, (same, unsafe, n) in agree.items():
         depth_rows.append(f"| {family} | {n} | {100 * same / n:.1f} % | {100 * unsafe / n:.1f} % |")
     print("\n".join(depth_rows), flush=True)

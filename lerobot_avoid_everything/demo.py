@@ -108,14 +108,15 @@ def run(output_dir: Path, seed: int = 0, train_steps: int = 300, eval_problems: 
         ("shipped CPU checkpoint", str(cpu_checkpoint()), ("tabletop", "cubby"), "shipped"),
         (f"{train_steps}-step run", t["checkpoint"], ("cubby",), "short_run"),
     )
-    for obs_type, baseline, title in (
-        ("scene", "expert", "fully observed, beside the expert on the true scene (oracle)"),
-        ("depth", "octomap_rrtconnect", "from the depth camera, beside OctoMap + RRTConnect"),
+    for obs_type, baseline, title, beside in (
+        ("scene", "expert", "fully observed", ", beside the expert on the true scene (oracle)"),
+        ("depth", "octomap_rrtconnect", "from the depth camera", ", beside OctoMap + RRTConnect"),
     ):
         report["evaluation"][obs_type] = {}
         for name, path, families, tag in runs:
             for family in families:
-                _stage(f"MuJoCo evaluation of the {name} on {family} problems, {title}")
+                baseline_note = beside if tag == "shipped" else ""
+                _stage(f"MuJoCo evaluation of the {name} on {family} problems, {title}{baseline_note}")
                 out = output_dir / f"eval_{obs_type}_{tag}_{family}"
                 settings = EvalSettings(
                     methods=("policy", baseline) if tag == "shipped" else ("policy",),

@@ -80,7 +80,8 @@ def type_table(results: dict) -> str:
             every = [e for g in groups.values() for e in g]
             cells = [f"{_pct(groups.get(t, []), 'success')} (n={len(groups.get(t, []))})" for t in types]
             rows.append(
-                f"| {method} | {family} | " + " | ".join(cells)
+                f"| {method} | {family} | "
+                + " | ".join(cells)
                 + f" | {_pct(every, 'success')} (n={len(every)}) | {_pct(every, 'sphere_collision')} |"
             )
     return "\n".join(rows)

@@ -32,7 +32,9 @@ def test_the_rule_picks_the_nearest_admissible_solution_and_always_the_same(fami
         checker = observed_checker(cub, cyl)
         goal = choose_goal(p.target_pose, p.start, checker)
         # Same inputs, a fresh checker: the same goal, bit for bit.
-        np.testing.assert_array_equal(goal, choose_goal(p.target_pose.copy(), p.start.copy(), observed_checker(cub, cyl)))
+        np.testing.assert_array_equal(
+            goal, choose_goal(p.target_pose.copy(), p.start.copy(), observed_checker(cub, cyl))
+        )
         # Reachable: it puts the gripper at the target; admissible: inside the planning range, clear of the scene
         # by the rule's margin, no self-collision.
         pos, ori = pose_errors(goal[None], p.target_pose)

@@ -46,7 +46,9 @@ GOAL_TOKEN = (
 
 def deviations(config) -> str:
     """The card's paragraph on how the token set differs from the paper's appendix A."""
-    found = [d for flag, d in (("target_token", TARGET_TOKEN), ("goal_token", GOAL_TOKEN)) if getattr(config, flag, False)]
+    found = [
+        d for flag, d in (("target_token", TARGET_TOKEN), ("goal_token", GOAL_TOKEN)) if getattr(config, flag, False)
+    ]
     if not found:
         return "Token set as in the paper's appendix A (point tokens, joint token, learned action token)."
     return (

@@ -70,6 +70,20 @@ class ReachConfig:
     def __post_init__(self):
         if not self.policy_path:
             raise ValueError("--policy_path is required (a checkpoint's pretrained_model folder or a Hub id)")
+        self._check_target_and_goal()
+        if self.rate_hz is None:
+            self.rate_hz = self.robot.control_rate_hz
+        if not self.rate_hz >= 1 or not self.timeout_s > 0:
+            raise ValueError(f"--rate_hz must be >= 1 and --timeout_s positive, got {self.rate_hz}, {self.timeout_s}")
+        if not self.dry_run and self.rate_hz != self.robot.control_rate_hz:
+            raise ValueError(
+                f"--rate_hz {self.rate_hz} differs from --robot.control_rate_hz {self.robot.control_rate_hz}, the"
+                " rate the arm's safety limits are derived for: set one of them"
+            )
+
+    def _check_target_and_goal(self) -> None:
+        """`--target` and `--goal` checked (and normalised) before connecting: one of them on the arm, and a goal
+        given with a target must reach it."""
         if self.goal is not None:
             self.goal = check_reach_goal(self.goal)
             if self.target is None:
@@ -85,15 +99,6 @@ class ReachConfig:
                     f"--goal {self.goal} puts the gripper {pos[0] * 100:.1f} cm and {ori[0]:.1f} deg from --target:"
                     " give one of them, or a goal that reaches the target"
                 )
-        if self.rate_hz is None:
-            self.rate_hz = self.robot.control_rate_hz
-        if not self.rate_hz >= 1 or not self.timeout_s > 0:
-            raise ValueError(f"--rate_hz must be >= 1 and --timeout_s positive, got {self.rate_hz}, {self.timeout_s}")
-        if not self.dry_run and self.rate_hz != self.robot.control_rate_hz:
-            raise ValueError(
-                f"--rate_hz {self.rate_hz} differs from --robot.control_rate_hz {self.robot.control_rate_hz}, the"
-                " rate the arm's safety limits are derived for: set one of them"
-            )
 
 
 def check_reach_goal(goal) -> list[float]:

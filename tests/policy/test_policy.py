@@ -333,7 +333,9 @@ def test_a_dataset_without_goals_is_refused_with_how_to_rebuild(tiny_overrides):
             "observation.scene.cylinders": (16, 9),
         }.items()
     }
-    cfg = AvoidEverythingConfig(input_features=features, output_features={"action": PolicyFeature(FeatureType.ACTION, (7,))})
+    cfg = AvoidEverythingConfig(
+        input_features=features, output_features={"action": PolicyFeature(FeatureType.ACTION, (7,))}
+    )
     with pytest.raises(ValueError, match=r"observation.goal.*dataset_builders.generate.*--policy.goal_token=false"):
         AvoidEverythingPolicy(cfg)
     cfg.goal_token = False
