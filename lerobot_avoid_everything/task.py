@@ -76,16 +76,23 @@ class NoAdmissibleGoalError(ValueError):
     """A target pose with no IK solution the rule may choose."""
 
 
-def goal_candidates(target_pose: np.ndarray) -> np.ndarray:
-    """IK solutions `(S, 7)` of one target pose `(7,)` (xyz + wxyz) inside the planning joint range."""
-    from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
+def planning_range_ik(T_base_rightgripper: np.ndarray, num_q7_samples: int) -> np.ndarray:
+    """IK solutions `(S, 7)` of one `right_gripper` pose `(4, 4)` inside the planning joint range (95 %), nearest
+    the neutral pose first."""
     from lerobot_avoid_everything.robot import constants as C
     from lerobot_avoid_everything.robot.ik import inverse_kinematics
 
-    pose = torch.as_tensor(np.asarray(target_pose, dtype=np.float64))
-    (solutions,) = inverse_kinematics(pose_to_matrix(pose)[None].numpy(), num_q7_samples=GOAL_Q7_SAMPLES)
+    (solutions,) = inverse_kinematics(np.asarray(T_base_rightgripper)[None], num_q7_samples=num_q7_samples)
     lo, hi = C.joint_range(C.PLANNING_RANGE_FRACTION)
     return solutions[((solutions >= lo) & (solutions <= hi)).all(axis=1)]
+
+
+def goal_candidates(target_pose: np.ndarray) -> np.ndarray:
+    """IK solutions `(S, 7)` of one target pose `(7,)` (xyz + wxyz) inside the planning joint range."""
+    from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
+
+    pose = torch.as_tensor(np.asarray(target_pose, dtype=np.float64))
+    return planning_range_ik(pose_to_matrix(pose).numpy(), GOAL_Q7_SAMPLES)
 
 
 def choose_goal(target_pose: np.ndarray, start: np.ndarray, checker) -> np.ndarray:

@@ -87,10 +87,9 @@ def neutral_sample(rng: np.random.Generator) -> np.ndarray:
 
 def valid_ik(T: np.ndarray, checker, max_solutions: int = 8) -> np.ndarray:
     """Collision-free IK solutions `(S, 7)` of one target pose inside the 95 % joint range, nearest neutral first."""
-    from lerobot_avoid_everything.robot.ik import inverse_kinematics
+    from lerobot_avoid_everything.task import planning_range_ik
 
-    (solutions,) = inverse_kinematics(T[None], num_q7_samples=16)
-    solutions = solutions[((solutions >= RANGE_LOWER) & (solutions <= RANGE_UPPER)).all(axis=1)]
+    solutions = planning_range_ik(T, num_q7_samples=16)
     if len(solutions) == 0:
         return solutions
     ok = checker.valid_batch(solutions)
