@@ -10,18 +10,39 @@ Both carry the obstacles as `cuboid_centers (N, K, 3)`, `cuboid_dims (N, K, 3)`,
 the end of each trajectory, and the goal configuration (`observation.goal`) the configuration it ends at: the
 reference's expert planned to any IK solution, so where it ended is the only goal its data agrees with. Every
 trajectory is one episode, all in the split given by `--split`.
+
+Before anything is written, every input is checked: a file, HDF5, the obstacle arrays of one K (cuboids) and one M
+(cylinders) of the widths above, `global_solutions_lengths` of shape (N,) holding whole numbers 2..T, N > 0, no
+negative size, every value finite, every state inside the joint limits, unit quaternions, and no joint moving more
+than `--max-joint-step` rad between consecutive states (default `MAX_JOINT_STEP_RAD`, about twice the fastest
+joint's velocity limit over one 0.055 s step: a larger jump is a broken or resampled file, not a trajectory).
+The first offending file, key and row is named. Reading needs h5py: `pip install
+"lerobot_policy_avoid_everything[convert]"`.
 """
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from lerobot_avoid_everything.data.writer import SPLITS, Episode, check_root, write_dataset
+from lerobot_avoid_everything._cli import USER_ERRORS, ArgumentParser, error_text
+from lerobot_avoid_everything.data.writer import SPLITS, Episode, RootInUseError, check_root, root_lock, write_dataset
+from lerobot_avoid_everything.scenes.families import FAMILIES
 from lerobot_avoid_everything.task import DEFAULT_FPS
+
+MAX_JOINT_STEP_RAD = 0.3
+# Each obstacle key's last dimension, and which count (K cuboids, M cylinders) its middle one is.
+OBSTACLE_WIDTH = {
+    "cuboid_centers": ("K", 3),
+    "cuboid_dims": ("K", 3),
+    "cuboid_quaternions": ("K", 4),
+    "cylinder_centers": ("M", 3),
+    "cylinder_radii": ("M", 1),
+    "cylinder_heights": ("M", 1),
+    "cylinder_quaternions": ("M", 4),
+}
 
 OBSTACLE_KEYS = (
     "cuboid_centers",
@@ -60,16 +81,72 @@ def _first_bad(mask: np.ndarray) -> int | None:
     return int(rows[0]) if len(rows) else None
 
 
-def _validate(path: Path, key: str, sols: np.ndarray, lengths: np.ndarray, obs: dict[str, np.ndarray]) -> None:
-    """Every array finite, every used state inside the joint limits, every real obstacle's quaternion of unit
-    norm; the first offending row is named with its file and key."""
+def _check_shapes(path: Path, key: str, shapes: dict[str, tuple[int, ...]]) -> None:
+    """The solutions (N, T, 7) with N > 0, and each obstacle key (N, K or M, width) with one K and one M."""
+    sol = shapes[key]
+    if len(sol) != 3 or sol[2] != 7:
+        raise ValueError(f"{path}: '{key}' must have shape (N, T, 7), got {sol}")
+    if sol[0] == 0:
+        raise ValueError(f"{path}: '{key}' holds no trajectory (N = 0)")
+    counts: dict[str, tuple[str, int]] = {}
+    for k, (count, width) in OBSTACLE_WIDTH.items():
+        shape = shapes[k]
+        if len(shape) != 3 or shape[2] != width:
+            raise ValueError(f"{path}: '{k}' must have shape (N, {count}, {width}), got {shape}")
+        if shape[0] != sol[0]:
+            raise ValueError(f"{path}: '{k}' has {shape[0]} rows but '{key}' has {sol[0]}")
+        first = counts.setdefault(count, (k, shape[1]))
+        if shape[1] != first[1]:
+            raise ValueError(f"{path}: '{k}' has {count} = {shape[1]} but '{first[0]}' has {first[1]}")
+
+
+def _lengths(path: Path, raw: np.ndarray, n: int, horizon: int) -> np.ndarray:
+    """`global_solutions_lengths` as whole numbers of shape (N,), each 2..T."""
+    raw = np.asarray(raw)
+    if raw.shape not in ((n,), (n, 1)):
+        raise ValueError(f"{path}: 'global_solutions_lengths' must have shape ({n},), got {raw.shape}")
+    raw = raw.reshape(-1)
+    if raw.dtype.kind not in "iuf":
+        raise ValueError(f"{path}: 'global_solutions_lengths' must hold whole numbers, got dtype {raw.dtype}")
+    with np.errstate(invalid="ignore"):
+        fractional = ~np.isfinite(raw) | (raw != np.round(raw)) if raw.dtype.kind == "f" else np.zeros(n, bool)
+    if fractional.any():
+        row = int(np.flatnonzero(fractional)[0])
+        raise ValueError(f"{path}: 'global_solutions_lengths' row {row} is {raw[row]}, not a whole number")
+    lengths = raw.astype(np.int64)
+    bad = (lengths < 2) | (lengths > horizon)
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise ValueError(
+            f"{path}: trajectory {row} has length {lengths[row]}; a trajectory needs 2 to {horizon} states"
+        )
+    return lengths
+
+
+def _validate(
+    path: Path,
+    key: str,
+    sols: np.ndarray,
+    lengths: np.ndarray,
+    obs: dict[str, np.ndarray],
+    max_joint_step: float = MAX_JOINT_STEP_RAD,
+) -> None:
+    """Every array finite, every used state inside the joint limits, no joint jump above `max_joint_step`, no
+    negative size, every real obstacle's quaternion of unit norm; the first offending row is named with its file
+    and key."""
     from lerobot_avoid_everything.robot import constants as C
 
     used = np.arange(sols.shape[1])[None, :] < lengths[:, None]
     checks = [(key, ~np.isfinite(sols) & used[..., None], "is not finite")]
     outside = ((sols < C.JOINT_LIMITS_LOWER - 1e-6) | (sols > C.JOINT_LIMITS_UPPER + 1e-6)) & used[..., None]
     checks.append((key, outside, "leaves the joint limits"))
+    with np.errstate(invalid="ignore"):
+        jump = np.abs(np.diff(sols, axis=1)).max(-1, initial=0.0) > max_joint_step
+    checks.append(
+        (key, jump & used[:, 1:], f"moves a joint more than --max-joint-step {max_joint_step} rad in one step")
+    )
     checks += [(k, ~np.isfinite(v), "is not finite") for k, v in obs.items()]
+    checks += [(k, obs[k] < 0, "has a negative size") for k in ("cuboid_dims", "cylinder_radii", "cylinder_heights")]
     for kind, size_keys in (("cuboid", ("cuboid_dims",)), ("cylinder", ("cylinder_radii", "cylinder_heights"))):
         real = np.all([(obs[k] > 0).all(-1) for k in size_keys], axis=0)
         norm = np.linalg.norm(obs[f"{kind}_quaternions"], axis=-1)
@@ -80,36 +157,38 @@ def _validate(path: Path, key: str, sols: np.ndarray, lengths: np.ndarray, obs: 
             raise ValueError(f"{path}: '{name}' row {row} {what}; nothing was written")
 
 
-def read_reference(path: Path, task: str, split: str) -> list[Episode]:
-    import h5py
+def read_reference(path: Path, task: str, split: str, max_joint_step: float = MAX_JOINT_STEP_RAD) -> list[Episode]:
+    try:
+        import h5py
+    except ImportError:
+        raise ImportError(
+            'reading reference data needs h5py: pip install "lerobot_policy_avoid_everything[convert]"'
+        ) from None
 
     from lerobot_avoid_everything.geometry.transforms import matrix_to_pose
     from lerobot_avoid_everything.robot.kinematics import frame_pose
 
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    if not h5py.is_hdf5(path):
+        raise ValueError(f"{path}: not an HDF5 file")
     with h5py.File(path, "r") as f:
         layout, key = detect_layout(f)
         missing = [k for k in OBSTACLE_KEYS if k not in f]
         if missing:
             raise KeyError(f"{path}: {layout} layout but missing obstacle key(s) {missing}")
+        _check_shapes(path, key, {k: f[k].shape for k in (key, *OBSTACLE_KEYS)})
         sols = np.asarray(f[key], dtype=np.float64)
-        if sols.ndim != 3 or sols.shape[2] != 7:
-            raise ValueError(f"{path}: '{key}' must have shape (N, T, 7), got {sols.shape}")
-        n = len(sols)
-        for k in OBSTACLE_KEYS:
-            if f[k].shape[0] != n:
-                raise ValueError(f"{path}: '{k}' has {f[k].shape[0]} rows but '{key}' has {n}")
         lengths = (
-            np.asarray(f["global_solutions_lengths"], dtype=np.int64).reshape(-1)
+            _lengths(path, f["global_solutions_lengths"][()], len(sols), sols.shape[1])
             if layout == "avoid_everything"
             else np.array([_trimmed_length(s) for s in sols])
         )
         obs = {k: np.asarray(f[k], dtype=np.float32) for k in OBSTACLE_KEYS}
-    if ((lengths < 2) | (lengths > sols.shape[1])).any():
-        row = int(np.flatnonzero((lengths < 2) | (lengths > sols.shape[1]))[0])
-        raise ValueError(
-            f"{path}: trajectory {row} has length {lengths[row]}; a trajectory needs 2 to {sols.shape[1]} states"
-        )
-    _validate(path, key, sols, lengths, obs)
+    if layout != "avoid_everything":
+        lengths = _lengths(path, lengths, len(sols), sols.shape[1])
+    _validate(path, key, sols, lengths, obs, max_joint_step)
     last = np.stack([s[length - 1] for s, length in zip(sols, lengths, strict=True)])
     targets = matrix_to_pose(frame_pose(torch.as_tensor(last))).numpy().astype(np.float32)
     cub = np.concatenate([obs["cuboid_centers"], obs["cuboid_quaternions"], obs["cuboid_dims"]], axis=-1)
@@ -119,36 +198,54 @@ def read_reference(path: Path, task: str, split: str) -> list[Episode]:
     # Zero-size rows are padding: make them all-zero rows, as the contract pads.
     cub[(obs["cuboid_dims"] <= 0).any(-1)] = 0.0
     cyl[((obs["cylinder_radii"] <= 0) | (obs["cylinder_heights"] <= 0))[..., 0]] = 0.0
-    return [Episode(sols[i, : lengths[i]], targets[i], cub[i], cyl[i], task, split, scene_index=i) for i in range(n)]
+    return [
+        Episode(sols[i, : lengths[i]], targets[i], cub[i], cyl[i], task, split, scene_index=i) for i in range(len(sols))
+    ]
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(
-        prog="python -m dataset_builders.convert_reference", description=__doc__.split("\n\n")[0]
-    )
+    p = ArgumentParser(prog="python -m dataset_builders.convert_reference", description=__doc__.split("\n\n")[0])
     p.add_argument("hdf5", type=Path, nargs="+", help="reference .hdf5 file(s)")
     p.add_argument("--root", type=Path, required=True)
     p.add_argument("--repo-id", default="local/avoid_everything_reference")
-    p.add_argument("--family", default="cubby", help="scene family, used in the `task` string")
+    p.add_argument("--family", choices=tuple(FAMILIES), default="cubby", help="scene family, used in the `task` string")
     p.add_argument("--split", choices=SPLITS, default="train")
     p.add_argument("--fps", type=int, default=DEFAULT_FPS, help="the reference's timestep is 0.055 s")
+    p.add_argument(
+        "--max-joint-step",
+        type=float,
+        default=MAX_JOINT_STEP_RAD,
+        help="largest joint change between consecutive states, rad; a larger one refuses the file",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace whatever --root holds")
     p.add_argument("--push-to-hub", action="store_true")
     args = p.parse_args(argv)
+    if args.fps < 1:
+        p.error(f"--fps must be >= 1, got {args.fps}")
+    if not 0 < args.max_joint_step < np.inf:
+        p.error(f"--max-joint-step must be a positive finite number of rad, got {args.max_joint_step}")
+    root = args.root.absolute()
     params = {"sources": [str(h.resolve()) for h in args.hdf5], "family": args.family, "split": args.split}
-    try:  # the root first, then every input read and validated: nothing is written until all of it is good
-        check_root(args.root, params, args.overwrite)
-        episodes = [ep for path in args.hdf5 for ep in read_reference(path, f"{args.family}/reference", args.split)]
-    except (FileExistsError, NotADirectoryError, PermissionError, KeyError, ValueError, OSError) as exc:
-        p.exit(2, f"error: {exc}\n")
-    k = max(len(e.cuboids) for e in episodes)
-    m = max(len(e.cylinders) for e in episodes)
-    write_dataset(args.root, args.repo_id, episodes, args.fps, k, m, params=params, overwrite=args.overwrite)
-    print(f"{len(episodes)} episodes written to {args.root}")
+    # The root first, then every input read and validated, all under the root's lock: nothing is written until
+    # all of it is good, and no other writer changes the root in between.
+    try:
+        with root_lock(root, "convert_reference"):
+            check_root(root, params, args.overwrite)
+            episodes = [
+                ep
+                for path in args.hdf5
+                for ep in read_reference(path, f"{args.family}/reference", args.split, args.max_joint_step)
+            ]
+            k = max(len(e.cuboids) for e in episodes)
+            m = max(len(e.cylinders) for e in episodes)
+            write_dataset(root, args.repo_id, episodes, args.fps, k, m, params=params, overwrite=args.overwrite)
+    except (*USER_ERRORS, ImportError, OSError, RootInUseError) as exc:
+        p.error(error_text(exc))
+    print(f"{len(episodes)} episodes written to {root}")
     if args.push_to_hub:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-        LeRobotDataset(args.repo_id, root=args.root).push_to_hub(tags=["avoid-everything", "franka-panda"])
+        LeRobotDataset(args.repo_id, root=root).push_to_hub(tags=["avoid-everything", "franka-panda"])
 
 
 if __name__ == "__main__":

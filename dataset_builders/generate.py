@@ -6,10 +6,11 @@ card; the Hub push), which says how the dataset is made.
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
+from lerobot_avoid_everything._cli import USER_ERRORS, ArgumentParser, error_text, flag_names
 from lerobot_avoid_everything.data.generation import GenerationConfig, build, push
+from lerobot_avoid_everything.data.writer import check_root
 from lerobot_avoid_everything.scenes.families import FAMILIES
 
 
@@ -18,7 +19,7 @@ def main(argv: list[str] | None = None) -> None:
     from lerobot_avoid_everything.expert.trajectory import TIMINGS
 
     d = ExpertConfig()
-    p = argparse.ArgumentParser(prog="python -m dataset_builders.generate", description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog="python -m dataset_builders.generate", description=__doc__.split("\n\n")[0])
     p.add_argument(
         "--family", default="cubby", help=f"one of {', '.join(FAMILIES)}, or several joined by ',' for a mixed dataset"
     )
@@ -66,27 +67,33 @@ def main(argv: list[str] | None = None) -> None:
         "shortcut_iterations": args.shortcut_iterations,
         "timing": args.timing,
     }
+    # Every setting, and the root, checked before any planning: a mistake is one line naming its flag.
     try:
-        GenerationConfig(family=args.family)
-    except ValueError as exc:
-        p.error(str(exc))
-    cfg = GenerationConfig(
-        family=args.family,
-        num_scenes=args.num_scenes,
-        problems_per_scene=args.problems_per_scene,
-        seed=args.seed,
-        scenes_per_shard=args.scenes_per_shard,
-        max_cuboids=args.max_cuboids,
-        max_cylinders=args.max_cylinders,
-        split=tuple(args.split),
-        expert=expert,
-    )
-    try:
+        if args.workers < 1:
+            raise ValueError(f"`workers` must be >= 1, got {args.workers}")
+        if args.ray_address and not args.ray:
+            raise ValueError("`ray_address` is only used with --ray")
+        ExpertConfig(**expert)
+        cfg = GenerationConfig(
+            family=args.family,
+            num_scenes=args.num_scenes,
+            problems_per_scene=args.problems_per_scene,
+            seed=args.seed,
+            scenes_per_shard=args.scenes_per_shard,
+            max_cuboids=args.max_cuboids,
+            max_cylinders=args.max_cylinders,
+            split=tuple(args.split),
+            expert=expert,
+        )
+        check_root(args.root, None, args.overwrite)
+    except USER_ERRORS as exc:
+        p.error(flag_names(error_text(exc), p))
+    try:  # what build checks itself (the root's parameters, the shards, the lock) comes before its planning too
         summary = build(
             cfg, args.root, args.repo_id, args.workers, args.ray, args.ray_address, overwrite=args.overwrite
         )
-    except (FileExistsError, NotADirectoryError, PermissionError, RuntimeError, ValueError) as exc:
-        p.exit(2, f"error: {exc}\n")
+    except (*USER_ERRORS, RuntimeError) as exc:  # RuntimeError: the root in use, or no problem solved
+        p.error(flag_names(error_text(exc), p))
     s = summary["statistics"]
     print(f"{s['solved']}/{s['problems']} problems solved ({100 * s['solve_rate']:.1f} %), splits {summary['splits']}")
     print(f"dataset written to {args.root}")

@@ -11,7 +11,6 @@ report (JSON), plots and rendered rollouts land under `--output-dir`. Runs headl
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from datetime import datetime
@@ -188,7 +187,9 @@ def train(output_dir: Path, steps: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    from lerobot_avoid_everything._cli import ArgumentParser, check_at_least, error_text
+
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "--output-dir", type=Path, default=Path("outputs") / "demo" / datetime.now().strftime("%Y%m%d-%H%M%S")
     )
@@ -196,6 +197,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--train-steps", type=int, default=300)
     parser.add_argument("--eval-problems", type=int, default=9, help="fresh problems per family")
     args = parser.parse_args(argv)
+    try:
+        check_at_least({"--train-steps": args.train_steps, "--eval-problems": args.eval_problems}, 1)
+        check_at_least({"--seed": args.seed}, 0)
+    except ValueError as exc:
+        parser.error(error_text(exc).replace("`", ""))
     run(args.output_dir, args.seed, args.train_steps, args.eval_problems)
 
 

@@ -85,25 +85,41 @@ def _offline_env() -> dict:
     return {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "MUJOCO_GL": "egl"}
 
 
+def run_killable(cmd: list[str], env=None, cwd=None, timeout: float = 900):
+    """`subprocess.run(cmd)` in a session of its own, whose whole process group (torchrun's workers, DataLoader
+    workers, Ray) is killed when `timeout` passes: `subprocess.run` kills only the child and then waits for pipes
+    that a hung grandchild still holds open. Raises `subprocess.TimeoutExpired` after the kill."""
+    import signal
+    import subprocess
+
+    proc = subprocess.Popen(
+        cmd, env=env, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, err = proc.communicate()
+        raise subprocess.TimeoutExpired(cmd, timeout, out, err) from None
+    finally:
+        with __import__("contextlib").suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)  # nothing of it outlives the test
+    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+
+
 def _lerobot_cli(name: str, args: list[str], cwd=None, timeout: int = 900):
     """Run one of LeRobot's console scripts of this environment, offline."""
-    import subprocess
     import sys
-    from pathlib import Path
 
     exe = Path(sys.executable).with_name(name)
-    return subprocess.run(
-        [str(exe), *args], env=_offline_env(), capture_output=True, text=True, timeout=timeout, cwd=cwd
-    )
+    return run_killable([str(exe), *args], env=_offline_env(), cwd=cwd, timeout=timeout)
 
 
 def _run_module(module: str, args: list[str], cwd=None, timeout: int = 900):
     """`python -m module args...` in this environment, offline."""
-    import subprocess
     import sys
 
-    cmd = [sys.executable, "-m", module, *args]
-    return subprocess.run(cmd, env=_offline_env(), capture_output=True, text=True, timeout=timeout, cwd=cwd)
+    return run_killable([sys.executable, "-m", module, *args], env=_offline_env(), cwd=cwd, timeout=timeout)
 
 
 @pytest.fixture(scope="session")
@@ -148,3 +164,9 @@ def tiny_checkpoint(tiny_train_args, tmp_path_factory):
     r = _lerobot_cli("lerobot-train", [*tiny_train_args, "--steps=2", f"--output_dir={out}"])
     assert r.returncode == 0, r.stderr[-3000:]
     return out / "checkpoints" / "last" / "pretrained_model"
+
+
+@pytest.fixture(scope="session")
+def killable():
+    """`killable(cmd, env=None, cwd=None, timeout=900)`: `run_killable`, the process group killed on timeout."""
+    return run_killable

@@ -1,11 +1,10 @@
 """`python -m lerobot_avoid_everything.checkpoints`: print the shipped CPU checkpoint's path."""
 
-import argparse
-
+from lerobot_avoid_everything._cli import ArgumentParser
 from lerobot_avoid_everything.checkpoints import cpu_checkpoint
 
 if __name__ == "__main__":
-    argparse.ArgumentParser(
+    ArgumentParser(
         prog="python -m lerobot_avoid_everything.checkpoints",
         description="Print the path of the CPU checkpoint shipped in the package (for --policy.path).",
     ).parse_args()

@@ -16,7 +16,6 @@ verdict for one scene, as the env and the metrics use it, and its signed `cleara
 
 from __future__ import annotations
 
-import argparse
 import json
 
 import numpy as np
@@ -219,13 +218,22 @@ def validate(num_scenes: int = 20, configs_per_scene: int = 250, seed: int = 0) 
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    from lerobot_avoid_everything._cli import ArgumentParser, check_at_least, error_text
+
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", type=int, default=20, help="random clutter: scenes")
     parser.add_argument("--configs-per-scene", type=int, default=250, help="random clutter: configurations each")
     parser.add_argument("--near-contact", type=int, default=100_000, help="near-contact configurations")
     parser.add_argument("--tight-grasps", type=int, default=300, help="tight-grasp cases")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
+    try:
+        check_at_least({"--scenes": args.scenes, "--configs-per-scene": args.configs_per_scene}, 1)
+        check_at_least(
+            {"--near-contact": args.near_contact, "--tight-grasps": args.tight_grasps, "--seed": args.seed}, 0
+        )
+    except ValueError as exc:
+        parser.error(error_text(exc).replace("`", ""))
     report = {
         "random_clutter": validate(args.scenes, args.configs_per_scene, args.seed),
         **validate_models(args.near_contact, args.tight_grasps, args.seed),

@@ -54,3 +54,18 @@ def check_finite(frames: dict[str, np.ndarray], root: str | Path) -> None:
         i, count = first[key]
         where = f"episode {int(frames['episode_index'][i])}, frame {int(frames['frame_index'][i])}"
         raise ValueError(f"dataset {root}: `{key}` is not finite at {where} ({count} frames of it in all)")
+
+
+def check_all_finite(root: str | Path) -> None:
+    """`check_finite` over every frame of every data file of the dataset at `root`, one file at a time (a
+    dataset larger than memory is read in pieces): the first non-finite value is named with its key, episode and
+    frame, wherever the statistics hide it (a NaN in one frame need not show in min, max or mean)."""
+    import pyarrow.parquet as pq
+
+    files = sorted((Path(root) / "data").rglob("*.parquet"))
+    if not files:
+        raise FileNotFoundError(f"{root}: no parquet files under data/ (not a LeRobotDataset root?)")
+    for path in files:
+        table = pq.read_table(path)
+        frames = {name: _to_numpy(table[name].combine_chunks()) for name in table.column_names}
+        check_finite(frames, root)

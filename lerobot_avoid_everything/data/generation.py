@@ -11,7 +11,6 @@ Failed problems are kept in the shards with their reason and reported in the car
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import time
@@ -22,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_avoid_everything.contract import MAX_CUBOIDS, MAX_CYLINDERS
-from lerobot_avoid_everything.data.writer import SPLITS, Episode, check_root, write_dataset
+from lerobot_avoid_everything.data.writer import SPLITS, Episode, check_root, root_lock, write_dataset
 from lerobot_avoid_everything.scenes.families import FAMILIES
 from lerobot_avoid_everything.task import GOAL_RULE
 
@@ -53,9 +52,16 @@ class GenerationConfig:
             raise ValueError(
                 f"`family` must be one of {tuple(FAMILIES)} or distinct ones joined by ',', got {self.family!r}"
             )
-        for name in ("num_scenes", "problems_per_scene", "scenes_per_shard"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"`{name}` must be >= 1, got {getattr(self, name)}")
+        for name, least in (
+            ("num_scenes", 1),
+            ("problems_per_scene", 1),
+            ("scenes_per_shard", 1),
+            ("seed", 0),
+            ("max_cuboids", 0),
+            ("max_cylinders", 0),
+        ):
+            if getattr(self, name) < least:
+                raise ValueError(f"`{name}` must be >= {least}, got {getattr(self, name)}")
         if len(self.split) != 3 or abs(sum(self.split) - 1.0) > 1e-6 or min(self.split) < 0:
             raise ValueError(f"`split` must be three non-negative fractions summing to 1, got {self.split}")
 
@@ -289,7 +295,7 @@ def build(
 
     Before any planning: the expert settings are validated, `root` must be new, empty or this builder's dataset
     of the same parameters (`overwrite` replaces anything), the shard folder must hold only shards of these
-    parameters, and no other run may be using it (a lock held for the whole build)."""
+    parameters, and no other writer may be using the root (`root_lock`, held for the whole build)."""
     from lerobot_avoid_everything.expert import ExpertConfig
 
     expert_cfg = ExpertConfig(**cfg.expert)
@@ -298,8 +304,8 @@ def build(
     params = json.loads(json.dumps(asdict(cfg)))  # as stored (tuples become lists)
     check_root(root, params, overwrite)
     shard_dir = root.parent / f"{root.name}.shards"
-    shard_dir.mkdir(parents=True, exist_ok=True)
-    with _exclusive(shard_dir / "generation.lock"):
+    with root_lock(root, "generate"):
+        shard_dir.mkdir(parents=True, exist_ok=True)
         # A shard being written when a run was killed is incomplete (it becomes a shard only by the atomic rename):
         # nobody else writes here while the lock is held, so it is dropped and its scenes are planned again.
         for partial in shard_dir.glob(PARTIAL_SHARDS):
@@ -318,42 +324,27 @@ def build(
         episodes, records = load_shards(cfg, shard_dir)
         if not episodes:
             raise RuntimeError(f"no problem was solved ({summarize(records)['failures']}); nothing to write")
-        ordered, splits = write_dataset(
-            root, repo_id, episodes, expert_cfg.fps, cfg.max_cuboids, cfg.max_cylinders, progress, params, overwrite
+        stats = summarize(records)
+        summary = {"generation": params, "expert": expert_cfg.to_dict(), "statistics": stats}
+
+        def finish(folder: Path, ordered: list[Episode], splits: dict) -> None:
+            summary.update(splits=splits, episode_scene_index=[e.scene_index for e in ordered])
+            (folder / "meta" / "avoid_everything.json").write_text(json.dumps(summary, indent=2))
+            (folder / "README.md").write_text(render_card(cfg, repo_id, stats, splits, expert_cfg.fps))
+
+        write_dataset(
+            root,
+            repo_id,
+            episodes,
+            expert_cfg.fps,
+            cfg.max_cuboids,
+            cfg.max_cylinders,
+            progress,
+            params,
+            overwrite,
+            finish=finish,
         )
-    stats = summarize(records)
-    summary = {
-        "generation": params,
-        "expert": expert_cfg.to_dict(),
-        "statistics": stats,
-        "splits": splits,
-        "episode_scene_index": [e.scene_index for e in ordered],
-    }
-    (root / "meta" / "avoid_everything.json").write_text(json.dumps(summary, indent=2))
-    (root / "README.md").write_text(render_card(cfg, repo_id, stats, splits, expert_cfg.fps))
     return summary
-
-
-@contextlib.contextmanager
-def _exclusive(lock_path: Path):
-    """An exclusive lock on `lock_path` for the block; a second run on the same root refuses at once. The OS
-    releases it when the process dies, so a killed run never leaves a stale lock."""
-    import fcntl
-
-    with open(lock_path, "a+") as f:
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            f.seek(0)
-            raise RuntimeError(
-                f"another generate run (pid {f.read().strip() or '?'}) is using {lock_path.parent}; wait for it"
-                " to finish or choose another --root"
-            ) from None
-        f.seek(0)
-        f.truncate()
-        f.write(str(os.getpid()))
-        f.flush()
-        yield
 
 
 def _check_scene_rows(cfg: GenerationConfig, probes: int = 32) -> None:

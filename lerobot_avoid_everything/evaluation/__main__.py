@@ -13,11 +13,12 @@ import dataclasses
 import os
 import sys
 
+from lerobot_avoid_everything._cli import USER_ERRORS, ArgumentParser, error_text, flag_names
 from lerobot_avoid_everything.evaluation.runner import METHODS, EvalSettings, evaluate
 
 
 def parse_args(argv: list[str] | None = None) -> EvalSettings:
-    ap = argparse.ArgumentParser(
+    ap = ArgumentParser(
         prog="python -m lerobot_avoid_everything.evaluation",
         description="Evaluate a policy checkpoint and the classical baselines on the MuJoCo Panda reaching task.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -58,8 +59,8 @@ def parse_args(argv: list[str] | None = None) -> EvalSettings:
             device=a.device,
             output_dir=a.output_dir,
         )
-    except ValueError as exc:
-        ap.error(str(exc))
+    except USER_ERRORS as exc:  # the settings, the checkpoint and the dataset, checked before any method runs
+        ap.error(flag_names(error_text(exc), ap))
 
 
 def main(argv: list[str] | None = None) -> None:

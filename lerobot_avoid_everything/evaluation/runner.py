@@ -55,15 +55,47 @@ class EvalSettings:
             raise ValueError("method `octomap_rrtconnect` builds its map from the depth camera: use obs_type='depth'")
         if self.obs_type not in ("scene", "depth"):
             raise ValueError(f"`obs_type` must be 'scene' or 'depth', got {self.obs_type!r}")
-        if self.batch_size < 1 or self.num_problems < 1:
-            raise ValueError("`batch_size` and `num_problems` must be >= 1")
+        self._check_numbers()
         if self.fps is None:
             self.fps = dataset_fps(self.dataset_root) if self.dataset_root else DEFAULT_FPS
         # Before any method runs: a bad checkpoint or split must not cost the baselines' time first.
         if "policy" in self.methods:
-            check_checkpoint(self.policy_path)
+            from lerobot_avoid_everything.policy.loading import resolve_checkpoint
+
+            self.policy_path = resolve_checkpoint(self.policy_path)
         if self.dataset_root:
             split_range(self.dataset_root, self.split)
+
+    def _check_numbers(self) -> None:
+        """Every count, time, size and the device, before any method runs."""
+        from lerobot_avoid_everything._cli import check_at_least, check_positive_finite
+
+        check_at_least(
+            {"batch_size": self.batch_size, "num_problems": self.num_problems, "episode_length": self.episode_length}, 1
+        )
+        check_at_least({"seed": self.seed, "render_episodes": self.render_episodes}, 0)
+        check_positive_finite(
+            {
+                "expert_time_limit": self.expert_time_limit,
+                "octomap_resolution": self.octomap_resolution,
+                "rrtconnect_time_limit": self.rrtconnect_time_limit,
+            }
+        )
+        if len(self.camera_size) != 2 or min(self.camera_size) < 16 or max(self.camera_size) > 4096:
+            raise ValueError(f"`camera_size` must be two sizes (H, W) from 16 to 4096 px, got {self.camera_size}")
+        if self.fps is not None:
+            check_at_least({"fps": self.fps}, 1)
+        if self.dataset_root is None:
+            from lerobot_avoid_everything.scenes.families import FAMILIES
+
+            if self.family not in FAMILIES:
+                raise ValueError(f"`family` must be one of {tuple(FAMILIES)}, got {self.family!r}")
+        import torch
+
+        try:
+            torch.device(self.device)
+        except RuntimeError:
+            raise ValueError(f"`device` {self.device!r} is not a torch device (cpu, cuda, cuda:1, mps)") from None
 
 
 # -- problems ------------------------------------------------------------------------------------------------
@@ -120,21 +152,6 @@ def split_range(root: str | Path, split: str) -> tuple[int, int]:
 def fresh_problems(family: str, n: int, seed: int) -> list[EpisodeProblem]:
     """`n` problems of `family`, one per scene, reproducible from `seed`."""
     return [sample_problem(family, np.random.default_rng([seed, i])) for i in range(n)]
-
-
-def check_checkpoint(path: str | None) -> None:
-    """A local `pretrained_model` folder must hold an `avoid_everything` policy (a Hub id is left to the loader)."""
-    p = Path(str(path))
-    if not p.exists():
-        if str(path).count("/") == 1 and not str(path).startswith((".", "/")):
-            return  # a Hub repo id
-        raise ValueError(f"policy_path {path} does not exist (a checkpoint's pretrained_model folder)")
-    config = p / "config.json"
-    if not config.is_file():
-        raise ValueError(f"policy_path {path} has no config.json: pass a checkpoint's pretrained_model folder")
-    kind = json.loads(config.read_text()).get("type")
-    if kind != "avoid_everything":
-        raise ValueError(f"policy_path {path} holds a {kind!r} policy; this evaluation runs avoid_everything policies")
 
 
 # -- rollouts ------------------------------------------------------------------------------------------------

@@ -43,9 +43,28 @@ class FinetuneConfig(TrainPipelineConfig):
     target_collision_pct: float | None = None  # stop once validation rollouts collide this rarely
 
     def validate(self) -> None:
-        super().validate()
+        # Every setting checked before LeRobot loads anything: a run that trains and then fails (no validation
+        # rollout to end on, a negative budget) loses its work, and a missing checkpoint would otherwise surface
+        # as LeRobot's Hub-id error.
+        from lerobot_avoid_everything._cli import check_at_least, check_positive_finite
+        from lerobot_avoid_everything.policy.loading import resolve_checkpoint
+
+        check_at_least({"steps": self.steps, "batch_size": self.batch_size}, 1)
+        check_at_least({"validation_rollouts": self.validation_rollouts}, 1)
+        check_at_least({"validate_every": self.validate_every, "num_workers": self.num_workers}, 0)
+        if self.time_budget_s is not None:
+            check_positive_finite({"time_budget_s": self.time_budget_s})
+        pct = self.target_collision_pct
+        if pct is not None and not (isinstance(pct, int | float) and 0 <= pct <= 100):
+            raise ValueError(f"`target_collision_pct` must be in [0, 100], got {pct!r}")
         if self.method not in METHODS:
             raise ValueError(f"`method` must be one of {METHODS}, got {self.method!r}")
+        policy_path = parser.get_path_arg("policy")
+        if policy_path and not self.resume:
+            resolve_checkpoint(policy_path, "policy.path")
+        elif self.policy is None and not self.resume:
+            raise ValueError("fine-tuning starts from a checkpoint: pass `--policy.path=<.../pretrained_model>`")
+        super().validate()
         if self.policy is None or (self.policy.pretrained_path is None and not self.resume):
             raise ValueError("fine-tuning starts from a checkpoint: pass `--policy.path=<.../pretrained_model>`")
         if self.policy.type != "avoid_everything":

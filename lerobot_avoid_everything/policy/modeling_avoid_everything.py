@@ -30,6 +30,8 @@ from lerobot_avoid_everything.policy.point_ops import farthest_point_sample, gat
 from lerobot_avoid_everything.robot.constants import (
     EEF_FRAME,
     GEOMETRY_LINKS,
+    JOINT_LIMITS_LOWER,
+    JOINT_LIMITS_UPPER,
     clamp_to_limits,
     normalize_joints,
     unnormalize_joints,
@@ -44,22 +46,22 @@ FK_FRAMES = (*GEOMETRY_LINKS, EEF_FRAME)
 
 def check_dataset_finite(meta) -> None:
     """`ValueError` naming key, episode and frame when the dataset behind `meta` (a LeRobotDatasetMetadata)
-    holds a non-finite value: its statistics say whether one exists, the frames where."""
+    holds a non-finite value in any frame, or in its statistics. The frames are read, not only the statistics: a
+    NaN frame need not show in them (LeRobot's mean of a column can be finite where a frame is not, and stats are
+    often computed on a sample)."""
     import numpy as np
 
-    from lerobot_avoid_everything.data.frames import check_finite, read_frames
+    from lerobot_avoid_everything.data.frames import check_all_finite
 
+    check_all_finite(meta.root)
     bad = sorted(
         key
         for key, stats in (meta.stats or {}).items()
         for name in ("min", "max", "mean")
         if name in stats and not np.isfinite(np.asarray(stats[name], dtype=np.float64)).all()
     )
-    if not bad:
-        return
-    columns = [*dict.fromkeys(bad), "episode_index", "frame_index"]
-    check_finite(read_frames(meta.root, columns), meta.root)
-    raise ValueError(f"dataset {meta.root}: the statistics of {bad} are not finite")
+    if bad:
+        raise ValueError(f"dataset {meta.root}: the statistics of {bad} are not finite")
 
 
 def rigid_inverse(T: Tensor) -> Tensor:
@@ -80,6 +82,10 @@ def _check_key(batch: dict, key: str, shape_tail: tuple) -> Tensor:
 
 
 WORKSPACE_RADIUS_M = 5.0  # no target, obstacle or cloud point of a Panda's task lies this far from its base
+MAX_OBSTACLE_SIZE_M = 10.0  # no obstacle size (cuboid side, cylinder radius or height) of a scene is larger
+# How far a joint value may lie past a limit: encoder noise, float32 rounding, the rollouts' clamping. Further is a
+# state of another robot, or in degrees.
+JOINT_TOLERANCE_RAD = 0.05
 
 
 def _check_batch(batch: dict) -> None:
@@ -102,6 +108,41 @@ def _check_batch(batch: dict) -> None:
     for key in (OBS_TARGET, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_ENV_STATE):
         if key in tensors and tensors[key].shape[-1] >= 3:
             _check_radius(key, tensors[key][..., :3])
+    _check_ranges(tensors)
+    _check_sizes(tensors)
+
+
+def _check_ranges(tensors: dict[str, Tensor]) -> None:
+    """Joint values (state, goal, action) within `JOINT_TOLERANCE_RAD` of the joint limits."""
+    lower = torch.as_tensor(JOINT_LIMITS_LOWER) - JOINT_TOLERANCE_RAD
+    upper = torch.as_tensor(JOINT_LIMITS_UPPER) + JOINT_TOLERANCE_RAD
+    for key in (OBS_STATE, OBS_GOAL, ACTION):
+        q = tensors.get(key)
+        if q is None or q.shape[-1] != 7:
+            continue
+        q = q.detach().double().cpu()
+        outside = (q < lower) | (q > upper)
+        if bool(outside.any()):
+            row, joint = (int(i) for i in outside.nonzero()[0][[0, -1]])
+            raise ValueError(
+                f"`{key}` row {row} joint {joint + 1} = {float(q.reshape(-1, 7)[row, joint]):.4g} rad is more than"
+                f" {JOINT_TOLERANCE_RAD} rad outside its limits [{float(lower[joint] + JOINT_TOLERANCE_RAD):.4f},"
+                f" {float(upper[joint] - JOINT_TOLERANCE_RAD):.4f}] (radians of a Franka Panda?)"
+            )
+
+
+def _check_sizes(tensors: dict[str, Tensor]) -> None:
+    """Obstacle sizes (cuboid sides, cylinder radius and height) in [0, `MAX_OBSTACLE_SIZE_M`]."""
+    for key, columns in ((OBS_SCENE_CUBOIDS, slice(7, 10)), (OBS_SCENE_CYLINDERS, slice(7, 9))):
+        rows = tensors.get(key)
+        if rows is None or rows.shape[-1] < columns.stop or rows.numel() == 0:
+            continue
+        sizes = rows[..., columns].detach().float()
+        if bool((sizes < 0).any()) or bool((sizes > MAX_OBSTACLE_SIZE_M).any()):
+            worst = float(sizes.min()) if bool((sizes < 0).any()) else float(sizes.max())
+            raise ValueError(
+                f"`{key}` holds an obstacle size of {worst:.4g} m: sizes must be in [0, {MAX_OBSTACLE_SIZE_M}] m"
+            )
 
 
 def _check_radius(key: str, xyz: Tensor) -> None:

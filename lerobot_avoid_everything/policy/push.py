@@ -10,7 +10,6 @@ by `python -m lerobot_avoid_everything.evaluation --output-dir <output_dir>/eval
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 
@@ -33,11 +32,18 @@ def push(checkpoint: Path, repo_id: str, private: bool = False) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    from lerobot_avoid_everything._cli import ArgumentParser, error_text, flag_names
+    from lerobot_avoid_everything.policy.loading import resolve_checkpoint
+
+    ap = ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("checkpoint", type=Path, help="a checkpoint's pretrained_model folder")
     ap.add_argument("--repo-id", required=True, help="the Hub model repository, e.g. you/ae_mpiformer")
     ap.add_argument("--private", action="store_true")
     args = ap.parse_args(argv)
+    try:
+        resolve_checkpoint(args.checkpoint, "checkpoint")
+    except ValueError as exc:
+        ap.error(flag_names(error_text(exc), {"checkpoint": "checkpoint"}))
     if not (args.checkpoint / "train_config.json").exists():
         ap.error(f"{args.checkpoint} has no train_config.json: pass a checkpoint's pretrained_model folder")
     print(push(args.checkpoint, args.repo_id, args.private))  # noqa: T201

@@ -13,7 +13,6 @@ cameras.
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -36,18 +35,29 @@ def calibrate(observations: list[dict]) -> tuple[np.ndarray, float]:
 
 
 def main(argv: list[str] | None = None) -> None:
+    from lerobot_avoid_everything._cli import ArgumentParser
     from lerobot_avoid_everything.real.cloud import CameraCalibration, load_calibrations, save_calibrations
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("observations", type=Path, help="JSON list of {q, camera_xyz}")
     ap.add_argument("--camera", required=True, help="camera name, as in --robot.cameras")
     ap.add_argument("--intrinsics", type=float, nargs=4, required=True, metavar=("FX", "FY", "CX", "CY"))
     ap.add_argument("--depth-scale", type=float, default=0.001, help="metres per depth unit (RealSense: 0.001)")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
-    T, rms = calibrate(json.loads(args.observations.read_text()))
-    calibrations = load_calibrations(args.out) if args.out.exists() else {}
+    if not args.observations.is_file():
+        ap.error(f"observations {args.observations} is not a file")
     fx, fy, cx, cy = args.intrinsics
+    if not (fx > 0 and fy > 0 and cx >= 0 and cy >= 0):
+        ap.error(f"--intrinsics needs FX, FY > 0 and CX, CY >= 0 (pixels), got {args.intrinsics}")
+    if not 0 < args.depth_scale < 1:
+        ap.error(f"--depth-scale must be in (0, 1) metres per unit, got {args.depth_scale}")
+    try:
+        observations = json.loads(args.observations.read_text())
+    except ValueError as exc:
+        ap.error(f"observations {args.observations} is not JSON: {exc}")
+    T, rms = calibrate(observations)
+    calibrations = load_calibrations(args.out) if args.out.exists() else {}
     calibrations[args.camera] = CameraCalibration(
         fx=fx, fy=fy, cx=cx, cy=cy, T_base_camera=T.tolist(), depth_scale=args.depth_scale
     )

@@ -26,6 +26,7 @@ from lerobot_avoid_everything.real.safety import (
     StepLimits,
     UnsafeCommandError,
     check_target,
+    is_real_number,
 )
 
 logger = logging.getLogger(__name__)
@@ -38,10 +39,9 @@ def _joint_vector(action: dict) -> np.ndarray:
         raise UnsafeCommandError(f"action lacks {missing}; expected keys {list(JOINT_KEYS)}")
     q = np.empty(len(JOINT_KEYS))
     for i, k in enumerate(JOINT_KEYS):
-        try:
-            q[i] = float(action[k])
-        except (TypeError, ValueError):
-            raise UnsafeCommandError(f"action[{k!r}] is not a number: {action[k]!r}") from None
+        if not is_real_number(action[k]):  # float() would take "0.5", True and numpy complex numbers
+            raise UnsafeCommandError(f"action[{k!r}] is not a real number: {action[k]!r}")
+        q[i] = float(np.asarray(action[k]).reshape(-1)[0])
     return q
 
 

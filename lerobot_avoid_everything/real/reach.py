@@ -73,13 +73,39 @@ class ReachConfig:
         self._check_target_and_goal()
         if self.rate_hz is None:
             self.rate_hz = self.robot.control_rate_hz
-        if not self.rate_hz >= 1 or not self.timeout_s > 0:
-            raise ValueError(f"--rate_hz must be >= 1 and --timeout_s positive, got {self.rate_hz}, {self.timeout_s}")
+        if not self.rate_hz >= 1 or not 0 < self.timeout_s < float("inf"):
+            raise ValueError(
+                f"--rate_hz must be >= 1 and --timeout_s positive and finite, got {self.rate_hz}, {self.timeout_s}"
+            )
+        self._check_scene_settings()
+        from lerobot_avoid_everything.policy.loading import resolve_checkpoint
+
+        self.policy_path = resolve_checkpoint(self.policy_path)
         if not self.dry_run and self.rate_hz != self.robot.control_rate_hz:
             raise ValueError(
                 f"--rate_hz {self.rate_hz} differs from --robot.control_rate_hz {self.robot.control_rate_hz}, the"
                 " rate the arm's safety limits are derived for: set one of them"
             )
+
+    def _check_scene_settings(self) -> None:
+        from lerobot_avoid_everything.scenes.families import FAMILIES
+
+        if self.family not in FAMILIES:
+            raise ValueError(f"--family must be one of {tuple(FAMILIES)}, got {self.family!r}")
+        if self.seed < 0:
+            raise ValueError(f"--seed must be >= 0, got {self.seed}")
+        lo, hi = np.asarray(self.workspace_min, float), np.asarray(self.workspace_max, float)
+        if (
+            lo.shape != (3,)
+            or hi.shape != (3,)
+            or not (np.isfinite(lo).all() and np.isfinite(hi).all() and (lo < hi).all())
+        ):
+            raise ValueError(
+                f"--workspace_min {list(self.workspace_min)} must be below --workspace_max {list(self.workspace_max)}"
+                " on each of x, y, z (finite, m)"
+            )
+        if not 0 <= self.robot_margin <= 0.2:
+            raise ValueError(f"--robot_margin must be in [0, 0.2] m, got {self.robot_margin}")
 
     def _check_target_and_goal(self) -> None:
         """`--target` and `--goal` checked (and normalised) before connecting: one of them on the arm, and a goal
@@ -103,7 +129,12 @@ class ReachConfig:
 
 def check_reach_goal(goal) -> list[float]:
     """`--goal` as 7 finite joint positions inside the joint limits; else `ValueError` naming the joint."""
-    g = np.asarray(goal, dtype=np.float64).reshape(-1)
+    from lerobot_avoid_everything.real.safety import real_joint_array
+
+    try:
+        g = real_joint_array(goal, "--goal").reshape(-1)
+    except UnsafeCommandError as exc:
+        raise ValueError(str(exc).replace("joint --goal", "--goal")) from None
     if g.shape != (7,) or not np.isfinite(g).all():
         raise ValueError(f"--goal needs 7 finite joint positions (rad), got {np.asarray(goal).tolist()}")
     outside = np.flatnonzero((g < C.JOINT_LIMITS_LOWER) | (g > C.JOINT_LIMITS_UPPER))
@@ -130,7 +161,12 @@ def check_reach_target(target) -> list[float]:
     """`--target` as 7 floats (x y z, unit quaternion w x y z) if finite, of non-zero quaternion and reachable
     (an IK solution the goal rule may choose, `task.goal_candidates`); else `ValueError` naming what is wrong.
     Checked before connecting."""
-    t = np.asarray(target, dtype=np.float64).reshape(-1)
+    from lerobot_avoid_everything.real.safety import real_joint_array
+
+    try:
+        t = real_joint_array(target, "--target").reshape(-1)
+    except UnsafeCommandError as exc:
+        raise ValueError(str(exc).replace("joint --target", "--target")) from None
     if t.shape != (7,):
         raise ValueError(f"--target needs 7 numbers (x y z qw qx qy qz), got {t.size}")
     if not np.isfinite(t).all():
@@ -371,12 +407,11 @@ def run(cfg: ReachConfig) -> dict:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    import draccus
-
     import lerobot_avoid_everything.real.cameras  # noqa: F401  (registers the replay depth camera type)
+    from lerobot_avoid_everything._cli import parse_config
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    cfg = draccus.parse(ReachConfig, args=argv)
+    cfg = parse_config(ReachConfig, argv, "python -m lerobot_avoid_everything.real.reach")
     result = run(cfg)
     print(format_summary(result["summary"]))  # noqa: T201
     if cfg.log_file is not None:

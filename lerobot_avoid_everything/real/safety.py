@@ -1,6 +1,7 @@
 """The checks every joint command to the arm passes, as pure functions of numbers (no robot, no clock).
 
-- A target that is not 7 finite numbers, or lies outside the joint limits, is refused (`UnsafeCommandError`):
+- A target that is not 7 finite real numbers (a bool, a numeric string or a complex number is refused, not
+  converted), or lies outside the joint limits, is refused (`UnsafeCommandError`):
   the caller holds the arm. Nothing is silently clamped into range: a policy that asks for an impossible
   configuration is broken, not slightly off.
 - A finite in-range target is limited by the real time since the last command (a monotonic clock, at most one
@@ -15,6 +16,7 @@
 
 from __future__ import annotations
 
+import numbers
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -24,6 +26,9 @@ import numpy as np
 from lerobot_avoid_everything.robot import constants as C
 
 READING_TOLERANCE = 0.01  # rad a joint reading may lie past a limit (encoder noise at the stops)
+# The longest control period the limiter is derived for: a larger dt (or inf) would let one command after a pause
+# move a joint by a velocity limit times that pause.
+MAX_DT_S = 1.0
 
 
 class UnsafeCommandError(RuntimeError):
@@ -42,8 +47,8 @@ class StepLimits:
     speed_fraction: float = 0.5
 
     def __post_init__(self):
-        if not self.dt > 0:
-            raise ValueError(f"dt must be positive, got {self.dt}")
+        if not (isinstance(self.dt, numbers.Real) and 0 < self.dt <= MAX_DT_S):
+            raise ValueError(f"dt must be in (0, {MAX_DT_S}] s, got {self.dt!r}")
         if not 0 < self.speed_fraction <= 1:
             raise ValueError(f"speed_fraction must be in (0, 1], got {self.speed_fraction}")
 
@@ -66,13 +71,47 @@ class StepLimits:
         return self.max_acceleration * self.dt**2
 
 
-def _checked_joints(q_in, what: str, tolerance: float = 0.0) -> np.ndarray:
-    """`q_in` as float64 `(7,)` if numbers, finite and within `tolerance` of the joint limits; else
-    `UnsafeCommandError` naming the joints (`what`: "target" or "reading")."""
+def is_real_number(value) -> bool:
+    """A real number (int or float of Python, numpy or a one-element tensor), not a bool, string or complex."""
+    if isinstance(value, bool | np.bool_):
+        return False
+    if isinstance(value, numbers.Real):
+        return True
+    kind = getattr(getattr(value, "dtype", None), "kind", None)
+    if kind is None and hasattr(value, "dtype"):  # a torch tensor: its dtype has no `kind`
+        value = np.asarray(value)
+        kind = value.dtype.kind
+    return kind in ("i", "u", "f") and np.size(value) == 1
+
+
+def real_joint_array(q_in, what: str) -> np.ndarray:
+    """`q_in` as float64 if it is real numbers: an array of integer or float dtype, or a sequence of real
+    numbers; `UnsafeCommandError` otherwise (numpy would turn True into 1.0, "0.5" into 0.5 and drop an
+    imaginary part)."""
+    shown = " ".join(repr(q_in).split())
+    if isinstance(q_in, list | tuple):
+        bad = [v for v in q_in if not is_real_number(v)]
+        if bad:
+            raise UnsafeCommandError(f"joint {what} must be real numbers, got {bad[0]!r} in {shown}")
     try:
-        q = np.asarray(q_in, dtype=np.float64)
+        arr = np.asarray(q_in)
     except (TypeError, ValueError) as e:
-        raise UnsafeCommandError(f"joint {what} is not numbers: {q_in!r}") from e
+        raise UnsafeCommandError(f"joint {what} is not numbers: {shown}") from e
+    if arr.dtype.kind == "O":
+        if not all(is_real_number(v) for v in arr.reshape(-1)):
+            raise UnsafeCommandError(f"joint {what} must be real numbers, got {shown}")
+    elif arr.dtype.kind not in ("i", "u", "f"):
+        raise UnsafeCommandError(f"joint {what} must be real numbers, got {arr.dtype} values {shown}")
+    try:
+        return arr.astype(np.float64)
+    except (TypeError, ValueError) as e:
+        raise UnsafeCommandError(f"joint {what} is not numbers: {shown}") from e
+
+
+def _checked_joints(q_in, what: str, tolerance: float = 0.0) -> np.ndarray:
+    """`q_in` as float64 `(7,)` if real numbers, finite and within `tolerance` of the joint limits; else
+    `UnsafeCommandError` naming the joints (`what`: "target" or "reading")."""
+    q = real_joint_array(q_in, what)
     if q.shape != (C.DOF,):
         raise UnsafeCommandError(f"joint {what} must have shape ({C.DOF},), got {q.shape}")
     bad = ~np.isfinite(q)

@@ -28,7 +28,6 @@ minus pairs that already touch at the reference configuration (which the real ro
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import xml.etree.ElementTree as ET
@@ -397,10 +396,11 @@ def spherize(
 
 
 def main(argv: list[str] | None = None) -> None:
+    from lerobot_avoid_everything._cli import ArgumentParser
     from lerobot_avoid_everything.robot.constants import NEUTRAL_CONFIG
     from lerobot_avoid_everything.robot.description import ASSETS_DIR, URDF_PATH
 
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--urdf", type=Path, default=URDF_PATH, help="URDF with collision meshes (default: the Panda)")
     parser.add_argument(
         "--protrusion-mm", type=float, default=3.5, help="scene set: how far a sphere may reach beyond the hull"
@@ -418,6 +418,10 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if not 0 < args.protrusion_mm < 50:
         parser.error(f"--protrusion-mm must be in (0, 50), got {args.protrusion_mm}")
+    if args.max_self_spheres < 1 or args.seed < 0:
+        parser.error(f"--max-self-spheres must be >= 1 and --seed >= 0, got {args.max_self_spheres}, {args.seed}")
+    if not args.urdf.is_file():
+        parser.error(f"--urdf {args.urdf} is not a file")
     reference_q = np.asarray(args.reference_q if args.reference_q is not None else NEUTRAL_CONFIG, dtype=np.float64)
     result = spherize(args.urdf, args.max_self_spheres, reference_q, args.protrusion_mm * 1e-3, args.seed)
     args.out.write_text(json.dumps(result, indent=1) + "\n")

@@ -11,7 +11,6 @@ link by farthest point sampling over a dense area-weighted sample, so every run 
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -84,10 +83,14 @@ def generate(seed: int = 0) -> dict[str, np.ndarray]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    from lerobot_avoid_everything._cli import ArgumentParser
+
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=POINTS_PATH)
     args = parser.parse_args(argv)
+    if args.seed < 0:
+        parser.error(f"--seed must be >= 0, got {args.seed}")
     data = generate(args.seed)
     np.savez_compressed(args.out, **data)
     for set_name in COUNTS:
