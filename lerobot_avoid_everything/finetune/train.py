@@ -14,6 +14,7 @@ killed run resumes with `--config_path=<checkpoint>/pretrained_model/train_confi
 
 import json
 import logging
+import sys
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -295,21 +296,43 @@ class Finetuner:
         return ckpt
 
 
+PROG = "python -m lerobot_avoid_everything.finetune"
+
+
 @parser.wrap()
-def finetune(cfg: FinetuneConfig) -> Path:
+def parse(cfg: FinetuneConfig) -> FinetuneConfig:
+    """The command line through LeRobot's parser (its `.path` handling and plugins), validated: every setting
+    checked, the checkpoint resolved, before any work."""
     import lerobot_avoid_everything.policy  # noqa: F401  (registers the policy type)
 
     cfg.validate()
-    return Finetuner(cfg).run()
+    return cfg
+
+
+def finetune(cfg: FinetuneConfig | None = None) -> Path:
+    return Finetuner(cfg if cfg is not None else parse()).run()
 
 
 def main() -> None:
+    from draccus.utils import DraccusException
     from lerobot.utils.import_utils import register_third_party_plugins
     from lerobot.utils.utils import init_logging
 
+    from lerobot_avoid_everything._cli import USER_ERRORS, config_error_message, error_text, fail, flag_names
+
     init_logging()
     register_third_party_plugins()
-    finetune()
+    try:
+        cfg = parse()
+    except DraccusException as exc:
+        fail(PROG, config_error_message(exc))
+    except USER_ERRORS as exc:
+        fail(PROG, flag_names(error_text(exc)))
+    except SystemExit as exc:  # LeRobot's parser prints its one-line decode error and exits 1
+        if exc.code == 1:
+            sys.exit(2)
+        raise
+    Finetuner(cfg).run()
 
 
 if __name__ == "__main__":

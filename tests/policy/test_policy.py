@@ -1,3 +1,4 @@
+import json
 from pathlib import Path
 
 import numpy as np
@@ -146,6 +147,54 @@ def test_a_dataset_with_a_non_finite_value_is_refused_when_training_starts(tmp_p
     meta = LeRobotDatasetMetadata("local/nan", root=tmp_path / "ds")
     with pytest.raises(ValueError, match=r"`action` is not finite at episode 1, frame 2"):
         scene_policy(dataset_meta=meta, **tiny_overrides)
+
+
+def test_a_nan_frame_the_statistics_do_not_show_is_refused(tmp_path, tiny_overrides, scene_policy):
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+    from lerobot_avoid_everything.data.writer import Episode, write_dataset
+
+    traj = np.linspace(C.NEUTRAL_CONFIG, C.NEUTRAL_CONFIG + 0.1, 6)
+    bad = traj.copy()
+    bad[4, 1] = np.nan
+    target = np.array([0.5, 0.0, 0.4, 0.0, 1.0, 0.0, 0.0])
+    box = np.array([[0.6, 0.0, 0.2, 1, 0, 0, 0, 0.2, 0.2, 0.2]])
+    episodes = [Episode(t, target, box, np.zeros((0, 9)), "tabletop/test") for t in (traj, bad)]
+    root = tmp_path / "ds"
+    write_dataset(root, "local/nan", episodes, 18, 40, 16, progress=False)
+    # Statistics computed on a sample (or by another tool) need not see the NaN frame: make them finite.
+    stats_path = root / "meta" / "stats.json"
+    stats = json.loads(stats_path.read_text().replace("NaN", "0.0"))
+    stats_path.write_text(json.dumps(stats))
+    meta = LeRobotDatasetMetadata("local/nan", root=root)
+    assert all(np.isfinite(np.asarray(v["mean"], dtype=float)).all() for v in meta.stats.values() if "mean" in v)
+    with pytest.raises(ValueError, match=r"`action` is not finite at episode 1, frame 3"):
+        scene_policy(dataset_meta=meta, **tiny_overrides)
+
+
+def test_joint_values_past_the_limits_and_impossible_sizes_are_refused(cubby_dataset, tiny_overrides, scene_policy):
+    policy = scene_policy(**tiny_overrides, deterministic=True)
+    batch = {k: v for k, v in _batch(cubby_dataset, 2).items() if isinstance(v, torch.Tensor)}
+    for key, past in (("observation.state", 1.0), ("observation.state", 1e6), ("observation.goal", 1.0)):
+        q = batch[key].clone()
+        q[1, 3] = float(C.JOINT_LIMITS_UPPER[3]) + past
+        with pytest.raises(ValueError, match=rf"`{key}` row 1 joint 4 .* outside its limits"):
+            policy.select_action({**batch, key: q})
+    for size in (1e6, -0.1):
+        cub = batch["observation.scene.cuboids"].clone()
+        cub[0, 0, 7] = size
+        with pytest.raises(ValueError, match=r"`observation.scene.cuboids` holds an obstacle size"):
+            policy.select_action({**batch, "observation.scene.cuboids": cub})
+    action = batch["action"].clone()
+    action[0, 0] = 1e3
+    policy.train()
+    with pytest.raises(ValueError, match=r"`action` row 0 joint 1"):
+        policy({**batch, "action": action})
+    # Within the tolerance (encoder noise, a rollout's clamping) is taken.
+    q = batch["observation.state"].clone()
+    q[0, 0] = float(C.JOINT_LIMITS_UPPER[0]) + 0.01
+    policy.eval()
+    assert torch.isfinite(policy.select_action({**batch, "observation.state": q})).all()
 
 
 def test_encoder_checkpointing_gives_the_same_loss_and_gradients(cubby_dataset, tiny_overrides, scene_policy):
