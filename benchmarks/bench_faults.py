@@ -1,6 +1,10 @@
 """Fault drills: what a crash, a second run, a burst of commands and a bad joint reading do, measured.
 
-    python benchmarks/bench_faults.py      # writes the "faults" section of benchmarks/RESULTS.md
+    python benchmarks/bench_faults.py --before c9c4152   # writes the "faults" section of benchmarks/RESULTS.md
+    python benchmarks/bench_faults.py --before c9c4152 --inputs-only   # the bad-input drills alone
+
+- the bad-input drills of `_input_drills.py` (a user's mistakes at every CLI and library entry point), run on
+  this tree and on the `--before` commit checked out as a git worktree: lost / silent / unclear / clear;
 
 - kill -9 mid-generation, then the same command again: episodes lost and duplicated against an uninterrupted run
   of the same command (the dataset's frames compared);
@@ -69,7 +73,7 @@ def kill_drill(tmp: Path) -> str:
 
 def concurrent_drill(tmp: Path) -> str:
     first = _generate(tmp / "shared", wait=False)
-    lock = tmp / "shared.shards" / "generation.lock"
+    lock = tmp / ".shared.lock"
     while not (lock.exists() and lock.read_text().strip()) and first.poll() is None:
         time.sleep(0.05)
     second = _generate(tmp / "shared")
@@ -126,19 +130,67 @@ def nan_drill() -> str:
     return f"| NaN joint reading at a hold's reset | `{said}` | next command: {after} |"
 
 
+def input_drills(tmp: Path, before: str | None) -> list[str]:
+    import _input_drills as D
+
+    fx = D.make_fixtures(tmp)
+    trees = [("now", ROOT)]
+    if before:
+        worktree = tmp / f"tree_{before}"
+        subprocess.run(["git", "worktree", "add", "--detach", str(worktree), before], cwd=ROOT, check=True)
+        trees.insert(0, (f"before ({before})", worktree))
+    try:
+        results = {name: D.run_drills(tree, fx, tmp / name.split()[0]) for name, tree in trees}
+    finally:
+        if before:
+            subprocess.run(["git", "worktree", "remove", "--force", str(worktree)], cwd=ROOT, check=False)
+    names = list(results)
+    verdicts = ("lost", "silent", "unclear", "clear", "kept")
+    lines = [
+        "Bad inputs (`benchmarks/_input_drills.py`): each a real command (the CLIs, `lerobot-train`, or a library"
+        " call in a fresh interpreter), judged by what the user is left with. lost: the user's files or the run's"
+        " finished work gone; silent: accepted though wrong; unclear: refused with a traceback, several lines, or"
+        " without naming the flag or key; clear: one line naming it (exit 2 for a command line); kept: the rerun"
+        " done right.",
+        "",
+        "| " + " | ".join(["totals", *names]) + " |",
+        "|---|" + "---|" * len(names),
+    ]
+    for v in verdicts:
+        lines.append(f"| {v} | " + " | ".join(str(sum(o.verdict == v for _, _, o in results[n])) for n in names) + " |")
+    lines += ["", "| group | what the user did | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
+    for i, (group, what, _) in enumerate(results[names[-1]]):
+        cells = []
+        for n in names:
+            o = results[n][i][2]
+            cells.append(f"**{o.verdict}**: " + o.said.replace("|", "/").replace("`", "'"))
+        lines.append(f"| {group} | {what} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def main() -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--before", help="a former commit to run the bad-input drills on too (a git worktree)")
+    ap.add_argument("--inputs-only", action="store_true", help="only the bad-input drills")
+    args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        rows = [kill_drill(tmp), concurrent_drill(tmp), *burst_drill(), nan_drill()]
+        rows = [] if args.inputs_only else [kill_drill(tmp), concurrent_drill(tmp), *burst_drill(), nan_drill()]
+        inputs = input_drills(tmp, args.before)
     md = "\n".join(
         [
             "## Fault drills (`benchmarks/bench_faults.py`)",
             "",
             f"Machine: {machine()}. Generation: `{' '.join(ARGS)}`, the counted planning budget.",
             "",
-            "| drill | what happened | outcome |",
-            "|---|---|---|",
-            *rows,
+            *(
+                ["| drill | what happened | outcome |", "|---|---|---|", *rows, ""]
+                if rows
+                else ["(crash and concurrency drills: see the previous run of this section)", ""]
+            ),
+            *inputs,
         ]
     )
     write_section("faults", md)

@@ -49,8 +49,14 @@ def sample_scene_surface(
     cylinders: torch.Tensor,
     num_points: int,
     generator: torch.Generator | None = None,
+    batch_invariant: bool = False,
 ) -> torch.Tensor:
     """`num_points` surface samples of each scene: `(B, K, 10)`, `(B, M, 9)` -> `(B, num_points, 3)`.
+
+    With `batch_invariant`, every row uses the same uniform draws (inverse-CDF sampling of the primitive and the
+    face), so a scene's samples depend only on the scene and the generator's state, not on the other rows: the
+    policy's deterministic mode gives a problem the same cloud alone or in any batch, and N processes of batch B/N
+    see the clouds one process of batch B sees.
 
     Raises ValueError if a scene has no primitives (there is nothing to sample).
     """
@@ -65,9 +71,20 @@ def sample_scene_surface(
         raise ValueError(f"scene(s) {torch.nonzero(empty)[:, 0].tolist()} have no primitives to sample from")
 
     def uniform(*shape: int) -> torch.Tensor:
+        if batch_invariant:
+            return torch.rand(1, *shape[1:], generator=generator, device=device, dtype=dtype).expand(*shape)
         return torch.rand(*shape, generator=generator, device=device, dtype=dtype)
 
-    prim = torch.multinomial(areas, num_points, replacement=True, generator=generator)  # (B, N)
+    def categorical(weights: torch.Tensor, n: int) -> torch.Tensor:
+        """(rows, n) indices drawn with probability proportional to `weights (rows, P)`."""
+        if not batch_invariant:
+            return torch.multinomial(weights, n, replacement=True, generator=generator)
+        cdf = weights.cumsum(-1)
+        cdf = (cdf / cdf[..., -1:]).contiguous()
+        u = uniform(B, n * (weights.shape[0] // B)).reshape(weights.shape[0], n).to(cdf.dtype)
+        return torch.searchsorted(cdf, u.contiguous(), right=True).clamp_max(weights.shape[-1] - 1)
+
+    prim = categorical(areas, num_points)  # (B, N)
     # Rows side by side: cuboids (centre, quat, sx, sy, sz), cylinders (centre, quat, r, h, 0).
     params = torch.cat([cuboids, torch.nn.functional.pad(cylinders, (0, 1))], dim=1)  # (B, K + M, 10)
     p = params.gather(1, prim[..., None].expand(-1, -1, 10))  # (B, N, 10)
@@ -79,7 +96,7 @@ def sample_scene_surface(
     # Face areas once per primitive row (unused for cylinder rows), gathered per point.
     faces = box_face_areas(params)  # (B, K + M, 6): -x, +x, -y, +y, -z, +z
     face_areas = faces.gather(1, prim[..., None].expand(-1, -1, 6)).flatten(0, 1)  # (B N, 6)
-    face = torch.multinomial(face_areas.clamp_min(1e-30), 1, generator=generator).view(B, num_points)
+    face = categorical(face_areas.clamp_min(1e-30), 1).view(B, num_points)
     axis, sign = face // 2, (2 * (face % 2) - 1).to(dtype)
     box_local = (2.0 * u - 1.0) * half
     normal_coord = (sign * half.gather(-1, axis[..., None])[..., 0])[..., None]

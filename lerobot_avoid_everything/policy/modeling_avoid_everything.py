@@ -206,7 +206,7 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
         generator = None
         if self.config.deterministic:
             generator = torch.Generator(device=cub.device).manual_seed(self.config.obstacle_sampling_seed)
-        return sample_scene_surface(cub, cyl, n, generator)
+        return sample_scene_surface(cub, cyl, n, generator, batch_invariant=generator is not None)
 
     def _point_cloud(
         self, T_base_links: Tensor, T_base_target: Tensor, batch: dict[str, Tensor]

@@ -135,43 +135,70 @@ class _BallMax(torch.autograd.Function):
         return grad.index_select(0, ball).mul_(is_max), None, None
 
 
+def _sync_group():
+    """The process group the batch statistics are all-reduced over: the default one when several processes
+    train together (torchrun, `accelerate launch`: DDP), else None. As `nn.SyncBatchNorm`, every rank must then
+    run the same training forward and backward."""
+    import torch.distributed as dist
+
+    if dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1:
+        return dist.group.WORLD
+    return None
+
+
+def _all_sum(t: torch.Tensor, group) -> torch.Tensor:
+    if group is not None:
+        import torch.distributed as dist
+
+        dist.all_reduce(t, op=dist.ReduceOp.SUM, group=group)
+    return t
+
+
 def _counted_batch_norm(x: torch.Tensor, counts: torch.Tensor, bn: nn.BatchNorm1d) -> torch.Tensor:
     """Training-mode `bn` (affine, with running statistics and a momentum, as `SetAbstraction` builds it) over
     the rows of `x (R, C)` with row r counted `counts[r]` times: the output, gradient and running statistics of
     `bn` over the rows repeated (`F.batch_norm`'s biased variance for normalising, the unbiased one for the
-    running average)."""
-    n = counts.sum()
+    running average). Under several processes the statistics are those of the global batch (the counts, sums
+    and squared deviations of every rank all-reduced), so N processes of batch B/N train as one of batch B."""
+    group = _sync_group()
     with torch.no_grad():
-        mean = counts @ x / n
-        var = counts @ (x - mean).square() / n
+        sums = _all_sum(torch.cat([counts.sum()[None], counts @ x]), group)
+        n, mean = sums[0], sums[1:] / sums[0]
+        var = _all_sum(counts @ (x - mean).square(), group) / n
         bn.num_batches_tracked.add_(1)
         bn.running_mean.lerp_(mean.to(bn.running_mean.dtype), bn.momentum)
         bn.running_var.lerp_((var * n / (n - 1)).to(bn.running_var.dtype), bn.momentum)
-    return _CountedBatchNorm.apply(x, counts, mean, torch.rsqrt(var + bn.eps), bn.weight, bn.bias)
+    return _CountedBatchNorm.apply(x, counts, n, mean, torch.rsqrt(var + bn.eps), bn.weight, bn.bias, group)
 
 
 class _CountedBatchNorm(torch.autograd.Function):
-    """`(x − mean) · invstd · weight + bias` with `mean` and `invstd` the counted batch statistics of `x`, and the
-    gradient through them. Keeps only the normalised rows for the backward pass (autograd through the
-    expression would keep the centred rows and their squares too: the largest tensors of a training step)."""
+    """`(x − mean) · invstd · weight + bias` with `mean` and `invstd` the counted batch statistics of `x` (over
+    `n` counted rows, all ranks'), and the gradient through them. Keeps only the normalised rows for the backward
+    pass (autograd through the expression would keep the centred rows and their squares too: the largest tensors
+    of a training step)."""
 
     @staticmethod
-    def forward(ctx, x, counts, mean, invstd, weight, bias):
+    def forward(ctx, x, counts, n, mean, invstd, weight, bias, group):
         x_hat = torch.sub(x, mean).mul_(invstd)
-        ctx.save_for_backward(x_hat, counts, invstd, weight)
+        ctx.save_for_backward(x_hat, counts, n, invstd, weight)
+        ctx.group = group
         return torch.addcmul(bias, x_hat, weight)
 
     @staticmethod
     def backward(ctx, grad):
-        x_hat, counts, invstd, weight = ctx.saved_tensors
-        n = counts.sum()
+        x_hat, counts, n, invstd, weight = ctx.saved_tensors
         grad_bias = grad.sum(0)
         grad_weight = (grad * x_hat).sum(0)
+        # The input's gradient needs both sums over the global batch (every rank's rows move the statistics);
+        # the parameters get this rank's sums, which DDP averages with the others' as for every parameter.
+        sum_g, sum_gx = grad_bias, grad_weight
+        if ctx.group is not None:
+            sum_g, sum_gx = _all_sum(torch.cat([grad_bias, grad_weight]), ctx.group).chunk(2)
         # Row r stands for counts[r] copies; only the one its max-pool picked carries `grad` (the copies are
         # equal): summed over the copies, d/dx_r = w·invstd·(g_r − counts_r (Σg + x̂_r Σg·x̂) / n).
         # In place on one (R, C) buffer: at full size these are the largest tensors of the backward pass.
-        grad_x = torch.addcmul(grad_bias, x_hat, grad_weight).mul_(counts[:, None] / n).neg_().add_(grad)
-        return grad_x.mul_(weight * invstd), None, None, None, grad_weight, grad_bias
+        grad_x = torch.addcmul(sum_g, x_hat, sum_gx).mul_(counts[:, None] / n).neg_().add_(grad)
+        return grad_x.mul_(weight * invstd), None, None, None, None, grad_weight, grad_bias, None
 
 
 def fold_batchnorm(mlp: nn.Sequential) -> nn.Sequential:

@@ -116,6 +116,24 @@ def test_seeded_and_batched():
     assert a.shape == (2, 4096, 3)
 
 
+def test_batch_invariant_samples_of_a_scene_do_not_depend_on_the_other_rows():
+    cub, cyl = _scene()
+    other = cub.clone()
+    other[:, :2, :3] += 0.3
+    alone = sample_scene_surface(cub, cyl, 2048, torch.Generator().manual_seed(3), batch_invariant=True)
+    for batch_cub, row in ((torch.cat([cub, other]), 0), (torch.cat([other, other, cub]), 2)):
+        batch_cyl = cyl.expand(len(batch_cub), -1, -1)
+        together = sample_scene_surface(
+            batch_cub, batch_cyl, 2048, torch.Generator().manual_seed(3), batch_invariant=True
+        )
+        torch.testing.assert_close(together[row], alone[0])
+    # Still the surface distribution: as many points per face area as the independent draws give.
+    a = sample_scene_surface(cub, cyl, 8192, torch.Generator().manual_seed(0), batch_invariant=True)
+    b = sample_scene_surface(cub, cyl, 8192, torch.Generator().manual_seed(0))
+    torch.testing.assert_close(a.mean(1), b.mean(1), atol=0.01, rtol=0)
+    torch.testing.assert_close(a.std(1), b.std(1), atol=0.01, rtol=0)
+
+
 def test_empty_scene_and_bad_counts_raise():
     cub = torch.zeros(2, 3, 10)
     cub[0, 0] = torch.tensor([0, 0, 0, 1, 0, 0, 0, 0.1, 0.1, 0.1])
