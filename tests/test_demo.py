@@ -4,14 +4,13 @@ HF_HUB_OFFLINE), small settings, every stage through to the metrics tables."""
 import json
 import os
 import re
-import subprocess
 import sys
 
 
-def test_demo_runs_end_to_end_in_a_clean_environment(tmp_path):
+def test_demo_runs_end_to_end_in_a_clean_environment(tmp_path, killable):
     env = {"HOME": os.environ.get("HOME", str(tmp_path)), "PATH": os.environ.get("PATH", "/usr/bin:/bin")}
     out = tmp_path / "demo"
-    r = subprocess.run(
+    r = killable(
         [
             sys.executable,
             "-m",
@@ -24,8 +23,6 @@ def test_demo_runs_end_to_end_in_a_clean_environment(tmp_path):
             "1",
         ],
         env=env,
-        capture_output=True,
-        text=True,
         timeout=1200,
         cwd=tmp_path,
     )

@@ -1,7 +1,8 @@
 """Expert demonstrations into a LeRobotDataset v3: the library behind `python -m dataset_builders.generate`.
 
 Scenes are split into shards of `--scenes-per-shard`; each shard is planned by one worker (a local process,
-or a Ray task with `--ray`) and saved atomically as `<root>.shards/shard_XXXXX.npz`. Scene i always draws from
+or a Ray task with `--ray`, on any node of a cluster: the shard's file comes back to the driver through Ray's
+object store) and saved atomically by the driver as `<root>.shards/shard_XXXXX.npz`. Scene i always draws from
 the generator seeded with (seed, i), so the result does not depend on the number of workers or on
 interruptions: a killed run (even `kill -9`) rerun with the same arguments skips finished shards, and the
 dataset is (re)written from all shards at the end, so no finished episode is lost and none is duplicated.
@@ -97,6 +98,24 @@ def _scene_failure(scene_index: int, reason: str) -> dict:
 
 def generate_shard(cfg: GenerationConfig, shard: int, shard_dir: str) -> dict:
     """Plan the shard's scenes and save them to `shard_dir/shard_XXXXX.npz` atomically; returns its stats."""
+    stats, data = plan_shard(cfg, shard)
+    save_shard(Path(shard_dir), shard, data)
+    return stats
+
+
+def save_shard(shard_dir: Path, shard: int, data: bytes) -> None:
+    """A shard's file, written atomically: it is either complete or absent."""
+    path = shard_dir / f"shard_{shard:05d}.npz"
+    tmp = path.with_suffix(".tmp.npz")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def plan_shard(cfg: GenerationConfig, shard: int) -> tuple[dict, bytes]:
+    """Plan the shard's scenes: `(stats, the shard file's bytes)`. Writes nothing, so it runs wherever a worker
+    is (a Ray node without access to the driver's disk) and the driver saves what comes back."""
+    import io
+
     import torch
 
     from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
@@ -154,12 +173,11 @@ def generate_shard(cfg: GenerationConfig, shard: int, shard_dir: str) -> dict:
                     "length": int(len(result.trajectory)) if result.success else 0,
                 }
             )
-    path = Path(shard_dir) / f"shard_{shard:05d}.npz"
-    tmp = path.with_suffix(".tmp.npz")
     params = np.array(json.dumps(asdict(cfg)))  # each shard says what it was made with (resumes check it)
-    np.savez_compressed(tmp, records=np.array(json.dumps(records)), params=params, **arrays)
-    os.replace(tmp, path)  # atomic: a shard file is either complete or absent
-    return {"shard": shard, "solved": sum(r["success"] for r in records), "problems": len(records)}
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, records=np.array(json.dumps(records)), params=params, **arrays)
+    stats = {"shard": shard, "solved": sum(r["success"] for r in records), "problems": len(records)}
+    return stats, buffer.getvalue()
 
 
 def load_shards(cfg: GenerationConfig, shard_dir: Path) -> tuple[list[Episode], list[dict]]:
@@ -203,7 +221,20 @@ def _shard_task(args: tuple) -> dict:
     return generate_shard(*args)
 
 
+NODES = "nodes.json"  # in the shard folder: which Ray node planned each shard
+
+
+def _plan_on_node(cfg: GenerationConfig, shard: int) -> tuple[dict, bytes, str]:
+    import ray
+
+    stats, data = plan_shard(cfg, shard)
+    return stats, data, ray.get_runtime_context().get_node_id()
+
+
 def _run_ray(cfg: GenerationConfig, todo: list[int], shard_dir: Path, workers: int, address: str | None, bar) -> None:
+    """Each shard a Ray task wherever the cluster has a CPU; its file comes back through the object store and
+    the driver saves it as it arrives, so a worker node needs no access to `--root` and a killed run keeps every
+    shard that arrived."""
     import ray
 
     ray.init(
@@ -213,14 +244,29 @@ def _run_ray(cfg: GenerationConfig, todo: list[int], shard_dir: Path, workers: i
         ignore_reinit_error=True,
         log_to_driver=False,
     )
+    nodes_path = shard_dir / NODES
+    nodes = json.loads(nodes_path.read_text()) if nodes_path.exists() else {}
     try:
-        task = ray.remote(num_cpus=1)(generate_shard)
-        pending = [task.remote(cfg, s, str(shard_dir)) for s in todo]
+        task = ray.remote(num_cpus=1)(_plan_on_node)
+        pending = [task.remote(cfg, s) for s in todo]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
-            bar.update_with(ray.get(done[0]))
+            stats, data, node = ray.get(done[0])
+            save_shard(shard_dir, stats["shard"], data)
+            nodes[str(stats["shard"])] = node
+            tmp = nodes_path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(nodes, indent=1))
+            os.replace(tmp, nodes_path)
+            bar.update_with(stats)
     finally:
         ray.shutdown()
+
+
+def _shards_by_node(shard_dir: Path) -> dict[str, int] | None:
+    path = shard_dir / NODES
+    if not path.exists():
+        return None
+    return dict(Counter(json.loads(path.read_text()).values()))
 
 
 class _Progress:
@@ -326,6 +372,9 @@ def build(
             raise RuntimeError(f"no problem was solved ({summarize(records)['failures']}); nothing to write")
         stats = summarize(records)
         summary = {"generation": params, "expert": expert_cfg.to_dict(), "statistics": stats}
+        by_node = _shards_by_node(shard_dir)
+        if by_node is not None:
+            summary["ray_shards_by_node"] = by_node
 
         def finish(folder: Path, ordered: list[Episode], splits: dict) -> None:
             summary.update(splits=splits, episode_scene_index=[e.scene_index for e in ordered])

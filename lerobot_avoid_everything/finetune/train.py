@@ -14,6 +14,7 @@ killed run resumes with `--config_path=<checkpoint>/pretrained_model/train_confi
 
 import json
 import logging
+import os
 import sys
 import time
 from collections import Counter
@@ -50,6 +51,11 @@ class FinetuneConfig(TrainPipelineConfig):
         from lerobot_avoid_everything._cli import check_at_least, check_positive_finite
         from lerobot_avoid_everything.policy.loading import resolve_checkpoint
 
+        if int(os.environ.get("WORLD_SIZE", "1")) > 1:
+            raise ValueError(
+                "fine-tuning runs on one process (its rollouts and expert queries are not split across processes);"
+                " run it without torchrun / accelerate launch"
+            )
         check_at_least({"steps": self.steps, "batch_size": self.batch_size}, 1)
         check_at_least({"validation_rollouts": self.validation_rollouts}, 1)
         check_at_least({"validate_every": self.validate_every, "num_workers": self.num_workers}, 0)

@@ -151,7 +151,7 @@ def _generate_cmd(root: Path, extra: list[str]) -> list[str]:
     ]
 
 
-def test_kill_and_resume_loses_and_duplicates_nothing(tmp_path):
+def test_kill_and_resume_loses_and_duplicates_nothing(tmp_path, killable):
     root = tmp_path / "tab"
     shards = tmp_path / "tab.shards"
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
@@ -167,7 +167,7 @@ def test_kill_and_resume_loses_and_duplicates_nothing(tmp_path):
     assert 2 <= len(before) < 60, "the kill should land mid-run"
     # What a kill during `np.savez_compressed` leaves: a partial shard, dropped and redone on resume.
     (shards / "shard_00059.tmp.npz").write_bytes(b"PK\x03\x04 truncated")
-    r = subprocess.run(_generate_cmd(root, scenes), env=env, capture_output=True, text=True)
+    r = killable(_generate_cmd(root, scenes), env=env, timeout=600)
     assert r.returncode == 0, "\n".join(line for line in r.stderr.splitlines() if "episodes:" not in line)[-3000:]
     after = {p.name: p.stat().st_mtime_ns for p in shards.glob(SHARDS)}
     assert len(after) == 60
@@ -181,16 +181,10 @@ def test_kill_and_resume_loses_and_duplicates_nothing(tmp_path):
     assert counts.max() <= 2  # at most problems-per-scene episodes per scene: nothing duplicated
 
 
-def test_ray_on_two_local_cpus(tmp_path):
+def test_ray_on_two_local_cpus(tmp_path, killable):
     root = tmp_path / "ray"
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "RAY_USAGE_STATS_ENABLED": "0"}
-    out = subprocess.run(
-        _generate_cmd(root, ["--num-scenes", "2", "--ray", "--workers", "2"]),
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    out = killable(_generate_cmd(root, ["--num-scenes", "2", "--ray", "--workers", "2"]), env=env, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -229,3 +223,54 @@ def test_the_same_command_and_seed_give_the_same_dataset_whatever_the_workers(tm
     assert len(runs[0]["action"]) > 0
     for key in ("observation.state", "action", "observation.target", "episode_index"):
         np.testing.assert_array_equal(runs[0][key], runs[1][key], err_msg=key)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_two_node_ray_cluster_builds_the_local_dataset_and_resumes(tmp_path, killable):
+    """A real cluster on this machine: a head with no CPU (it plans nothing) and a worker node with two. Tasks get
+    no path, so every shard reaches the driver through the object store; the dataset equals the local build of
+    the same command, and a rerun after losing a shard plans only that one."""
+    from lerobot_avoid_everything.data.frames import read_frames
+
+    ray = str(Path(sys.executable).with_name("ray"))
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "RAY_USAGE_STATS_ENABLED": "0"}
+    port = _free_port()
+    address = f"127.0.0.1:{port}"
+    common = ["--node-ip-address=127.0.0.1", "--disable-usage-stats"]
+    head = [ray, "start", "--head", f"--port={port}", "--num-cpus=0", "--include-dashboard=false", *common]
+    worker = [ray, "start", f"--address={address}", "--num-cpus=2", *common]
+    scenes = ["--num-scenes", "4", "--seed", "21", "--check-budget", "3000", "--time-limit", "30"]
+    try:
+        for cmd in (head, worker):
+            r = killable(cmd, env=env, timeout=180)
+            assert r.returncode == 0, (r.stdout + r.stderr)[-2000:]
+        cluster = tmp_path / "cluster"
+        r = killable(_generate_cmd(cluster, [*scenes, "--ray", "--ray-address", address]), env=env, timeout=600)
+        assert r.returncode == 0, r.stderr[-3000:]
+        summary = json.loads((cluster / "meta" / "avoid_everything.json").read_text())
+        assert list(summary["ray_shards_by_node"].values()) == [4]  # all on the worker node: the head has no CPU
+        shards = tmp_path / "cluster.shards"
+        lost = shards / "shard_00002.npz"
+        lost.unlink()
+        kept = {p.name: p.stat().st_mtime_ns for p in shards.glob(SHARDS)}
+        r = killable(_generate_cmd(cluster, [*scenes, "--ray", "--ray-address", address]), env=env, timeout=600)
+        assert r.returncode == 0, r.stderr[-3000:]
+        assert lost.exists() and all((shards / name).stat().st_mtime_ns == mtime for name, mtime in kept.items()), (
+            "finished shards were planned again"
+        )
+    finally:
+        killable([ray, "stop", "--force"], env=env, timeout=120)
+    local = tmp_path / "local"
+    r = killable(_generate_cmd(local, scenes), env=env, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    a, b = read_frames(cluster), read_frames(local)
+    assert len(a["action"]) > 0
+    for key in ("observation.state", "action", "observation.goal", "observation.scene.cuboids", "episode_index"):
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
