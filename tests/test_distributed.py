@@ -57,7 +57,8 @@ def test_the_two_process_checkpoint_reloads_and_acts(first_updates, cubby_datase
     root, repo_id = cubby_dataset
     frame = LeRobotDataset(repo_id, root=root)[0]
     policy, pre, post = load_policy(str(first_updates[2][0]))
-    batch = pre({k: v for k, v in frame.items() if isinstance(v, torch.Tensor) or k == "task"})
+    keys = ("observation.state", "observation.target", "observation.goal")
+    batch = pre({k: frame[k][None] for k in (*keys, "observation.scene.cuboids", "observation.scene.cylinders")})
     action = post(policy.select_action(batch))
     assert action.shape == (1, 7) and torch.isfinite(action).all()
     q = np.asarray(frame["observation.state"])

@@ -37,18 +37,20 @@ def resolve_checkpoint(path: str | Path, key: str = "policy_path") -> str:
             ) from None
     if not local.is_dir():
         raise ValueError(f"`{key}` {text} is a file: pass a checkpoint's pretrained_model folder")
-    missing = [name for name in CHECKPOINT_FILES if not (local / name).is_file()]
-    if missing:
-        raise ValueError(
-            f"`{key}` {text} is not a complete checkpoint: it lacks {', '.join(missing)}"
-            " (pass a checkpoint's pretrained_model folder)"
-        )
+    if not (local / "config.json").is_file():
+        raise ValueError(f"`{key}` {text} has no config.json: pass a checkpoint's pretrained_model folder")
     try:
         kind = json.loads((local / "config.json").read_text()).get("type")
     except (ValueError, AttributeError):
         raise ValueError(f"`{key}` {text}: config.json is not a policy configuration") from None
     if kind != "avoid_everything":
         raise ValueError(f"`{key}` {text} holds a {kind!r} policy, not an avoid_everything one")
+    missing = [name for name in CHECKPOINT_FILES if not (local / name).is_file()]
+    if missing:
+        raise ValueError(
+            f"`{key}` {text} is not a complete checkpoint: it lacks {', '.join(missing)}"
+            " (pass a checkpoint's pretrained_model folder)"
+        )
     return str(local)
 
 

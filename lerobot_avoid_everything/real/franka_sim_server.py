@@ -15,6 +15,7 @@ What it changes relative to franka-sim's own entry point, and why:
 - The arm starts at `--initial-q` (franka-sim's own start pose lines joints 1 and 3 up).
 """
 
+import argparse
 import json
 import logging
 import os
@@ -78,9 +79,7 @@ def bind_udp_to(host: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from lerobot_avoid_everything._cli import ArgumentParser
-
-    parser = ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--host", default="127.0.0.1", help="loopback address to bind (clients use port 1337)")
     parser.add_argument("--joint-limits", required=True, help="JSON [[lower, upper]] * 7, rad")
     parser.add_argument("--initial-q", required=True, help="JSON list of 7 joint angles, rad")

@@ -86,7 +86,7 @@ def test_runner_rejects_inconsistent_settings(run_module, tmp_path):
     r = run_module(EVAL, ["--methods", "octomap_rrtconnect", "--obs-type", "scene"], cwd=tmp_path)
     assert r.returncode != 0 and "depth" in r.stderr
     r = run_module(EVAL, ["--methods", "policy"], cwd=tmp_path)
-    assert r.returncode != 0 and "policy_path" in r.stderr
+    assert r.returncode != 0 and "--policy-path" in r.stderr
 
 
 def test_a_wrong_checkpoint_is_refused_before_any_method_runs(tmp_path):

@@ -130,7 +130,7 @@ def test_nan_and_stale_inputs_are_refused_and_the_arm_held(peer, camera_files):
         assert _settled(robot) < 1e-3
         with pytest.raises(UnsafeCommandError, match="panda_joint7.pos"):
             robot.send_action({k: obs[k] for k in JOINT_KEYS[:6]})
-        with pytest.raises(UnsafeCommandError, match="panda_joint3.pos.*not a number"):
+        with pytest.raises(UnsafeCommandError, match="panda_joint3.pos.*not a real number"):
             robot.send_action({**{k: obs[k] for k in JOINT_KEYS}, JOINT_KEYS[2]: "fast"})
         assert _settled(robot) < 1e-3
     finally:

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from lerobot_avoid_everything.checkpoints import cpu_checkpoint
 from lerobot_avoid_everything.geometry import scene_sdf
 from lerobot_avoid_everything.real.cameras import render_depth_frame
 from lerobot_avoid_everything.real.cloud import (
@@ -16,6 +17,9 @@ from lerobot_avoid_everything.real.cloud import (
 )
 from lerobot_avoid_everything.real.safety import StepLimiter, StepLimits, UnsafeCommandError, check_target, limit_step
 from lerobot_avoid_everything.robot import constants as C
+
+# A real checkpoint: the reach settings resolve theirs before connecting.
+CHECKPOINT = str(cpu_checkpoint())
 
 
 def test_check_target_refuses_and_names_the_joint():
@@ -143,10 +147,10 @@ def test_reach_checks_its_target_and_rate_before_connecting(target, message):
     from lerobot_avoid_everything.real.reach import ReachConfig
 
     with pytest.raises(ValueError, match=message):
-        ReachConfig(policy_path="p", target=target)
+        ReachConfig(policy_path=CHECKPOINT, target=target)
     with pytest.raises(ValueError, match="rate_hz"):
-        ReachConfig(policy_path="p", target=[0.5, 0, 0.4, 0, 1, 0, 0], rate_hz=0.5)
-    ok = ReachConfig(policy_path="p", target=[0.5, 0, 0.4, 0, 2, 0, 0])
+        ReachConfig(policy_path=CHECKPOINT, target=[0.5, 0, 0.4, 0, 1, 0, 0], rate_hz=0.5)
+    ok = ReachConfig(policy_path=CHECKPOINT, target=[0.5, 0, 0.4, 0, 2, 0, 0])
     assert ok.rate_hz == ok.robot.control_rate_hz and ok.target[4] == 1.0  # normalised quaternion
 
 
@@ -155,15 +159,15 @@ def test_reach_takes_a_joint_goal_instead_of_a_pose():
     from lerobot_avoid_everything.task import pose_errors
 
     goal = list(C.NEUTRAL_CONFIG)
-    cfg = ReachConfig(policy_path="p", goal=goal)
+    cfg = ReachConfig(policy_path=CHECKPOINT, goal=goal)
     pos, ori = pose_errors(np.asarray(goal)[None], np.asarray(cfg.target))  # the target is the goal's pose
     assert pos[0] < 1e-6 and ori[0] < 0.05  # arccos near 1 resolves ~0.01° in float64
     with pytest.raises(ValueError, match="--goal joint 4 = 0.5000 rad is outside its limits"):
-        ReachConfig(policy_path="p", goal=[0, 0, 0, 0.5, 0, 1.5, 0])
+        ReachConfig(policy_path=CHECKPOINT, goal=[0, 0, 0, 0.5, 0, 1.5, 0])
     with pytest.raises(ValueError, match="--goal needs 7"):
-        ReachConfig(policy_path="p", goal=[0, 0, 0])
+        ReachConfig(policy_path=CHECKPOINT, goal=[0, 0, 0])
     with pytest.raises(ValueError, match="cm and .* deg from --target"):
-        ReachConfig(policy_path="p", goal=goal, target=[0.5, 0, 0.4, 0, 1, 0, 0])
+        ReachConfig(policy_path=CHECKPOINT, goal=goal, target=[0.5, 0, 0.4, 0, 1, 0, 0])
 
 
 @pytest.fixture(scope="module")
