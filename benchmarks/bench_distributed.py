@@ -56,8 +56,7 @@ def _run(root: Path, out: Path, nproc: int) -> dict:
     return {
         "effective": effective.group(0) if effective else "?",
         "samples_per_s": GLOBAL_BATCH / float(np.median(updt[1:] or updt)),
-        "loss_first": losses[0],
-        "loss_last": losses[-1],
+        "losses": losses,
         "wall_s": wall,
     }
 
@@ -70,7 +69,7 @@ def main() -> None:
     base = runs[1]["samples_per_s"]
     rows = [
         f"| {n} × {GLOBAL_BATCH // n} | `{r['effective']}` | {r['samples_per_s']:.0f} | {r['samples_per_s'] / base:.2f}x"
-        f" | {r['loss_first']:.3f} → {r['loss_last']:.3f} | {r['wall_s']:.0f} |"
+        f" | {', '.join(f'{x:.3f}' for x in r['losses'])} | {r['wall_s']:.0f} |"
         for n, r in runs.items()
     ]
     md = "\n".join(
@@ -84,7 +83,7 @@ def main() -> None:
             f" (every {LOG_FREQ} steps), which the two runs should share: the same global batch and BatchNorm"
             " statistics.",
             "",
-            "| processes × batch | LeRobot says | samples/s | ratio | loss, first → last log | wall s (with start-up) |",
+            "| processes × batch | LeRobot says | samples/s | ratio | loss at every log | wall s (with start-up) |",
             "|---|---|---|---|---|---|",
             *rows,
             "",

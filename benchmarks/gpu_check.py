@@ -153,7 +153,7 @@ def training_rate(device: str, quick: bool, batch: int, steps: int = 10) -> tupl
         _sync(device)
         if i >= 2:  # warm-up: cuDNN/cuBLAS plans, the allocator
             times.append(time.perf_counter() - t0)
-        losses.append(float(loss))
+        losses.append(float(loss.detach()))
     rate = batch / float(np.median(times))
     peak = torch.cuda.max_memory_allocated() / 2**30 if device.startswith("cuda") else float("nan")
     rows = [
