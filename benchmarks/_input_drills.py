@@ -78,7 +78,7 @@ def judge_py(r: subprocess.CompletedProcess, expected: str) -> Outcome:
     if out.startswith("ACCEPTED"):
         return Outcome("silent", out[:160])
     if out.startswith("REFUSED") and expected in out:
-        return Outcome("clear", out[9:170])
+        return Outcome("clear", out[len("REFUSED ") : 170])
     return Outcome("unclear", (out if r.returncode == 0 else (_user_lines(r.stderr) or ["?"])[-1])[:160])
 
 
@@ -316,7 +316,11 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot_avoid_everything.policy.configuration_avoid_everything import AvoidEverythingConfig
 from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
 feats = {{"observation.state": (7,), "observation.target": (7,), "observation.goal": (7,), "observation.scene.cuboids": (40, 10), "observation.scene.cylinders": (16, 9)}}
-cfg = AvoidEverythingConfig(input_features={{k: PolicyFeature(FeatureType.STATE, s) for k, s in feats.items()}}, output_features={{"action": PolicyFeature(FeatureType.ACTION, (7,))}}, device="cpu", dim_model=32, n_heads=2, n_layers=1, feedforward_dim=64, sa_widths=((16, 16, 32), (32, 32, 32), (32, 32, 32)), num_robot_points=256, num_obstacle_points=256, num_target_points=64, deterministic=True)
+import json
+tiny = json.load(open("configs/policy_tiny.json"))
+sa = tuple(tuple(w) for w in tiny.pop("sa_widths"))
+cfg = AvoidEverythingConfig(input_features={{k: PolicyFeature(FeatureType.STATE, s) for k, s in feats.items()}}, output_features={{"action": PolicyFeature(FeatureType.ACTION, (7,))}}, device="cpu", deterministic=True, **tiny)
+cfg.sa_widths = sa
 policy = AvoidEverythingPolicy(cfg)
 q = torch.tensor([{Q}])
 cub = torch.zeros(1, 40, 10); cub[0, 0] = torch.tensor([0.6, 0, 0.2, 1, 0, 0, 0, 0.2, 0.2, 0.2])
@@ -374,8 +378,8 @@ def drills() -> list[tuple[str, str, Callable]]:
         ("work thrown away", "`lerobot-train` on a NaN frame that stats.json does not show", lerobot_train_nan),
         (
             "silently wrong",
-            "`check_target` of a complex number",
-            py_drill(_JOINT + f"value = check_target([1j, *{Q[1:]}])", "real"),
+            "`check_target` of a complex array",
+            py_drill(_JOINT + f"value = check_target(np.array({Q}) + 0.5j)", "real"),
         ),
         (
             "silently wrong",

@@ -63,3 +63,84 @@ def test_the_two_process_checkpoint_reloads_and_acts(first_updates, cubby_datase
     assert action.shape == (1, 7) and torch.isfinite(action).all()
     q = np.asarray(frame["observation.state"])
     assert np.abs(action[0].numpy() - q).max() < 0.5  # a step, not a jump
+
+
+def _finetune_on_two(killable, args: list[str], cwd: Path):
+    import os
+
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2"]
+    return killable([*cmd, "-m", "lerobot_avoid_everything.finetune", *args], env=env, cwd=cwd, timeout=600)
+
+
+def _common(tiny_checkpoint, cubby_dataset, out: Path) -> list[str]:
+    root, repo_id = cubby_dataset
+    return [
+        f"--policy.path={tiny_checkpoint}",
+        f"--dataset.repo_id={repo_id}",
+        f"--dataset.root={root}",
+        f"--output_dir={out}",
+        "--batch_size=4",
+        "--num_workers=0",
+        "--validation_rollouts=8",
+        "--policy.device=cpu",
+        "--wandb.enable=false",
+        "--policy.push_to_hub=false",
+    ]
+
+
+def _log(out: Path) -> list[dict]:
+    import json
+
+    return json.loads((out / "finetune_log.json").read_text())
+
+
+def test_rope_on_two_processes_updates_together_and_saves_once(tiny_checkpoint, cubby_dataset, killable, tmp_path):
+    import json
+
+    out = tmp_path / "rope"
+    args = ["--method=rope", "--steps=3", "--save_freq=3", "--rope.ratio=0.25", "--rope.horizon=20"]
+    args += ["--rope.rollout_batch_size=16"]
+    r = _finetune_on_two(killable, [*_common(tiny_checkpoint, cubby_dataset, out), *args], tmp_path)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-4000:]
+    steps = [e for e in _log(out) if e["phase"] == "rope"]
+    assert [e["step"] for e in steps] == [1, 2, 3]  # one log, by the main process: each update once
+    assert all(e["corrections_in_batch"] == 1 and e["batch_size"] == 4 for e in steps)  # per process: 0.25 · 4
+    assert [e["phase"] for e in _log(out)].count("validation") == 1
+    state = json.loads((out / "finetune_state.json").read_text())
+    assert state["num_processes"] == 2
+    ckpt = out / "checkpoints" / "000003" / "pretrained_model"
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["000003", "last"]
+    from lerobot_avoid_everything.policy.loading import load_policy
+
+    load_policy(str(ckpt))
+
+
+def test_dagger_on_two_processes_writes_each_round_once_and_both_train_on_it(
+    tiny_checkpoint, cubby_dataset, killable, tmp_path
+):
+    import json
+
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    out = tmp_path / "dagger"
+    args = ["--method=dagger", "--steps=4", "--dagger.rounds=2", "--dagger.expert=conservative"]
+    args += ["--dagger.states_per_collision=3", "--dagger.rollouts_per_round=32", "--dagger.horizon=20"]
+    args += ["--dagger.steps_per_round=2", "--dagger.expert_time_limit=0.2", "--dagger.workers=1"]
+    r = _finetune_on_two(killable, [*_common(tiny_checkpoint, cubby_dataset, out), *args], tmp_path)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-4000:]
+    log = _log(out)
+    rounds = [e for e in log if e["phase"] == "dagger"]
+    assert [e["round"] for e in rounds] == [0, 1]  # each round relabelled once, by one process
+    assert all(e["relabelled_episodes"] > 0 for e in rounds)
+    state = json.loads((out / "finetune_state.json").read_text())
+    assert [Path(root).name for root, _ in state["dagger_datasets"]] == ["round_000", "round_001"]
+    assert sorted(p.name for p in (out / "dagger").iterdir() if not p.name.startswith(".")) == [
+        "round_000",
+        "round_001",
+    ]
+    for (root, repo_id), e in zip(state["dagger_datasets"], rounds, strict=True):
+        assert LeRobotDataset(repo_id, root=root).num_episodes == e["relabelled_episodes"]
+    # Every process trained on every round written so far.
+    assert [e["rounds_read"] for e in log if e["phase"] == "dagger_train"] == [[1, 1], [2, 2]]
+    assert state["num_processes"] == 2

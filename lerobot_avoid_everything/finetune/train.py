@@ -8,13 +8,21 @@ The config extends LeRobot's `TrainPipelineConfig` (all of `lerobot-train`'s fla
 `load_training_state`, so checkpoints load with `--policy.path` in `lerobot-eval` and `lerobot-train`, and a
 killed run resumes with `--config_path=<checkpoint>/pretrained_model/train_config.json --resume=true`
 (finished DAgger rounds are kept on disk and not redone).
+
+Under several processes (`torchrun --nproc_per_node=N -m lerobot_avoid_everything.finetune ...`) the policy,
+optimizer and scheduler are prepared by accelerate (DDP) and:
+- ROPE: every process rolls out its own starts into its own buffers; they update together, once every process
+  has a full batch (so the gradient all-reduces pair up);
+- DAgger: the main process rolls out, queries the expert and writes each round's dataset once; every process
+  then trains on the same rounds (the log records how many each one read);
+- budgets and validation are decided once, on the main process, for all;
+- only the main process writes checkpoints, the log and the state (which records `num_processes`).
 """
 
 # No `from __future__ import annotations`: LeRobot's parser reads the config class from `finetune`'s annotation.
 
 import json
 import logging
-import os
 import sys
 import time
 from collections import Counter
@@ -51,11 +59,6 @@ class FinetuneConfig(TrainPipelineConfig):
         from lerobot_avoid_everything._cli import check_at_least, check_positive_finite
         from lerobot_avoid_everything.policy.loading import resolve_checkpoint
 
-        if int(os.environ.get("WORLD_SIZE", "1")) > 1:
-            raise ValueError(
-                "fine-tuning runs on one process (its rollouts and expert queries are not split across processes);"
-                " run it without torchrun / accelerate launch"
-            )
         check_at_least({"steps": self.steps, "batch_size": self.batch_size}, 1)
         check_at_least({"validation_rollouts": self.validation_rollouts}, 1)
         check_at_least({"validate_every": self.validate_every, "num_workers": self.num_workers}, 0)
@@ -105,6 +108,8 @@ class Finetuner:
             preprocessor_overrides={"device_processor": {"device": self.device.type}},
         )
         self.optimizer, self.scheduler = make_optimizer_and_scheduler(cfg, self.policy)
+        self.main = self.accelerator.is_main_process
+        self.rank, self.world = self.accelerator.process_index, self.accelerator.num_processes
         self.step = 0
         self.out = Path(cfg.output_dir)
         # expert_wall_s: wall time of the expert's queries (its workers run in parallel); run_wall_s: of the run.
@@ -117,6 +122,15 @@ class Finetuner:
             )
             if (self.out / STATE_FILE).exists():
                 self.state = json.loads((self.out / STATE_FILE).read_text())
+        # `model`: the policy itself, for rollouts and saving; `policy`: what the updates train (DDP under several
+        # processes, which then start from the main process's weights).
+        self.model = self.policy
+        if self.world > 1:
+            self.policy, self.optimizer, self.scheduler = self.accelerator.prepare(
+                self.policy, self.optimizer, self.scheduler
+            )
+            torch.manual_seed(cfg.seed + 1000 * self.rank)  # each process its own shuffles, starts and noise
+        self.state["num_processes"] = self.world
         self.t0 = time.perf_counter()
         self.log: list[dict] = []
         self.saved_step: int | None = None
@@ -125,13 +139,41 @@ class Finetuner:
             self.log = [e for e in json.loads((self.out / LOG_FILE).read_text()) if e["step"] <= self.step]
 
     # -- shared pieces -----------------------------------------------------------------------------------
-    def loader(self, datasets: list, batch_size: int):
+    def loader(self, datasets: list, batch_size: int, workers: int | None = None):
+        """Shuffled batches for ever; `workers=0` for one batch (worker processes would outlive it)."""
         data = datasets[0] if len(datasets) == 1 else torch.utils.data.ConcatDataset(datasets)
+        workers = self.cfg.num_workers if workers is None else workers
         return _infinite(
-            torch.utils.data.DataLoader(
-                data, batch_size=batch_size, shuffle=True, drop_last=True, num_workers=self.cfg.num_workers
-            )
+            torch.utils.data.DataLoader(data, batch_size=batch_size, shuffle=True, drop_last=True, num_workers=workers)
         )
+
+    def one_batch(self, size: int) -> dict:
+        return next(self.loader([self.dataset], min(size, len(self.dataset)), workers=0))
+
+    def everyone(self, flag: bool) -> bool:
+        """`flag` on every process (a collective: each process calls it at the same point)."""
+        if self.world == 1:
+            return flag
+        import torch.distributed as dist
+
+        t = torch.tensor([int(flag)], device=self.device)
+        dist.all_reduce(t, op=dist.ReduceOp.MIN)
+        return bool(t.item())
+
+    def from_main(self, obj):
+        """The main process's `obj` on every process (a collective)."""
+        if self.world == 1:
+            return obj
+        from accelerate.utils import broadcast_object_list
+
+        return broadcast_object_list([obj], from_process=0)[0]
+
+    def gathered(self, obj) -> list:
+        if self.world == 1:
+            return [obj]
+        from accelerate.utils import gather_object
+
+        return gather_object([obj])
 
     def to_device(self, batch: dict) -> dict:
         return {k: v.to(self.device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
@@ -165,30 +207,40 @@ class Finetuner:
         from lerobot.common.train_utils import get_step_checkpoint_dir, save_checkpoint, update_last_checkpoint
 
         ckpt = get_step_checkpoint_dir(self.out, self.cfg.steps, self.step)
-        save_checkpoint(ckpt, self.step, self.cfg, self.policy, self.optimizer, self.scheduler, self.pre, self.post)
-        update_last_checkpoint(ckpt)
-        (self.out / STATE_FILE).write_text(json.dumps(self.state, indent=2))
+        self.accelerator.wait_for_everyone()
+        if self.main:
+            save_checkpoint(ckpt, self.step, self.cfg, self.model, self.optimizer, self.scheduler, self.pre, self.post)
+            update_last_checkpoint(ckpt)
+            (self.out / STATE_FILE).write_text(json.dumps(self.state, indent=2))
+            self.write_log()
         self.saved_step = self.step
-        self.write_log()
+        self.accelerator.wait_for_everyone()
         return ckpt
 
     def write_log(self) -> None:
         (self.out / LOG_FILE).write_text(json.dumps(self.log, indent=2))
 
     def out_of_budget(self) -> bool:
+        """The step budget, or the main process's clock (a collective under several processes)."""
         over_time = self.cfg.time_budget_s is not None and time.perf_counter() - self.t0 >= self.cfg.time_budget_s
-        return self.step >= self.cfg.steps or over_time
+        return self.step >= self.cfg.steps or self.from_main(over_time)
 
     def validate_rollouts(self) -> dict:
-        """Collision and reaching rates (%) of policy rollouts from dataset states (sphere model)."""
-        batch = next(self.loader([self.dataset], min(self.cfg.validation_rollouts, len(self.dataset))))
-        out = rollout(self.policy, self.to_device(states_of(batch)), self.cfg.rope.horizon)
-        return {
-            "collision_pct": 100.0 * out["collided"].float().mean().item(),
-            "reached_pct": 100.0 * out["reached"].float().mean().item(),
-        }
+        """Collision and reaching rates (%) of policy rollouts from dataset states (sphere model), on the main
+        process, handed to all."""
+        result = None
+        if self.main:
+            batch = self.one_batch(self.cfg.validation_rollouts)
+            out = rollout(self.model, self.to_device(states_of(batch)), self.cfg.rope.horizon)
+            result = {
+                "collision_pct": 100.0 * out["collided"].float().mean().item(),
+                "reached_pct": 100.0 * out["reached"].float().mean().item(),
+            }
+        return self.from_main(result)
 
     def record(self, entry: dict) -> None:
+        if not self.main:
+            return
         entry = {"step": self.step, "elapsed_s": time.perf_counter() - self.t0, **entry}
         self.log.append(entry)
         logging.info(json.dumps(entry))
@@ -204,37 +256,9 @@ class Finetuner:
         for r in range(self.state["dagger_rounds_done"], d.rounds):
             if self.out_of_budget():
                 return
-            t0 = time.perf_counter()
-            batch = next(self.loader([self.dataset], min(d.rollouts_per_round, len(self.dataset))))
-            jobs, stats = relabel_jobs(self.policy, self.to_device(states_of(batch)), d, self.cfg.seed + 1000 * r)
-            t_expert = time.perf_counter()
-            results, expert_s = run_expert(jobs, d.workers)
-            expert_wall_s = time.perf_counter() - t_expert
-            root = self.out / "dagger" / f"round_{r:03d}"
-            repo_id = f"local/dagger_round_{r:03d}"
-            n = write_relabelled(root, repo_id, jobs, results, family, int(self.dataset.meta.fps))
-            if n:
-                self.state["dagger_datasets"].append([str(root), repo_id])
-            self.state["dagger_rounds_done"] = r + 1
-            self.state["expert_wall_s"] += expert_wall_s
-            reasons = Counter(res[1] for res in results)
-            self.record(
-                {
-                    "phase": "dagger",
-                    "round": r,
-                    **stats,
-                    "expert_queries": len(jobs),
-                    "relabelled_episodes": n,
-                    "expert_outcomes": dict(reasons),
-                    # answered queries whose start lay inside the expert's margin (moved out of it first)
-                    "answered_from_inside_margin": sum(1 for res in results if res[0] is not None and res[3]),
-                    # answered queries whose every goal lay inside the margin (entered from outside it)
-                    "answered_into_margin": sum(1 for res in results if res[0] is not None and res[4]),
-                    "expert_s": expert_s,  # summed over the queries, as if one worker
-                    "expert_wall_s": expert_wall_s,
-                    "round_wall_s": time.perf_counter() - t0,
-                }
-            )
+            if self.main:  # one relabelling and one dataset per round, whatever the number of processes
+                self.relabel_round(r, family)
+            self.state = self.from_main(self.state)
             extra = [LeRobotDataset(rid, root=rt) for rt, rid in self.state["dagger_datasets"]]
             data = self.loader([self.dataset, *extra], self.cfg.batch_size)
             info = {"loss": float("nan")}
@@ -242,8 +266,43 @@ class Finetuner:
                 if self.out_of_budget():
                     break
                 info = self.update(next(data))
-            self.record({"phase": "dagger_train", "round": r, "loss": info["loss"]})
+            rounds_read = self.gathered(len(extra))
+            self.record({"phase": "dagger_train", "round": r, "loss": info["loss"], "rounds_read": rounds_read})
             self.save()
+
+    def relabel_round(self, r: int, family: str) -> None:
+        d = self.cfg.dagger
+        t0 = time.perf_counter()
+        batch = self.one_batch(d.rollouts_per_round)
+        jobs, stats = relabel_jobs(self.model, self.to_device(states_of(batch)), d, self.cfg.seed + 1000 * r)
+        t_expert = time.perf_counter()
+        results, expert_s = run_expert(jobs, d.workers)
+        expert_wall_s = time.perf_counter() - t_expert
+        root = self.out / "dagger" / f"round_{r:03d}"
+        repo_id = f"local/dagger_round_{r:03d}"
+        n = write_relabelled(root, repo_id, jobs, results, family, int(self.dataset.meta.fps))
+        if n:
+            self.state["dagger_datasets"].append([str(root), repo_id])
+        self.state["dagger_rounds_done"] = r + 1
+        self.state["expert_wall_s"] += expert_wall_s
+        reasons = Counter(res[1] for res in results)
+        self.record(
+            {
+                "phase": "dagger",
+                "round": r,
+                **stats,
+                "expert_queries": len(jobs),
+                "relabelled_episodes": n,
+                "expert_outcomes": dict(reasons),
+                # answered queries whose start lay inside the expert's margin (moved out of it first)
+                "answered_from_inside_margin": sum(1 for res in results if res[0] is not None and res[3]),
+                # answered queries whose every goal lay inside the margin (entered from outside it)
+                "answered_into_margin": sum(1 for res in results if res[0] is not None and res[4]),
+                "expert_s": expert_s,  # summed over the queries, as if one worker
+                "expert_wall_s": expert_wall_s,
+                "round_wall_s": time.perf_counter() - t0,
+            }
+        )
 
     # -- ROPE --------------------------------------------------------------------------------------------
     def rope(self) -> None:
@@ -252,12 +311,13 @@ class Finetuner:
         starts = self.loader([self.dataset], min(rc.rollout_batch_size, len(self.dataset)))
         idle = 0
         while not self.out_of_budget():
-            buffers.collect(self.policy, self.to_device(next(starts)))
-            idle = 0 if buffers.ready(self.cfg.batch_size) else idle + 1
+            buffers.collect(self.model, self.to_device(next(starts)))
+            ready = self.everyone(buffers.ready(self.cfg.batch_size))  # an update only when every process has a batch
+            idle = 0 if ready else idle + 1
             if idle >= rc.max_idle_rounds:  # e.g. a policy that no longer collides cannot fill r · b corrections
                 self.record({"phase": "rope", "stopped": f"no full batch after {idle} rollout rounds", **buffers.stats})
                 return
-            while buffers.ready(self.cfg.batch_size) and not self.out_of_budget():
+            while ready and not self.out_of_budget():
                 batch = buffers.pop_batch(self.cfg.batch_size)
                 info = self.update(batch)
                 self.record(
@@ -271,6 +331,7 @@ class Finetuner:
                 )
                 if self.cfg.validate_every and self.step % self.cfg.validate_every == 0 and self.stop_on_validation():
                     return
+                ready = self.everyone(buffers.ready(self.cfg.batch_size))
 
     def stop_on_validation(self) -> bool:
         v = self.validate_rollouts()
@@ -295,8 +356,8 @@ class Finetuner:
             self.state["expert_time_share"] = self.state["expert_wall_s"] / self.state["run_wall_s"]
         ckpt = self.save()
         logging.info(f"checkpoint: {ckpt / 'pretrained_model'}")
-        if self.cfg.policy.push_to_hub:  # as lerobot-train does; the card records the fine-tuning settings
-            self.policy.push_model_to_hub(self.cfg, dataset_meta=self.dataset.meta)
+        if self.cfg.policy.push_to_hub and self.main:  # as lerobot-train does; the card records the settings
+            self.model.push_model_to_hub(self.cfg, dataset_meta=self.dataset.meta)
             self.pre.push_to_hub(self.cfg.policy.repo_id)
             self.post.push_to_hub(self.cfg.policy.repo_id)
         return ckpt
