@@ -372,8 +372,8 @@ def build(
             raise RuntimeError(f"no problem was solved ({summarize(records)['failures']}); nothing to write")
         stats = summarize(records)
         summary = {"generation": params, "expert": expert_cfg.to_dict(), "statistics": stats}
-        by_node = _shards_by_node(shard_dir)
-        if by_node is not None:
+        by_node = _shards_by_node(shard_dir) if use_ray else None
+        if by_node is not None:  # every shard planned on Ray so far, this run's and a resumed one's
             summary["ray_shards_by_node"] = by_node
 
         def finish(folder: Path, ordered: list[Episode], splits: dict) -> None:
