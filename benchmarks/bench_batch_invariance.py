@@ -111,9 +111,9 @@ def main() -> None:
         "",
         *success_table(),
         "",
-        "The change of sampling changes which points a problem's cloud holds, not how many or from which"
-        " surfaces: success and collisions move within the problems' noise, and a problem's action no longer"
-        " depends on its batch.",
+        "The two samplings draw different points from the same surfaces (as many, with the same area"
+        " weighting); the rows above are what that changes on these problems, and the first table shows that a"
+        " problem's action no longer depends on its batch.",
     ]
     write_section("batch_invariance", "\n".join(md))
     print("\n".join(md))
