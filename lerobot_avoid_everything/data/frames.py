@@ -59,13 +59,27 @@ def check_finite(frames: dict[str, np.ndarray], root: str | Path) -> None:
 def check_all_finite(root: str | Path) -> None:
     """`check_finite` over every frame of every data file of the dataset at `root`, one file at a time (a
     dataset larger than memory is read in pieces): the first non-finite value is named with its key, episode and
-    frame, wherever the statistics hide it (a NaN in one frame need not show in min, max or mean)."""
+    frame, wherever the statistics hide it (a NaN in one frame need not show in min, max or mean).
+
+    A file this project's writer wrote with finite values and that is unchanged since (the size and mtime its
+    marker recorded) is not read again: the writer checked it."""
+    import json
+
     import pyarrow.parquet as pq
 
-    files = sorted((Path(root) / "data").rglob("*.parquet"))
+    from lerobot_avoid_everything.data.writer import MARKER
+
+    root = Path(root)
+    files = sorted((root / "data").rglob("*.parquet"))
     if not files:
         raise FileNotFoundError(f"{root}: no parquet files under data/ (not a LeRobotDataset root?)")
+    marker = root / "meta" / MARKER
+    written = json.loads(marker.read_text()) if marker.is_file() else {}
+    known = written.get("files", {}) if written.get("frames_finite") else {}
     for path in files:
+        st = path.stat()
+        if known.get(path.relative_to(root).as_posix()) == [st.st_size, st.st_mtime_ns]:
+            continue
         table = pq.read_table(path)
         frames = {name: _to_numpy(table[name].combine_chunks()) for name in table.column_names}
         check_finite(frames, root)

@@ -274,6 +274,13 @@ def write_dataset(
         if finish is not None:
             finish(new, ordered, splits)
         marker = {"writer": "lerobot_avoid_everything", "params": None if params is None else _as_stored(params)}
+        # Whether every value written is finite: training then reads only the data files changed since the write
+        # (their size or mtime differs from the table) to find a NaN (`frames.check_all_finite`).
+        marker["frames_finite"] = all(
+            np.isfinite(np.asarray(a, dtype=np.float64)).all()
+            for e in ordered
+            for a in (e.trajectory, e.target, e.cuboids, e.cylinders, *(() if e.goal is None else (e.goal,)))
+        )
         (new / "meta" / MARKER).write_text(json.dumps(marker, indent=2))
         marker["files"] = _file_table(new)
         (new / "meta" / MARKER).write_text(json.dumps(marker, indent=2))

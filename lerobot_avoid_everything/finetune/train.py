@@ -19,7 +19,7 @@ optimizer and scheduler are prepared by accelerate (DDP) and:
 - only the main process writes checkpoints, the log and the state (which records `num_processes`).
 """
 
-# No `from __future__ import annotations`: LeRobot's parser reads the config class from `finetune`'s annotation.
+# No `from __future__ import annotations`: LeRobot's parser reads the config class from `parse`'s annotation.
 
 import json
 import logging
@@ -374,10 +374,6 @@ def parse(cfg: FinetuneConfig) -> FinetuneConfig:
 
     cfg.validate()
     return cfg
-
-
-def finetune(cfg: FinetuneConfig | None = None) -> Path:
-    return Finetuner(cfg if cfg is not None else parse()).run()
 
 
 def main() -> None:

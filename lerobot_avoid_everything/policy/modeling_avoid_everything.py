@@ -114,13 +114,13 @@ def _check_batch(batch: dict) -> None:
 
 def _check_ranges(tensors: dict[str, Tensor]) -> None:
     """Joint values (state, goal, action) within `JOINT_TOLERANCE_RAD` of the joint limits."""
-    lower = torch.as_tensor(JOINT_LIMITS_LOWER) - JOINT_TOLERANCE_RAD
-    upper = torch.as_tensor(JOINT_LIMITS_UPPER) + JOINT_TOLERANCE_RAD
     for key in (OBS_STATE, OBS_GOAL, ACTION):
         q = tensors.get(key)
         if q is None or q.shape[-1] != 7:
             continue
-        q = q.detach().double().cpu()
+        q = q.detach()
+        lower = torch.as_tensor(JOINT_LIMITS_LOWER, device=q.device, dtype=q.dtype) - JOINT_TOLERANCE_RAD
+        upper = torch.as_tensor(JOINT_LIMITS_UPPER, device=q.device, dtype=q.dtype) + JOINT_TOLERANCE_RAD
         outside = (q < lower) | (q > upper)
         if bool(outside.any()):
             row, joint = (int(i) for i in outside.nonzero()[0][[0, -1]])

@@ -172,6 +172,34 @@ def test_a_nan_frame_the_statistics_do_not_show_is_refused(tmp_path, tiny_overri
         scene_policy(dataset_meta=meta, **tiny_overrides)
 
 
+def test_a_data_file_edited_after_the_write_is_read_again(tmp_path, tiny_overrides, scene_policy):
+    """The writer records that it wrote finite values; training skips only the files unchanged since."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+    from lerobot_avoid_everything.data.writer import MARKER, Episode, write_dataset
+
+    traj = np.linspace(C.NEUTRAL_CONFIG, C.NEUTRAL_CONFIG + 0.1, 6)
+    target = np.array([0.5, 0.0, 0.4, 0.0, 1.0, 0.0, 0.0])
+    box = np.array([[0.6, 0.0, 0.2, 1, 0, 0, 0, 0.2, 0.2, 0.2]])
+    root = tmp_path / "ds"
+    episodes = [Episode(traj, target, box, np.zeros((0, 9)), "tabletop/test") for _ in range(2)]
+    write_dataset(root, "local/edited", episodes, 18, 40, 16, progress=False)
+    assert json.loads((root / "meta" / MARKER).read_text())["frames_finite"] is True
+    meta = LeRobotDatasetMetadata("local/edited", root=root)
+    scene_policy(dataset_meta=meta, **tiny_overrides)  # finite and unchanged: accepted
+    (path,) = sorted((root / "data").rglob("*.parquet"))
+    table = pq.read_table(path)
+    states = table["observation.state"].to_pylist()
+    states[7][2] = float("nan")
+    column = table.schema.get_field_index("observation.state")
+    table = table.set_column(column, "observation.state", pa.array(states, type=table.schema.field(column).type))
+    pq.write_table(table, path)
+    with pytest.raises(ValueError, match=r"`observation.state` is not finite at episode 1, frame 1"):
+        scene_policy(dataset_meta=LeRobotDatasetMetadata("local/edited", root=root), **tiny_overrides)
+
+
 def test_joint_values_past_the_limits_and_impossible_sizes_are_refused(cubby_dataset, tiny_overrides, scene_policy):
     policy = scene_policy(**tiny_overrides, deterministic=True)
     batch = {k: v for k, v in _batch(cubby_dataset, 2).items() if isinstance(v, torch.Tensor)}
