@@ -247,10 +247,14 @@ def test_a_two_node_ray_cluster_builds_the_local_dataset_and_resumes(tmp_path, k
     head = [ray, "start", "--head", f"--port={port}", "--num-cpus=0", "--include-dashboard=false", *common]
     worker = [ray, "start", f"--address={address}", "--num-cpus=2", *common]
     scenes = ["--num-scenes", "4", "--seed", "21", "--check-budget", "3000", "--time-limit", "30"]
+    log = tmp_path / "ray_start.log"
     try:
         for cmd in (head, worker):
-            r = killable(cmd, env=env, timeout=180)
-            assert r.returncode == 0, (r.stdout + r.stderr)[-2000:]
+            # Not `killable`: the node's daemons must outlive `ray start` (they are in its process group), and a
+            # log file, not a pipe, takes their output.
+            with open(log, "a") as out:
+                r = subprocess.run(cmd, env=env, stdout=out, stderr=subprocess.STDOUT, timeout=180)
+            assert r.returncode == 0, log.read_text()[-2000:]
         cluster = tmp_path / "cluster"
         r = killable(_generate_cmd(cluster, [*scenes, "--ray", "--ray-address", address]), env=env, timeout=600)
         assert r.returncode == 0, r.stderr[-3000:]
