@@ -2,7 +2,8 @@
 
 The three that measure a trained run take its data and run folder as arguments and run on their own (the
 README's CPU recipe makes both): `bench_learning.py --root <tabletop dataset>`, `bench_curve.py --run <run>
---dataset <dataset>` and `bench_shipped.py --run <run>`.
+--dataset <dataset>` and `bench_shipped.py --run <run>`. `bench_faults.py --before <commit>` adds a former
+commit's column to the bad-input drills; `gpu_check.sh` runs on a GPU.
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ BENCHMARKS = [
     "bench_finetune.py",
     "bench_real.py",
     "bench_faults.py",
+    "bench_distributed.py",
+    "bench_batch_invariance.py",
 ]
 
 
