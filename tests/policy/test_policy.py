@@ -132,19 +132,25 @@ def test_meaningless_inputs_are_refused_with_the_key_named(cubby_dataset, tiny_o
         policy.select_action({**cloud_only, "observation.environment_state": torch.full((2, 50, 3), 40.0)})
 
 
-def test_a_dataset_with_a_non_finite_value_is_refused_when_training_starts(tmp_path, tiny_overrides, scene_policy):
+def _write_two_episodes(root, repo_id: str, nan_at: tuple[int, int] | None = None):
+    """A two-episode tabletop dataset by the writer; `nan_at` (frame, joint) puts a NaN in the second's states."""
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
     from lerobot_avoid_everything.data.writer import Episode, write_dataset
 
     traj = np.linspace(C.NEUTRAL_CONFIG, C.NEUTRAL_CONFIG + 0.1, 6)
     bad = traj.copy()
-    bad[3, 2] = np.nan
+    if nan_at is not None:
+        bad[nan_at] = np.nan
     target = np.array([0.5, 0.0, 0.4, 0.0, 1.0, 0.0, 0.0])
     box = np.array([[0.6, 0.0, 0.2, 1, 0, 0, 0, 0.2, 0.2, 0.2]])
     episodes = [Episode(t, target, box, np.zeros((0, 9)), "tabletop/test") for t in (traj, bad)]
-    write_dataset(tmp_path / "ds", "local/nan", episodes, 18, 40, 16, progress=False)
-    meta = LeRobotDatasetMetadata("local/nan", root=tmp_path / "ds")
+    write_dataset(root, repo_id, episodes, 18, 40, 16, progress=False)
+    return LeRobotDatasetMetadata(repo_id, root=root)
+
+
+def test_a_dataset_with_a_non_finite_value_is_refused_when_training_starts(tmp_path, tiny_overrides, scene_policy):
+    meta = _write_two_episodes(tmp_path / "ds", "local/nan", nan_at=(3, 2))
     with pytest.raises(ValueError, match=r"`action` is not finite at episode 1, frame 2"):
         scene_policy(dataset_meta=meta, **tiny_overrides)
 
@@ -152,16 +158,8 @@ def test_a_dataset_with_a_non_finite_value_is_refused_when_training_starts(tmp_p
 def test_a_nan_frame_the_statistics_do_not_show_is_refused(tmp_path, tiny_overrides, scene_policy):
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
-    from lerobot_avoid_everything.data.writer import Episode, write_dataset
-
-    traj = np.linspace(C.NEUTRAL_CONFIG, C.NEUTRAL_CONFIG + 0.1, 6)
-    bad = traj.copy()
-    bad[4, 1] = np.nan
-    target = np.array([0.5, 0.0, 0.4, 0.0, 1.0, 0.0, 0.0])
-    box = np.array([[0.6, 0.0, 0.2, 1, 0, 0, 0, 0.2, 0.2, 0.2]])
-    episodes = [Episode(t, target, box, np.zeros((0, 9)), "tabletop/test") for t in (traj, bad)]
     root = tmp_path / "ds"
-    write_dataset(root, "local/nan", episodes, 18, 40, 16, progress=False)
+    _write_two_episodes(root, "local/nan", nan_at=(4, 1))
     # Statistics computed on a sample (or by another tool) need not see the NaN frame: make them finite.
     stats_path = root / "meta" / "stats.json"
     stats = json.loads(stats_path.read_text().replace("NaN", "0.0"))
@@ -178,16 +176,11 @@ def test_a_data_file_edited_after_the_write_is_read_again(tmp_path, tiny_overrid
     import pyarrow.parquet as pq
     from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 
-    from lerobot_avoid_everything.data.writer import MARKER, Episode, write_dataset
+    from lerobot_avoid_everything.data.writer import MARKER
 
-    traj = np.linspace(C.NEUTRAL_CONFIG, C.NEUTRAL_CONFIG + 0.1, 6)
-    target = np.array([0.5, 0.0, 0.4, 0.0, 1.0, 0.0, 0.0])
-    box = np.array([[0.6, 0.0, 0.2, 1, 0, 0, 0, 0.2, 0.2, 0.2]])
     root = tmp_path / "ds"
-    episodes = [Episode(traj, target, box, np.zeros((0, 9)), "tabletop/test") for _ in range(2)]
-    write_dataset(root, "local/edited", episodes, 18, 40, 16, progress=False)
+    meta = _write_two_episodes(root, "local/edited")
     assert json.loads((root / "meta" / MARKER).read_text())["frames_finite"] is True
-    meta = LeRobotDatasetMetadata("local/edited", root=root)
     scene_policy(dataset_meta=meta, **tiny_overrides)  # finite and unchanged: accepted
     (path,) = sorted((root / "data").rglob("*.parquet"))
     table = pq.read_table(path)
