@@ -10,7 +10,6 @@ from pathlib import Path
 
 from lerobot_avoid_everything._cli import USER_ERRORS, ArgumentParser, error_text, flag_names
 from lerobot_avoid_everything.data.generation import GenerationConfig, build, push
-from lerobot_avoid_everything.data.writer import check_root
 from lerobot_avoid_everything.scenes.families import FAMILIES
 
 
@@ -85,10 +84,9 @@ def main(argv: list[str] | None = None) -> None:
             split=tuple(args.split),
             expert=expert,
         )
-        check_root(args.root, None, args.overwrite)
     except USER_ERRORS as exc:
         p.error(flag_names(error_text(exc), p))
-    try:  # what build checks itself (the root's parameters, the shards, the lock) comes before its planning too
+    try:  # what build checks itself (the root, the shards, the lock, the padding) comes before its planning too
         summary = build(
             cfg, args.root, args.repo_id, args.workers, args.ray, args.ray_address, overwrite=args.overwrite
         )

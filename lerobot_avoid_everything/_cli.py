@@ -15,7 +15,7 @@ import sys
 from collections.abc import Mapping
 from typing import NoReturn
 
-# What a wrong setting, path or input raises in this project; RuntimeError is a second writer's lock.
+# What a wrong setting, path or input raises in this project (a CLI adds its own, e.g. the root lock's).
 USER_ERRORS = (ValueError, TypeError, KeyError, FileExistsError, FileNotFoundError, NotADirectoryError, PermissionError)
 
 

@@ -1,5 +1,6 @@
 """Test-wide settings: offline Hub, headless MuJoCo, deterministic torch."""
 
+import contextlib
 import json
 import os
 from pathlib import Path
@@ -102,7 +103,7 @@ def run_killable(cmd: list[str], env=None, cwd=None, timeout: float = 900):
         out, err = proc.communicate()
         raise subprocess.TimeoutExpired(cmd, timeout, out, err) from None
     finally:
-        with __import__("contextlib").suppress(ProcessLookupError):
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGKILL)  # nothing of it outlives the test
     return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
 

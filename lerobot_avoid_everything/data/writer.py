@@ -281,8 +281,7 @@ def write_dataset(
             for e in ordered
             for a in (e.trajectory, e.target, e.cuboids, e.cylinders, *(() if e.goal is None else (e.goal,)))
         )
-        (new / "meta" / MARKER).write_text(json.dumps(marker, indent=2))
-        marker["files"] = _file_table(new)
+        marker["files"] = _file_table(new)  # the marker itself is always the writer's (`_owned_files`)
         (new / "meta" / MARKER).write_text(json.dumps(marker, indent=2))
         if overwrite and root.exists():
             shutil.rmtree(root)

@@ -29,7 +29,13 @@ import numpy as np
 
 from lerobot_avoid_everything.contract import OBS_GOAL, OBS_TARGET
 from lerobot_avoid_everything.real.config_franka_panda import FrankaPandaConfig
-from lerobot_avoid_everything.real.safety import StaleInputError, StepLimiter, StepLimits, UnsafeCommandError
+from lerobot_avoid_everything.real.safety import (
+    StaleInputError,
+    StepLimiter,
+    StepLimits,
+    UnsafeCommandError,
+    real_joint_array,
+)
 from lerobot_avoid_everything.robot import constants as C
 from lerobot_avoid_everything.task import (
     NoAdmissibleGoalError,
@@ -127,14 +133,18 @@ class ReachConfig:
                 )
 
 
+def _real_values(values, flag: str) -> np.ndarray:
+    """`values` as a flat float64 array if they are real numbers (not bools, strings or complex numbers);
+    else `ValueError` naming `flag`."""
+    try:
+        return real_joint_array(values, flag).reshape(-1)
+    except UnsafeCommandError as exc:
+        raise ValueError(str(exc).replace(f"joint {flag}", flag)) from None
+
+
 def check_reach_goal(goal) -> list[float]:
     """`--goal` as 7 finite joint positions inside the joint limits; else `ValueError` naming the joint."""
-    from lerobot_avoid_everything.real.safety import real_joint_array
-
-    try:
-        g = real_joint_array(goal, "--goal").reshape(-1)
-    except UnsafeCommandError as exc:
-        raise ValueError(str(exc).replace("joint --goal", "--goal")) from None
+    g = _real_values(goal, "--goal")
     if g.shape != (7,) or not np.isfinite(g).all():
         raise ValueError(f"--goal needs 7 finite joint positions (rad), got {np.asarray(goal).tolist()}")
     outside = np.flatnonzero((g < C.JOINT_LIMITS_LOWER) | (g > C.JOINT_LIMITS_UPPER))
@@ -161,12 +171,7 @@ def check_reach_target(target) -> list[float]:
     """`--target` as 7 floats (x y z, unit quaternion w x y z) if finite, of non-zero quaternion and reachable
     (an IK solution the goal rule may choose, `task.goal_candidates`); else `ValueError` naming what is wrong.
     Checked before connecting."""
-    from lerobot_avoid_everything.real.safety import real_joint_array
-
-    try:
-        t = real_joint_array(target, "--target").reshape(-1)
-    except UnsafeCommandError as exc:
-        raise ValueError(str(exc).replace("joint --target", "--target")) from None
+    t = _real_values(target, "--target")
     if t.shape != (7,):
         raise ValueError(f"--target needs 7 numbers (x y z qw qx qy qz), got {t.size}")
     if not np.isfinite(t).all():
