@@ -21,6 +21,9 @@ from lerobot_avoid_everything.robot import constants as C
 from lerobot_avoid_everything.task import is_reached, pose_errors
 
 JOINT_LIMIT_TOLERANCE = 1e-3  # rad: position control overshoots the stops by a hair
+# A collision is with geometry the camera showed when a colliding sphere's surface comes this close to a point of
+# the cloud the policy was given (the guard keeps `collision.guard.CLOUD_MARGIN_M` from every point).
+SEEN_WITHIN_M = 0.01
 
 
 @dataclass
@@ -124,3 +127,36 @@ def summarize(episodes: list[EpisodeMetrics]) -> dict:
         "path_length_rad": float(np.mean([x.path_length_rad for x in e])),
         "ms_per_step": 1000.0 * float(np.mean(times)) if times else None,
     }
+
+
+def seen_collisions(
+    cuboids: np.ndarray, cylinders: np.ndarray, qs: np.ndarray, cloud: np.ndarray | None
+) -> tuple[bool, bool]:
+    """`(seen, unseen)`: whether the executed configurations `qs (T+1, 7)` collide (sphere model, true scene)
+    with geometry the obstacle `cloud (N, 3)` shows (a colliding sphere within `SEEN_WITHIN_M` of a cloud point)
+    and whether some colliding step touches only geometry it does not show. Without a cloud every collision is
+    unseen."""
+    from scipy.spatial import cKDTree
+
+    from lerobot_avoid_everything.collision.batched import sphere_clearances
+    from lerobot_avoid_everything.robot.spheres import sphere_centers, sphere_tensors
+
+    q_t = torch.as_tensor(np.asarray(qs, dtype=np.float64))
+    cub = torch.as_tensor(np.asarray(cuboids, dtype=np.float64))[None].expand(len(q_t), -1, -1)
+    cyl = torch.as_tensor(np.asarray(cylinders, dtype=np.float64))[None].expand(len(q_t), -1, -1)
+    hit = (sphere_clearances(q_t, cub, cyl, exact_below=0.0) < 0.0).numpy()  # (T+1, S)
+    steps = np.flatnonzero(hit.any(axis=1))
+    if len(steps) == 0:
+        return False, False
+    points = np.zeros((0, 3)) if cloud is None else np.asarray(cloud, dtype=np.float64).reshape(-1, 3)
+    if len(points) == 0:
+        return False, True
+    tree = cKDTree(points)
+    _, radii, _ = sphere_tensors("cpu", torch.float64, "scene")
+    centers = sphere_centers(q_t[steps], "scene").numpy()
+    seen_steps = []
+    for k, t in enumerate(steps):
+        s = np.flatnonzero(hit[t])
+        d, _ = tree.query(centers[k, s], k=1)
+        seen_steps.append(bool((d - radii.numpy()[s] < SEEN_WITHIN_M).any()))
+    return any(seen_steps), not all(seen_steps)

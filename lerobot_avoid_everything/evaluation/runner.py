@@ -4,6 +4,12 @@ Problems come from the split of a generated dataset (first frame of each episode
 are sampled fresh from a family and a seed. Every method's executed configurations are judged by
 `metrics.judge_trajectory` on the true scene. Policy rollouts are batched: one `select_action` per step for
 all unfinished episodes of a batch, through the checkpoint's own LeRobot pre/post-processors.
+
+Two methods roll the checkpoint out: `policy` is the network alone (the paper's protocol, whatever the
+checkpoint's `guard` setting says) and `policy_guarded` the same checkpoint through the run-time guard
+(`collision.guard`), with how often the guard changed or held a step. From the depth camera every collision is
+counted as with seen geometry (a colliding sphere within `metrics.SEEN_WITHIN_M` of a point of the cloud the
+policy was given) or unseen, for every method on the same frames.
 """
 
 from __future__ import annotations
@@ -21,7 +27,8 @@ from lerobot_avoid_everything.policy.loading import load_policy
 from lerobot_avoid_everything.sim.env import AvoidEverythingEnv, EpisodeProblem, sample_problem
 from lerobot_avoid_everything.task import DEFAULT_FPS, EPISODE_LENGTH, dataset_fps
 
-METHODS = ("policy", "expert", "octomap_rrtconnect")
+METHODS = ("policy", "policy_guarded", "expert", "octomap_rrtconnect")
+POLICY_METHODS = ("policy", "policy_guarded")
 
 
 @dataclass
@@ -49,8 +56,9 @@ class EvalSettings:
         unknown = set(self.methods) - set(METHODS)
         if unknown:
             raise ValueError(f"unknown method(s) {sorted(unknown)}; choose from {METHODS}")
-        if "policy" in self.methods and not self.policy_path:
-            raise ValueError("method `policy` needs `policy_path` (a checkpoint's pretrained_model folder)")
+        for method in set(self.methods) & set(POLICY_METHODS):
+            if not self.policy_path:
+                raise ValueError(f"method `{method}` needs `policy_path` (a checkpoint's pretrained_model folder)")
         if "octomap_rrtconnect" in self.methods and self.obs_type != "depth":
             raise ValueError("method `octomap_rrtconnect` builds its map from the depth camera: use obs_type='depth'")
         if self.obs_type not in ("scene", "depth"):
@@ -59,7 +67,7 @@ class EvalSettings:
         if self.fps is None:
             self.fps = dataset_fps(self.dataset_root) if self.dataset_root else DEFAULT_FPS
         # Before any method runs: a bad checkpoint or split must not cost the baselines' time first.
-        if "policy" in self.methods:
+        if set(self.methods) & set(POLICY_METHODS):
             from lerobot_avoid_everything.policy.loading import resolve_checkpoint
 
             self.policy_path = resolve_checkpoint(self.policy_path)
@@ -167,13 +175,18 @@ def _env(s: EvalSettings, problem: EpisodeProblem, seed: int) -> tuple[AvoidEver
     return env, obs
 
 
-def rollout_policy(s: EvalSettings, problems: list[EpisodeProblem], progress=print) -> list[dict]:
-    """Batched closed-loop rollouts; per episode the executed configurations, the policy time per step and,
-    for the first `render_episodes`, the rendered frames."""
+def rollout_policy(
+    s: EvalSettings, problems: list[EpisodeProblem], progress=print, guard: bool = False
+) -> list[dict]:
+    """Batched closed-loop rollouts of the network alone, or through the run-time guard; per episode the
+    executed configurations, the policy time per step, the guard's verdict per step (with `guard`), the cloud
+    the policy saw (depth) and, for the first `render_episodes`, the rendered frames."""
     import torch
     from lerobot.envs.utils import preprocess_observation
 
-    policy, pre, post = load_policy(s.policy_path, s.device)
+    from lerobot_avoid_everything.contract import ENV_CLOUD
+
+    policy, pre, post = load_policy(s.policy_path, s.device, guard=guard)
     out = []
     for b0 in range(0, len(problems), s.batch_size):
         batch = list(enumerate(problems[b0 : b0 + s.batch_size], start=b0))
@@ -181,6 +194,8 @@ def rollout_policy(s: EvalSettings, problems: list[EpisodeProblem], progress=pri
         obs = list(obs)
         qs = [[o["agent_pos"].astype(np.float64)] for o in obs]
         frames = [[e.render()] if i < s.render_episodes else [] for (i, _), e in zip(batch, envs, strict=True)]
+        clouds = [o.get(ENV_CLOUD) for o in obs]
+        verdicts: list[list[str]] = [[] for _ in envs]
         active = list(range(len(envs)))
         policy_time = 0.0
         for _ in range(s.episode_length):
@@ -192,6 +207,8 @@ def rollout_policy(s: EvalSettings, problems: list[EpisodeProblem], progress=pri
                 action = post(policy.select_action(pre(preprocess_observation(stacked))))
             policy_time += time.perf_counter() - t0
             action = action.cpu().numpy()
+            for r, j in zip(policy.guard_results or [], active, strict=False):
+                verdicts[j].append(r.status)
             still = []
             for a, j in zip(action, active, strict=True):
                 obs[j], _, terminated, truncated, _ = envs[j].step(a)
@@ -205,8 +222,12 @@ def rollout_policy(s: EvalSettings, problems: list[EpisodeProblem], progress=pri
             env.close()
         per_step = policy_time / max(1, sum(len(q) - 1 for q in qs))
         for j in range(len(envs)):
-            out.append({"qs": np.stack(qs[j]), "seconds_per_step": per_step, "frames": frames[j]})
-        progress(f"  policy: {min(b0 + s.batch_size, len(problems))}/{len(problems)} episodes")
+            run = {"qs": np.stack(qs[j]), "seconds_per_step": per_step, "frames": frames[j], "cloud": clouds[j]}
+            if guard:
+                run["guard"] = verdicts[j]
+            out.append(run)
+        name = "policy_guarded" if guard else "policy"
+        progress(f"  {name}: {min(b0 + s.batch_size, len(problems))}/{len(problems)} episodes")
     return out
 
 
@@ -236,8 +257,9 @@ def rollout_baseline(s: EvalSettings, method: str, problems: list[EpisodeProblem
             oracle = ExpertConfig(time_limit=s.expert_time_limit, check_budget=None)  # a time budget, not data
             result = expert_plan(p, oracle, seed=s.seed + i)
         else:
-            env, _ = _env(s, p, s.seed + i)  # the same randomised camera the policy saw
+            env, obs = _env(s, p, s.seed + i)  # the same randomised camera the policy saw
             points, origin = env.camera_points()
+            cloud = obs["environment_state"]
             env.close()
             result = octomap_rrtconnect_plan(
                 p, points, origin, s.octomap_resolution, s.rrtconnect_time_limit, seed=s.seed + i
@@ -252,6 +274,7 @@ def rollout_baseline(s: EvalSettings, method: str, problems: list[EpisodeProblem
                 "found": result.success,
                 "reason": result.reason,
                 "planning_s": elapsed,
+                "cloud": None if method == "expert" else cloud,
             }
         )
         progress(f"  {method}: {i + 1}/{len(problems)} problems")
@@ -273,8 +296,8 @@ def evaluate(s: EvalSettings, progress=print) -> dict:
     rollouts = {}
     for method in s.methods:
         t0 = time.perf_counter()
-        if method == "policy":
-            runs = rollout_policy(s, problems, progress)
+        if method in POLICY_METHODS:
+            runs = rollout_policy(s, problems, progress, guard=method == "policy_guarded")
         else:
             runs = rollout_baseline(s, method, problems, progress)
         wall = time.perf_counter() - t0
@@ -291,7 +314,11 @@ def evaluate(s: EvalSettings, progress=print) -> dict:
             "episodes": [e.to_dict() for e in episodes],
             "problems_per_minute": 60.0 * len(problems) / wall,
         }
-        if method != "policy":
+        if s.obs_type == "depth":
+            _add_seen_collisions(entry, problems, runs)
+        if method == "policy_guarded":
+            _add_guard_counts(entry, runs)
+        if method not in POLICY_METHODS:
             entry["summary"]["plan_found_pct"] = 100.0 * float(np.mean([r["found"] for r in runs]))
             entry["summary"]["found_and_collided_pct"] = (
                 100.0 * float(np.mean([e.sphere_collision for e, r in zip(episodes, runs, strict=True) if r["found"]]))
@@ -304,3 +331,41 @@ def evaluate(s: EvalSettings, progress=print) -> dict:
         write_results(results, Path(s.output_dir))  # each method's results as soon as it finishes
     write_report(results, rollouts, Path(s.output_dir), s.fps)
     return results
+
+
+def _summaries(entry: dict):
+    """`(summary dict, its episodes)` for the whole set and each family/type group of a method's entry."""
+    yield entry["summary"], entry["episodes"]
+    for group, summary in entry["by_group"].items():
+        yield summary, [e for e in entry["episodes"] if f"{e['family']}/{e['problem_type']}" == group]
+
+
+def _add_seen_collisions(entry: dict, problems: list[EpisodeProblem], runs: list[dict]) -> None:
+    """Per episode and in the summaries: whether a collision was with geometry the cloud shows, or only with
+    geometry it does not."""
+    from lerobot_avoid_everything.evaluation.metrics import seen_collisions
+
+    for e, p, r in zip(entry["episodes"], problems, runs, strict=True):
+        seen, unseen = seen_collisions(p.cuboids, p.cylinders, r["qs"], r.get("cloud"))
+        e["seen_collision"], e["unseen_collision_only"] = seen, unseen and not seen
+    for target, eps in _summaries(entry):
+        n = max(1, len(eps))
+        target["seen_collision_pct"] = 100.0 * sum(e["seen_collision"] for e in eps) / n
+        target["unseen_collision_pct"] = 100.0 * sum(e["unseen_collision_only"] for e in eps) / n
+
+
+def _add_guard_counts(entry: dict, runs: list[dict]) -> None:
+    """How often the guard let a step pass, changed it (projected or shortened) or held the arm."""
+    from lerobot_avoid_everything.collision.guard import HELD, PROJECTED, REDIRECTED, SHORTENED
+
+    for e, r in zip(entry["episodes"], runs, strict=True):
+        counts = Counter(r["guard"])
+        e["guard_changed_steps"] = counts[PROJECTED] + counts[SHORTENED] + counts[REDIRECTED]
+        e["guard_redirected_steps"] = counts[REDIRECTED]
+        e["guard_held_steps"] = counts[HELD]
+    for target, eps in _summaries(entry):
+        steps = max(1, sum(e["steps"] for e in eps))
+        target["guard_changed_step_pct"] = 100.0 * sum(e["guard_changed_steps"] for e in eps) / steps
+        target["guard_held_step_pct"] = 100.0 * sum(e["guard_held_steps"] for e in eps) / steps
+        target["guard_redirected_step_pct"] = 100.0 * sum(e["guard_redirected_steps"] for e in eps) / steps
+        target["guard_held_episode_pct"] = 100.0 * sum(e["guard_held_steps"] > 0 for e in eps) / max(1, len(eps))

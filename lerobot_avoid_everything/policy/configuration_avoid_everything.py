@@ -11,7 +11,8 @@ Input/output contract (keys from the data contract of shared/DESIGN.md):
   ROPE/DAgger and the reach loop compute it once per target with the same rule).
 - obstacles, either `observation.scene.cuboids (B, K, 10)` + `observation.scene.cylinders (B, M, 9)` (fully
   observed; the policy samples the surface) or `observation.environment_state (B, N, 3)` (a point cloud).
-- `action (B, 7)`: the next absolute joint configuration, rad (training target, and `select_action`'s output).
+- `action (B, 7)`: the next absolute joint configuration, rad (training target, and `select_action`'s output:
+  the network's, passed through the run-time guard when `guard` is on; `predict_action_chunk` is the network's).
 """
 
 from __future__ import annotations
@@ -72,6 +73,14 @@ class AvoidEverythingConfig(PreTrainedConfig):
     obstacle_sampling_seed: int = 0  # used when `deterministic`
     # "bfloat16" runs the network under autocast at inference (AMX/tensor cores); training stays float32.
     inference_precision: str = "float32"
+
+    # -- run-time guard (`collision.guard`)
+    # `select_action` moves each command out of the obstacles the batch shows (the scene's primitives, or the
+    # obstacle cloud), off self-collision and through no obstacle on the way, or holds the current configuration;
+    # a clear command passes unchanged. It reads only the observation the network reads. `predict_action_chunk`
+    # is the network alone: ROPE and DAgger learn from its collisions, and the evaluation's `policy` method
+    # reports it (`policy_guarded` beside it).
+    guard: bool = True
 
     # -- optimiser and schedule presets (appendix E)
     optimizer_lr: float = 5e-5

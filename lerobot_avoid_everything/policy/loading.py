@@ -54,9 +54,9 @@ def resolve_checkpoint(path: str | Path, key: str = "policy_path") -> str:
     return str(local)
 
 
-def load_policy(path: str, device: str = "cpu"):
+def load_policy(path: str, device: str = "cpu", guard: bool | None = None):
     """A checkpoint (a folder or a Hub id, see `resolve_checkpoint`) with its own LeRobot pre/post-processors:
-    `(policy, preprocess, postprocess)`."""
+    `(policy, preprocess, postprocess)`. `guard` overrides the checkpoint's `guard` setting (None keeps it)."""
     from lerobot.policies.factory import make_pre_post_processors
 
     path = resolve_checkpoint(path)
@@ -65,6 +65,8 @@ def load_policy(path: str, device: str = "cpu"):
     cfg.device = device
     policy = AvoidEverythingPolicy.from_pretrained(path, config=cfg).eval()
     policy.config.deterministic = True
+    if guard is not None:
+        policy.config.guard = bool(guard)
     pre, post = make_pre_post_processors(
         policy.config, pretrained_path=path, preprocessor_overrides={"device_processor": {"device": device}}
     )

@@ -187,6 +187,7 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
 
     def reset(self) -> None:
         """Nothing to reset: the policy is reactive (one step per call, no action queue)."""
+        self.guard_results = None
 
     # -- point cloud assembly --------------------------------------------------------------------------------
     def _obstacle_points(self, batch: dict[str, Tensor], B: int, dtype: torch.dtype) -> Tensor:
@@ -265,9 +266,35 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
-        """`(B, 7)`: the next absolute joint configuration, rad."""
+        """`(B, 7)`: the next absolute joint configuration, rad; through the run-time guard when `config.guard`
+        (each row's verdict in `self.guard_results`, a list of `collision.guard.GuardResult`)."""
         self.eval()
-        return self.predict_action_chunk(batch)[:, 0]
+        action = self.predict_action_chunk(batch)[:, 0]
+        if not self.config.guard:
+            self.guard_results = None
+            return action
+        return self._guard(batch, action)
+
+    def _guard(self, batch: dict[str, Tensor], action: Tensor) -> Tensor:
+        """The guard of every row against the obstacles the network read: the cloud when the batch has one,
+        else the scene's primitives."""
+        import numpy as np
+
+        from lerobot_avoid_everything.collision.guard import guard, observed_obstacles
+
+        q = batch[OBS_STATE].detach().cpu().double().numpy()
+        a = action.detach().cpu().double().numpy()
+        if OBS_ENV_STATE in batch:
+            clouds = batch[OBS_ENV_STATE].detach().cpu().double().numpy()
+            obstacles = [observed_obstacles(cloud=c) for c in clouds]
+        else:
+            cub = batch[OBS_SCENE_CUBOIDS].detach().cpu().double().numpy()
+            cyl = batch[OBS_SCENE_CYLINDERS].detach().cpu().double().numpy()
+            obstacles = [observed_obstacles(c, y) for c, y in zip(cub, cyl, strict=True)]
+        goals = batch[OBS_GOAL].detach().cpu().double().numpy() if OBS_GOAL in batch else [None] * len(q)
+        self.guard_results = [guard(*row) for row in zip(q, a, obstacles, goals, strict=True)]
+        out = np.stack([r.q for r in self.guard_results])
+        return torch.as_tensor(out, dtype=action.dtype, device=action.device)
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
         _check_batch(batch)
