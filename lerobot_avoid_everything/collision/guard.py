@@ -350,14 +350,19 @@ _CACHE: OrderedDict[bytes, ObservedObstacles] = OrderedDict()
 _CACHE_SIZE = 64
 
 
-def observed_obstacles(cuboids=None, cylinders=None, cloud=None) -> ObservedObstacles:
-    """`ObservedObstacles` of a frame, cached by content: a batch's scene, or a camera's static frame, is built
-    once however many steps read it."""
+def observed_obstacles(cuboids=None, cylinders=None, cloud=None, margin: float | None = None) -> ObservedObstacles:
+    """`ObservedObstacles` of a frame (its `margin`: `SCENE_MARGIN_M` or `CLOUD_MARGIN_M` unless given), cached by
+    content: a batch's scene, or a camera's static frame, is built once however many steps read it."""
     arrays = (cloud,) if cloud is not None else (cuboids, cylinders)
     if any(a is None for a in arrays):
         raise ValueError("observed_obstacles needs the scene's `cuboids` and `cylinders`, or a `cloud`")
+    if margin is None:
+        margin = CLOUD_MARGIN_M if cloud is not None else SCENE_MARGIN_M
+    if not (math.isfinite(margin) and 0.0 <= margin <= 0.2):
+        raise ValueError(f"the guard's `margin` must be in [0, 0.2] m, got {margin}")
     arrays = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in arrays)
     digest = hashlib.blake2b(digest_size=16)
+    digest.update(repr(float(margin)).encode())
     for a in arrays:
         digest.update(str(a.shape).encode())
         digest.update(a.tobytes())
@@ -366,7 +371,8 @@ def observed_obstacles(cuboids=None, cylinders=None, cloud=None) -> ObservedObst
     if hit is not None:
         _CACHE.move_to_end(key)
         return hit
-    built = ObservedObstacles.from_cloud(*arrays) if cloud is not None else ObservedObstacles.from_scene(*arrays)
+    build = ObservedObstacles.from_cloud if cloud is not None else ObservedObstacles.from_scene
+    built = build(*arrays, margin=float(margin))
     _CACHE[key] = built
     if len(_CACHE) > _CACHE_SIZE:
         _CACHE.popitem(last=False)

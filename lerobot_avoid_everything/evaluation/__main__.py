@@ -26,7 +26,9 @@ def parse_args(argv: list[str] | None = None) -> EvalSettings:
     )
     d = argparse.Namespace(**{f.name: f.default for f in dataclasses.fields(EvalSettings)})
     ap.add_argument("--methods", nargs="+", choices=METHODS, default=list(d.methods))
-    ap.add_argument("--policy-path", help="a checkpoint's pretrained_model folder (for methods `policy` and `policy_guarded`)")
+    ap.add_argument(
+        "--policy-path", help="a checkpoint's pretrained_model folder (for methods `policy` and `policy_guarded`)"
+    )
     ap.add_argument("--dataset-root", help="take problems from this generated dataset's --split")
     ap.add_argument("--split", default=d.split)
     ap.add_argument("--family", default=d.family, help="sample fresh problems of this family (no --dataset-root)")

@@ -175,9 +175,7 @@ def _env(s: EvalSettings, problem: EpisodeProblem, seed: int) -> tuple[AvoidEver
     return env, obs
 
 
-def rollout_policy(
-    s: EvalSettings, problems: list[EpisodeProblem], progress=print, guard: bool = False
-) -> list[dict]:
+def rollout_policy(s: EvalSettings, problems: list[EpisodeProblem], progress=print, guard: bool = False) -> list[dict]:
     """Batched closed-loop rollouts of the network alone, or through the run-time guard; per episode the
     executed configurations, the policy time per step, the guard's verdict per step (with `guard`), the cloud
     the policy saw (depth) and, for the first `render_episodes`, the rendered frames."""
@@ -209,15 +207,7 @@ def rollout_policy(
             action = action.cpu().numpy()
             for r, j in zip(policy.guard_results or [], active, strict=False):
                 verdicts[j].append(r.status)
-            still = []
-            for a, j in zip(action, active, strict=True):
-                obs[j], _, terminated, truncated, _ = envs[j].step(a)
-                qs[j].append(obs[j]["agent_pos"].astype(np.float64))
-                if frames[j]:
-                    frames[j].append(envs[j].render())
-                if not (terminated or truncated):
-                    still.append(j)
-            active = still
+            active = _advance(envs, obs, qs, frames, active, action)
         for env in envs:
             env.close()
         per_step = policy_time / max(1, sum(len(q) - 1 for q in qs))
@@ -229,6 +219,19 @@ def rollout_policy(
         name = "policy_guarded" if guard else "policy"
         progress(f"  {name}: {min(b0 + s.batch_size, len(problems))}/{len(problems)} episodes")
     return out
+
+
+def _advance(envs, obs, qs, frames, active: list[int], action: np.ndarray) -> list[int]:
+    """One env step of every active episode with its action; the episodes still running."""
+    still = []
+    for a, j in zip(action, active, strict=True):
+        obs[j], _, terminated, truncated, _ = envs[j].step(a)
+        qs[j].append(obs[j]["agent_pos"].astype(np.float64))
+        if frames[j]:
+            frames[j].append(envs[j].render())
+        if not (terminated or truncated):
+            still.append(j)
+    return still
 
 
 def execute_plan(s: EvalSettings, problem: EpisodeProblem, trajectory: np.ndarray | None, seed: int) -> np.ndarray:

@@ -81,6 +81,12 @@ class AvoidEverythingConfig(PreTrainedConfig):
     # is the network alone: ROPE and DAgger learn from its collisions, and the evaluation's `policy` method
     # reports it (`policy_guarded` beside it).
     guard: bool = True
+    # Clearance (m) it keeps from the scene's primitives (exact: under the goal rule's 5 mm, so goals stay
+    # reachable) and from a cloud's points (they sample the surfaces ~1-2 cm apart; 1 cm also rules out a
+    # collision with seen geometry). A real camera's cloud loses the points within its robot filter's margin of
+    # the arm: the reach loop raises the cloud margin above that (`real.reach`).
+    guard_scene_margin: float = 0.003
+    guard_cloud_margin: float = 0.01
 
     # -- optimiser and schedule presets (appendix E)
     optimizer_lr: float = 5e-5
@@ -109,6 +115,9 @@ class AvoidEverythingConfig(PreTrainedConfig):
             raise ValueError(
                 f"`optimizer_final_lr` must be in (0, optimizer_lr={self.optimizer_lr}], got {self.optimizer_final_lr}"
             )
+        for name in ("guard_scene_margin", "guard_cloud_margin"):
+            if not 0.0 <= getattr(self, name) <= 0.2:
+                raise ValueError(f"`{name}` must be in [0, 0.2] m, got {getattr(self, name)}")
         if self.inference_precision not in ("float32", "bfloat16"):
             raise ValueError(f"`inference_precision` must be 'float32' or 'bfloat16', got {self.inference_precision!r}")
 

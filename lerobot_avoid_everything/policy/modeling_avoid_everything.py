@@ -286,11 +286,12 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
         a = action.detach().cpu().double().numpy()
         if OBS_ENV_STATE in batch:
             clouds = batch[OBS_ENV_STATE].detach().cpu().double().numpy()
-            obstacles = [observed_obstacles(cloud=c) for c in clouds]
+            obstacles = [observed_obstacles(cloud=c, margin=self.config.guard_cloud_margin) for c in clouds]
         else:
             cub = batch[OBS_SCENE_CUBOIDS].detach().cpu().double().numpy()
             cyl = batch[OBS_SCENE_CYLINDERS].detach().cpu().double().numpy()
-            obstacles = [observed_obstacles(c, y) for c, y in zip(cub, cyl, strict=True)]
+            margin = self.config.guard_scene_margin
+            obstacles = [observed_obstacles(c, y, margin=margin) for c, y in zip(cub, cyl, strict=True)]
         goals = batch[OBS_GOAL].detach().cpu().double().numpy() if OBS_GOAL in batch else [None] * len(q)
         self.guard_results = [guard(*row) for row in zip(q, a, obstacles, goals, strict=True)]
         out = np.stack([r.q for r in self.guard_results])

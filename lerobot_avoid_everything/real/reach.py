@@ -9,11 +9,13 @@
 The goal configuration (the one IK solution of the target the policy is handed, `task.choose_goal`) is chosen
 once, on the first tick, from the joints and the camera's cloud then (or given: `--goal`). Each tick (`rate_hz`,
 the paper ran ~25 Hz): read joints and the newest depth frames (camera), build the
-obstacle cloud (`DepthToCloudProcessorStep`), run the policy (model), send its next configuration through the
-robot's safety layer (send); then wait for the next tick. The per-tick latency of each stage is logged and
-summarised; the loop stops when the gripper reaches the target (1 cm, 15°, the paper's success thresholds), at
-`timeout_s`, or when the safety layer refuses a command (the arm is then held). The per-tick log is written on
-every exit. The dry run renders the depth camera of a MuJoCo scene every tick and applies the same cloud
+obstacle cloud (`DepthToCloudProcessorStep`), run the policy (model) through the run-time guard against that
+tick's cloud (`--guard`, on by default: the command is moved out of what the camera shows, or the arm held),
+send its next configuration through the robot's safety layer (send); then wait for the next tick. The per-tick
+latency of each stage and the guard's verdict are logged and summarised; the loop stops when the gripper
+reaches the target (1 cm, 15°, the paper's success thresholds), at `timeout_s`, when the safety layer refuses a
+command (the arm is then held), or when the guard has held the arm for `max_held_ticks` ticks in a row (nothing
+clear near what the policy asks for). The per-tick log is written on every exit. The dry run renders the depth camera of a MuJoCo scene every tick and applies the same cloud
 pipeline and the same safety checks to a simulated arm.
 """
 
@@ -72,10 +74,19 @@ class ReachConfig:
     family: str = "cubby"
     seed: int = 0
     log_file: Path | None = None
+    # The run-time guard (`collision.guard`) on every command, against the camera's cloud of that tick; off, the
+    # network's command goes straight to the safety layer. The cloud loses every point within `robot_margin` of the
+    # arm (its self-filter), so the guard keeps `robot_margin` plus the policy's own cloud margin from what is
+    # left: an obstacle is never hidden by the filter before the arm has stopped short of it.
+    guard: bool = True
+    # Ticks in a row the guard may hold the arm before the loop stops: 25 is one second at 25 Hz.
+    max_held_ticks: int = 25
 
     def __post_init__(self):
         if not self.policy_path:
             raise ValueError("--policy_path is required (a checkpoint's pretrained_model folder or a Hub id)")
+        if not (isinstance(self.max_held_ticks, int) and self.max_held_ticks >= 1):
+            raise ValueError(f"--max_held_ticks must be a whole number >= 1, got {self.max_held_ticks!r}")
         self._check_target_and_goal()
         if self.rate_hz is None:
             self.rate_hz = self.robot.control_rate_hz
@@ -189,12 +200,15 @@ def check_reach_target(target) -> list[float]:
 
 
 class PolicyStep:
-    """One policy call: `(q, cloud, target, goal) -> next configuration (7,)`, on the checkpoint's own processors."""
+    """One policy call: `(q, cloud, target, goal) -> next configuration (7,)`, on the checkpoint's own processors,
+    through the run-time guard with `guard` (its verdict in `self.verdict`, a `collision.guard.GuardResult`)."""
 
-    def __init__(self, policy_path: str, device: str = "cpu"):
+    def __init__(self, policy_path: str, device: str = "cpu", guard: bool = True, robot_margin: float = 0.0):
         from lerobot_avoid_everything.policy.loading import load_policy
 
-        self.policy, self.pre, self.post = load_policy(policy_path, device)
+        self.policy, self.pre, self.post = load_policy(policy_path, device, guard=guard)
+        self.policy.config.guard_cloud_margin += robot_margin
+        self.verdict = None
         # One call before the loop: the first pays for JIT compilation (numba ball query) and allocator warm-up,
         # hundreds of ms that would otherwise trip the watchdog on the first tick.
         rng = np.random.default_rng(0)
@@ -213,6 +227,7 @@ class PolicyStep:
         }
         with torch.inference_mode():
             action = self.post(self.policy.select_action(self.pre(batch)))
+        self.verdict = self.policy.guard_results[0] if self.policy.guard_results else None
         return action[0].double().cpu().numpy()
 
 
@@ -303,12 +318,16 @@ class DryRunSession:
         self.env.close()
 
 
-def control_loop(session, policy: PolicyStep, rate_hz: float, timeout_s: float, ticks: list[dict]) -> str:
-    """Run ticks until reached, timeout or a refused command (the arm is then held); appends one record per tick
-    to `ticks` (so a crash keeps the finished ones) and returns why it stopped. Without a `session.goal`, the rule
+def control_loop(
+    session, policy: PolicyStep, rate_hz: float, timeout_s: float, ticks: list[dict], max_held_ticks: int = 25
+) -> str:
+    """Run ticks until reached, timeout, a refused command (the arm is then held) or `max_held_ticks` ticks in a
+    row that the guard held; appends one record per tick to `ticks` (so a crash keeps the finished ones) and
+    returns why it stopped. Without a `session.goal`, the rule
     chooses it on the first tick from the joints and the cloud (`task.choose_goal`), once for the reach; a target
     with no admissible goal stops the loop before any command is sent."""
     period = 1.0 / rate_hz
+    held = 0
     start = next_tick = time.perf_counter()
     while time.perf_counter() - start < timeout_s:
         t0 = time.perf_counter()
@@ -322,6 +341,10 @@ def control_loop(session, policy: PolicyStep, rate_hz: float, timeout_s: float, 
         t1 = time.perf_counter()
         q_next = policy(q, cloud, session.target, session.goal)
         t2 = time.perf_counter()
+        verdict = policy.verdict
+        held = held + 1 if verdict is not None and verdict.status == "held" else 0
+        if held:
+            logger.warning("tick %d: the guard held the arm: %s", len(ticks), verdict.reason)
         try:
             sent = session.send(q_next)
         except (UnsafeCommandError, StaleInputError) as e:
@@ -342,10 +365,14 @@ def control_loop(session, policy: PolicyStep, rate_hz: float, timeout_s: float, 
                 "sent_q": sent.tolist(),
                 "position_error_m": float(pos[0]),
                 "orientation_error_deg": float(ori[0]),
+                "guard": None if verdict is None else verdict.status,
+                "guard_reason": None if verdict is None else verdict.reason,
             }
         )
         if is_reached(pos[0], ori[0]):
             return "reached"
+        if held >= max_held_ticks:
+            return f"held: the guard held the arm for {held} ticks in a row ({verdict.reason})"
         next_tick += period
         sleep = next_tick - time.perf_counter()
         if sleep > 0:
@@ -359,6 +386,7 @@ def summarize(ticks: list[dict], rate_hz: float, stop_reason: str) -> dict:
     reached = stop_reason == "reached"
     if not ticks:
         return {"ticks": 0, "reached": reached, "stop_reason": stop_reason}
+    verdicts = [t.get("guard") for t in ticks]
     lat = {s: np.array([t[f"{s}_ms"] for t in ticks]) for s in (*STAGES, "tick")}
     duration = ticks[-1]["t"] + ticks[-1]["tick_ms"] / 1e3
     return {
@@ -374,6 +402,7 @@ def summarize(ticks: list[dict], rate_hz: float, stop_reason: str) -> dict:
         },
         "final_position_error_m": ticks[-1]["position_error_m"],
         "final_orientation_error_deg": ticks[-1]["orientation_error_deg"],
+        "guard": None if verdicts[0] is None else {v: verdicts.count(v) for v in sorted(set(verdicts))},
     }
 
 
@@ -386,16 +415,18 @@ def format_summary(summary: dict) -> str:
         f"{summary.get('target_rate_hz', 0):.0f} Hz, {summary.get('overruns', 0)} overruns; stopped: "
         f"{summary['stop_reason']}; final position error {summary.get('final_position_error_m', float('nan')) * 100:.1f} cm"
     )
+    if summary.get("guard"):
+        rows.append("guard: " + ", ".join(f"{n} {v}" for v, n in summary["guard"].items()) + " ticks")
     return "\n".join(rows)
 
 
 def run(cfg: ReachConfig) -> dict:
-    policy = PolicyStep(cfg.policy_path, cfg.device)
+    policy = PolicyStep(cfg.policy_path, cfg.device, cfg.guard, cfg.robot_margin)
     session = DryRunSession(cfg) if cfg.dry_run else ArmSession(cfg)
     ticks: list[dict] = []
     stop_reason = "crashed"
     try:
-        stop_reason = control_loop(session, policy, cfg.rate_hz, cfg.timeout_s, ticks)
+        stop_reason = control_loop(session, policy, cfg.rate_hz, cfg.timeout_s, ticks, cfg.max_held_ticks)
     finally:
         session.close()
         result = {

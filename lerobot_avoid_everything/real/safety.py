@@ -146,18 +146,36 @@ def limit_step(
     limits: StepLimits,
     elapsed: float | None = None,
 ) -> np.ndarray:
-    """The target with its step from `q_last` clipped (per joint) so that the velocity over `elapsed` seconds
-    (default: one tick, `limits.dt`) is at most `max_velocity` and differs from `last_velocity` by at most
+    """The target with its step from `q_last` bounded so that the velocity over `elapsed` seconds (default: one
+    tick, `limits.dt`) is at most `max_velocity` and differs from `last_velocity` by at most
     `max_acceleration · elapsed`.
 
-    The window is never empty (|last_velocity| ≤ max_velocity), so a fast-moving joint decelerates at the
+    The step is scaled as a whole where the bounds allow it, so the command stays on the straight joint-space
+    motion toward the target that the run-time guard (`collision.guard`) checked; where no scaling satisfies
+    them (a fast-moving joint that must decelerate, not stop), each joint is clipped to its own window. The
+    window is never empty (|last_velocity| ≤ max_velocity), so a fast-moving joint decelerates at the
     acceleration bound rather than stopping at once; where that would overshoot a joint limit, the limit wins.
     """
     e = limits.dt if elapsed is None else min(max(float(elapsed), 0.0), limits.dt)
     step = np.asarray(q_target, dtype=np.float64) - q_last
     lo = np.maximum(-limits.max_velocity, last_velocity - limits.max_acceleration * e) * e
     hi = np.minimum(limits.max_velocity, last_velocity + limits.max_acceleration * e) * e
-    return C.clamp_to_limits(q_last + np.clip(step, lo, hi))
+    scale = _largest_scale(step, lo, hi)
+    limited = scale * step if scale is not None else np.clip(step, lo, hi)
+    return C.clamp_to_limits(q_last + limited)
+
+
+def _largest_scale(step: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float | None:
+    """The largest s in [0, 1] with lo <= s · step <= hi on every joint, or None if there is none."""
+    s_lo, s_hi = 0.0, 1.0
+    for d, a, b in zip(step, lo, hi, strict=True):
+        if abs(d) < 1e-15:
+            if not a <= 0.0 <= b:
+                return None
+            continue
+        first, second = sorted((a / d, b / d))
+        s_lo, s_hi = max(s_lo, first), min(s_hi, second)
+    return s_hi if s_lo <= s_hi else None
 
 
 class StepLimiter:

@@ -46,6 +46,7 @@ def test_runner_evaluates_policy_and_baselines_from_a_dataset_split(
             "2",
             "--methods",
             "policy",
+            "policy_guarded",
             "expert",
             "octomap_rrtconnect",
             "--obs-type",
@@ -64,9 +65,13 @@ def test_runner_evaluates_policy_and_baselines_from_a_dataset_split(
     )
     assert r.returncode == 0, r.stderr[-3000:]
     results = json.loads((out / "results.json").read_text())
-    for method in ("policy", "expert", "octomap_rrtconnect"):
+    for method in ("policy", "policy_guarded", "expert", "octomap_rrtconnect"):
         entry = results["methods"][method]
         assert entry["summary"]["n"] == 2 and len(entry["episodes"]) == 2
+        # From depth, every collision is with geometry the cloud shows or only with geometry it does not.
+        for e in entry["episodes"]:
+            assert not (e["seen_collision"] and e["unseen_collision_only"])
+            assert e["sphere_collision"] == (e["seen_collision"] or e["unseen_collision_only"])
         for e in entry["episodes"]:
             assert e["family"] == "cubby" and e["problem_type"]
             if e["reached"]:  # the rollout stops at the step that reaches, within the task's 1 cm
@@ -75,6 +80,13 @@ def test_runner_evaluates_policy_and_baselines_from_a_dataset_split(
     expert = results["methods"]["expert"]["summary"]
     assert expert["reached_pct"] == 100.0 and expert["sphere_collision_pct"] == 0.0
     assert results["methods"]["policy"]["summary"]["ms_per_step"] > 0
+    # `policy` is the network alone whatever the checkpoint says (its config has the guard on); `policy_guarded`
+    # counts the guard's verdicts, and never collides with what the cloud shows.
+    assert "guard_changed_step_pct" not in results["methods"]["policy"]["summary"]
+    guarded = results["methods"]["policy_guarded"]
+    for e in guarded["episodes"]:
+        assert e["guard_changed_steps"] + e["guard_held_steps"] <= e["steps"] and not e["seen_collision"]
+    assert {"guard_changed_step_pct", "guard_held_step_pct"} <= set(guarded["summary"])
     for name in ("results.md", "success_vs_step.png", "error_histograms.png", "rollout_policy_0.gif"):
         assert (out / name).stat().st_size > 100, name
     assert "octomap_rrtconnect" in (out / "results.md").read_text()

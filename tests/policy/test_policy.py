@@ -34,7 +34,7 @@ def test_select_action_is_the_next_configuration(cubby_dataset, tiny_overrides, 
 
 
 def test_a_step_past_the_joint_limits_stops_at_the_limit(cubby_dataset, tiny_overrides, scene_policy):
-    policy = scene_policy(**tiny_overrides, deterministic=True)
+    policy = scene_policy(**tiny_overrides, deterministic=True, guard=False)  # the network's own clamp
     with torch.no_grad():
         policy.model.head.bias.fill_(100.0)  # every joint asked to move far in the + direction
     batch = _batch(cubby_dataset)
@@ -343,7 +343,7 @@ def test_lerobot_train_checkpoints_resume_and_reload(cubby_dataset, tiny_train_a
     root, repo_id = cubby_dataset
     out = tmp_path / "run"
     common = [*tiny_train_args, "--log_freq=1"]
-    r = lerobot_cli("lerobot-train", [*common, "--steps=4", f"--output_dir={out}"])
+    r = lerobot_cli("lerobot-train", [*common, "--steps=4", "--policy.guard=false", f"--output_dir={out}"])
     assert r.returncode == 0, r.stderr[-3000:]
     ckpts = out / "checkpoints"
     assert (ckpts / "000002" / "pretrained_model" / "model.safetensors").exists()
@@ -373,6 +373,56 @@ def test_lerobot_train_checkpoints_resume_and_reload(cubby_dataset, tiny_train_a
     batch = _batch(cubby_dataset, 2)
     torch.testing.assert_close(policy.select_action(batch), again.select_action(batch), rtol=0, atol=0)
     assert again.config.goal_token and "model.goal_token.weight" in saved  # the goal token is saved and reloaded
+    # `--policy.guard=false` is saved with the checkpoint and survives the resume; the default is on.
+    assert json.loads((path / "config.json").read_text())["guard"] is False
+    assert cfg.guard is False and again.config.guard is False and again.guard_results is None
+    assert AvoidEverythingConfig().guard is True
+
+
+def test_select_action_guards_the_network_and_predict_action_chunk_is_the_network_alone(
+    cubby_dataset, tiny_overrides, scene_policy
+):
+    """Rows the guard finds clear keep the network's command; the others get a clear one (by the planner's
+    checker of the row's own scene, the motion included) or the current configuration; `guard=false` is the
+    network."""
+    from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
+    from lerobot_avoid_everything.collision.guard import CLEAR, HELD
+
+    policy = scene_policy(**tiny_overrides, deterministic=True).eval()
+    with torch.no_grad():
+        policy.model.head.bias.fill_(2.0)  # steps the size of the expert's
+    batch = _batch(cubby_dataset)
+    network = policy.predict_action_chunk(batch)[:, 0]
+    # A box where the network sends the hand, in a padding row of every other scene: those commands collide.
+    from lerobot_avoid_everything.robot.kinematics import frame_pose
+
+    hand = frame_pose(network.double())[:, :3, 3].float()
+    cuboids = batch["observation.scene.cuboids"].clone()
+    for i in range(0, 8, 2):
+        free = int((cuboids[i] != 0).any(-1).sum())
+        cuboids[i, free] = torch.tensor([*hand[i], 1, 0, 0, 0, 0.05, 0.05, 0.05])
+    batch["observation.scene.cuboids"] = cuboids
+    network = policy.predict_action_chunk(batch)[:, 0]
+    guarded = policy.select_action(batch)
+    results = policy.guard_results
+    assert len(results) == 8 and sum(r.status != CLEAR for r in results) >= 3
+    state = batch["observation.state"]
+    for i, r in enumerate(results):
+        if r.status == CLEAR:
+            torch.testing.assert_close(guarded[i], network[i], rtol=0, atol=0)
+            continue
+        q, out = state[i].double().numpy(), guarded[i].double().numpy()
+        if r.status == HELD:
+            torch.testing.assert_close(guarded[i], state[i], rtol=0, atol=0)
+            continue
+        checker = PlannerCollisionChecker(
+            batch["observation.scene.cuboids"][i].double().numpy(),
+            batch["observation.scene.cylinders"][i].double().numpy(),
+        )
+        assert checker.is_valid(out) and checker.motion_valid(q, out, 0.01), r
+    policy.config.guard = False
+    torch.testing.assert_close(policy.select_action(batch), network, rtol=0, atol=0)
+    assert policy.guard_results is None
 
 
 def test_the_goal_token_reads_the_goal(cubby_dataset, tiny_overrides, scene_policy):

@@ -197,3 +197,85 @@ def test_the_peer_binds_only_its_loopback_address(peer, camera_files):
         assert _bound_addresses(peer.process.pid) == {HOST}
     finally:
         robot.disconnect()
+
+
+def _leaning_checkpoint(tiny_checkpoint, root: Path) -> Path:
+    """The tiny checkpoint with its head's bias set so that every step leans the arm forward and down."""
+    import shutil
+
+    import torch
+    from safetensors.torch import load_file, save_file
+
+    out = root / "leaning"
+    shutil.copytree(tiny_checkpoint, out)
+    weights = load_file(out / "model.safetensors")
+    weights["model.head.bias"] = torch.tensor([0.0, 2.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    save_file(weights, out / "model.safetensors")
+    return out
+
+
+def test_a_guarded_reach_never_commands_the_arm_into_what_the_camera_shows(peer, tiny_checkpoint, tmp_path):
+    """franka-sim, a replayed depth frame of a box in front of the arm, a network that drives into it: without
+    the guard a command enters what the camera shows; with it (the default) none does, and the guard's verdicts
+    are logged per tick."""
+    import torch
+
+    from lerobot_avoid_everything.collision.guard import clearances, observed_obstacles
+    from lerobot_avoid_everything.real.cameras import ReplayDepthCameraConfig
+    from lerobot_avoid_everything.real.processor import DepthToCloudProcessorStep
+    from lerobot_avoid_everything.real.reach import goal_pose
+    from lerobot_avoid_everything.robot.kinematics import frame_pose
+
+    home = np.asarray(HOME_Q)
+    lean = home + np.array([0.0, 0.5, 0.0, 0.3, 0.0, 0.0, 0.0])
+    hand = frame_pose(torch.as_tensor(lean)[None])[0, :3, 3].numpy()
+    cuboids = np.zeros((40, 10))
+    cuboids[0] = [*hand, 1, 0, 0, 0, 0.12, 0.4, 0.12]
+    depth, calib = render_depth_frame(cuboids, np.zeros((16, 9)), home)
+    np.save(tmp_path / "front.npy", depth)
+    save_calibrations(tmp_path / "cams.json", {"front": calib})
+    checkpoint = _leaning_checkpoint(tiny_checkpoint, tmp_path)
+
+    def reach(guard: bool) -> dict:
+        camera = ReplayDepthCameraConfig(depth_file=tmp_path / "front.npy", fps=30)
+        robot = FrankaPandaConfig(
+            id="test_panda",
+            fci_ip=HOST,
+            realtime=False,
+            calibration_file=tmp_path / "cams.json",
+            cameras={"front": camera},
+            control_rate_hz=10.0,
+            max_input_age_s=1.0,
+        )
+        cfg = ReachConfig(
+            policy_path=str(checkpoint),
+            target=goal_pose(home + np.array([1.0, 0, 0, 0, 0, 0, 0])),
+            rate_hz=10.0,
+            timeout_s=4.0,
+            go_home=True,
+            guard=guard,
+            robot=robot,
+            log_file=tmp_path / f"guard_{guard}.json",
+        )
+        return run(cfg)
+
+    def entered(ticks) -> list[float]:
+        """Per tick, the commanded configuration's clearance to that tick's cloud (sphere model), m: the loop's
+        cloud pipeline rebuilt, drawing its samples in the same order."""
+        to_cloud = DepthToCloudProcessorStep(calibration_file=str(tmp_path / "cams.json"))
+        out = []
+        for t in ticks:
+            obs = {k: v for k, v in zip(JOINT_KEYS, t["q"], strict=True)}
+            cloud = to_cloud.observation({**obs, "front": depth})["observation.environment_state"]
+            out.append(clearances(np.asarray(t["sent_q"]), observed_obstacles(cloud=cloud))[0])
+        return out
+
+    unguarded = reach(False)
+    assert min(entered(unguarded["ticks"])) < 0.0, "the network never drove into the box: the test shows nothing"
+    assert all(t["guard"] is None for t in unguarded["ticks"])
+    guarded = reach(True)
+    ticks = guarded["ticks"]
+    assert len(ticks) >= 10 and min(entered(ticks)) >= 0.0
+    assert any(t["guard"] != "clear" for t in ticks)  # it acted
+    assert all(t["guard_reason"] for t in ticks if t["guard"] == "held")
+    assert guarded["summary"]["guard"] and json.loads((tmp_path / "guard_True.json").read_text())["ticks"]

@@ -37,9 +37,13 @@ def test_limit_step_bounds_velocity_and_acceleration():
     limits = StepLimits(dt=0.04, speed_fraction=0.5)
     q = (C.JOINT_LIMITS_LOWER + C.JOINT_LIMITS_UPPER) / 2
     target = C.JOINT_LIMITS_UPPER  # ≥ 1.5 rad away on every joint: no tick below reaches it
-    # From rest, a far target: the first step is bounded by the acceleration window.
+    # From rest, a far target: the first step is bounded by the acceleration window, and keeps the direction of
+    # the target (the motion the guard checked), its most constrained joint at the bound.
     q1 = limit_step(target, q, np.zeros(7), limits)
-    assert np.allclose(q1 - q, limits.max_step_change)
+    direction = (target - q) / np.linalg.norm(target - q)
+    assert np.allclose((q1 - q) / np.linalg.norm(q1 - q), direction)
+    assert np.all(np.abs(q1 - q) <= limits.max_step_change + 1e-12)
+    assert np.isclose((np.abs(q1 - q) / limits.max_step_change).max(), 1.0)
     # Ramp up: the step grows by at most max_step_change per tick and never exceeds max_step.
     steps, last, q_last = [], np.zeros(7), q
     for _ in range(12):
@@ -49,7 +53,9 @@ def test_limit_step_bounds_velocity_and_acceleration():
     steps = np.array(steps)
     assert np.all(np.abs(steps) <= limits.max_step + 1e-12)
     assert np.all(np.abs(np.diff(steps, axis=0)) <= limits.max_step_change + 1e-12)
-    assert np.allclose(steps[-1], limits.max_step)  # cruise at the velocity bound
+    # Cruise along the target's direction, the most constrained joint at the velocity bound.
+    assert np.allclose(steps[-1] / np.linalg.norm(steps[-1]), direction)
+    assert np.isclose((np.abs(steps[-1]) / limits.max_step).max(), 1.0)
     # A sudden "stay" decelerates at the acceleration bound instead of stopping at once.
     q_stop = limit_step(q_last, q_last, last / limits.dt, limits)
     assert np.allclose(q_stop - q_last, last - limits.max_step_change)
