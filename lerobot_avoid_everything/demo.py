@@ -4,8 +4,9 @@ The chain: check the robot model (spheres, IK, the collision model against MuJoC
 generate a small cubby dataset with the expert (LeRobotDataset v3), train the CPU preset on it with
 `lerobot-train` (a short run: it shows the pipeline, it does not reach yet), and evaluate in MuJoCo the
 checkpoint shipped inside the package (trained on 2 cores by the README's recipe) on fresh tabletop and cubby
-problems, beside the short run's on cubby: fully observed next to the expert on the true scene, and from the
-randomised depth camera next to OctoMap + RRTConnect. Tables are printed, success per problem type first; the
+problems, the network alone and through the run-time guard (`collision.guard`), beside the short run's on cubby:
+fully observed next to the expert on the true scene, and from the randomised depth camera next to OctoMap +
+RRTConnect. Tables are printed, success per problem type first; the
 report (JSON), plots and rendered rollouts land under `--output-dir`. Runs headless (the package picks MuJoCo's EGL backend when there is no display).
 """
 
@@ -117,8 +118,9 @@ def run(output_dir: Path, seed: int = 0, train_steps: int = 300, eval_problems: 
                 baseline_note = beside if tag == "shipped" else ""
                 _stage(f"MuJoCo evaluation of the {name} on {family} problems, {title}{baseline_note}")
                 out = output_dir / f"eval_{obs_type}_{tag}_{family}"
+                # The network alone and through the run-time guard, on the same problems.
                 settings = EvalSettings(
-                    methods=("policy", baseline) if tag == "shipped" else ("policy",),
+                    methods=("policy", "policy_guarded", baseline) if tag == "shipped" else ("policy",),
                     policy_path=path,
                     family=family,
                     num_problems=eval_problems,
@@ -129,7 +131,7 @@ def run(output_dir: Path, seed: int = 0, train_steps: int = 300, eval_problems: 
                 )
                 results = evaluate(settings, progress=lambda m: print(m, flush=True))
                 for m, e in results["methods"].items():
-                    who = name if m == "policy" else m
+                    who = {"policy": name, "policy_guarded": f"{name} + guard"}.get(m, m)
                     report["evaluation"][obs_type].setdefault(family, {})[who] = {
                         "summary": e["summary"],
                         "by_group": {g: v["success_pct"] for g, v in e["by_group"].items()},

@@ -25,6 +25,12 @@ COLUMNS = (
     ("ms_per_step", "ms / step", "{:.1f}"),
     ("plan_found_pct", "plan found %", "{:.1f}"),
     ("found_and_collided_pct", "found & collided %", "{:.1f}"),
+    # From depth: a collision with geometry the cloud shows, or only with geometry it does not.
+    ("seen_collision_pct", "collision % with seen geometry", "{:.1f}"),
+    ("unseen_collision_pct", "collision % with unseen geometry only", "{:.1f}"),
+    # The run-time guard (method `policy_guarded`): steps it changed (projected, shortened, redirected) or held.
+    ("guard_changed_step_pct", "guard changed % of steps", "{:.1f}"),
+    ("guard_held_step_pct", "guard held % of steps", "{:.1f}"),
 )
 
 
@@ -94,8 +100,14 @@ def summary_lines(results: dict) -> list[str]:
         for family, groups in sorted(_by_family_and_type(entry).items()):
             every = [e for g in groups.values() for e in g]
             per_type = ", ".join(f"{t} {_pct(groups[t], 'success')} %" for t in _types(results) if t in groups)
-            lines.append(
+            line = (
                 f"{method} · {family}: success by type {per_type}; all {_pct(every, 'success')} %"
                 f" of {len(every)}, collisions {_pct(every, 'sphere_collision')} %"
             )
+            if every and "guard_changed_steps" in every[0]:
+                steps = max(1, sum(e["steps"] for e in every))
+                changed = 100.0 * sum(e["guard_changed_steps"] for e in every) / steps
+                held = 100.0 * sum(e["guard_held_steps"] for e in every) / steps
+                line += f"; the guard changed {changed:.1f} % and held {held:.1f} % of the steps"
+            lines.append(line)
     return lines

@@ -30,9 +30,11 @@ def test_demo_runs_end_to_end_in_a_clean_environment(tmp_path, killable):
     report = json.loads((out / "report.json").read_text())
     for obs_type, baseline in (("scene", "expert"), ("depth", "octomap_rrtconnect")):
         families = report["evaluation"][obs_type]
-        assert {"shipped CPU checkpoint", baseline} <= set(families["tabletop"])
-        assert {"shipped CPU checkpoint", "4-step run", baseline} <= set(families["cubby"])
-    assert "| **policy** |" in r.stdout  # the metrics tables were printed
+        guarded = "shipped CPU checkpoint + guard"
+        assert {"shipped CPU checkpoint", guarded, baseline} <= set(families["tabletop"])
+        assert {"shipped CPU checkpoint", guarded, "4-step run", baseline} <= set(families["cubby"])
+        assert "guard_changed_step_pct" in families["cubby"][guarded]["summary"]
+    assert "| **policy** |" in r.stdout and "| **policy_guarded** |" in r.stdout  # the metrics tables were printed
     # Success per problem type is printed, before the table of every metric.
     assert re.search(r"\| (neutral-goal|neutral-start|task-oriented) success %", r.stdout)
     assert "success by type" in r.stdout

@@ -61,6 +61,8 @@ _CHORD_SPACING_RAD = 0.02  # states of the motion the projection keeps clear (th
 
 CLEAR, PROJECTED, SHORTENED, REDIRECTED, HELD = "clear", "projected", "shortened", "redirected", "held"
 STATUSES = (CLEAR, PROJECTED, SHORTENED, REDIRECTED, HELD)
+import os as _os
+_REDIRECT = _os.environ.get("AE_REDIRECT", "stall")
 STALL_FRACTION = 0.25  # a guarded step that keeps less than this of the policy's step counts as a stall
 
 
@@ -574,13 +576,24 @@ def guard(
     step = _clear_step(k, q, action, obstacles, floor, resolution)
     wanted = float(np.abs(action - q).max())
     moved = 0.0 if step is None else float(np.abs(step[0] - q).max())
-    if goal is not None and moved < STALL_FRACTION * wanted:
+    if goal is not None and (step is None or step[1] != CLEAR):
         goal = check_array("goal", goal, (DOF,))
         to_goal = goal - q
         far = float(np.abs(to_goal).max())
-        if far > 1e-9:
+        gap = lambda x: float(np.linalg.norm(goal - x))  # noqa: E731
+        if _REDIRECT == "none":
+            trigger = False
+        elif _REDIRECT == "stall":
+            trigger = moved < STALL_FRACTION * wanted
+        else:
+            trigger = step is None or gap(step[0]) >= gap(q) - 1e-6
+        if far > 1e-9 and trigger:
             detour = _clear_step(k, q, q + to_goal * min(1.0, wanted / far), obstacles, floor, resolution)
-            if detour is not None and float(np.abs(detour[0] - q).max()) > moved:
+            better = detour is not None and (
+                float(np.abs(detour[0] - q).max()) > moved if _REDIRECT == "stall"
+                else step is None or gap(detour[0]) < gap(step[0])
+            )
+            if better:
                 return GuardResult(detour[0], REDIRECTED, "the policy's step was blocked: a step toward the goal")
     if step is None:
         return GuardResult(q, HELD, "no clear configuration near the action that a clear motion reaches")

@@ -265,7 +265,7 @@ def test_a_guarded_reach_never_commands_the_arm_into_what_the_camera_shows(peer,
         to_cloud = DepthToCloudProcessorStep(calibration_file=str(tmp_path / "cams.json"))
         out = []
         for t in ticks:
-            obs = {k: v for k, v in zip(JOINT_KEYS, t["q"], strict=True)}
+            obs = dict(zip(JOINT_KEYS, t["q"], strict=True))
             cloud = to_cloud.observation({**obs, "front": depth})["observation.environment_state"]
             out.append(clearances(np.asarray(t["sent_q"]), observed_obstacles(cloud=cloud))[0])
         return out
