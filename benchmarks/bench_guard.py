@@ -109,7 +109,7 @@ def table(results: list[tuple[str, dict]], depth: bool) -> str:
 
 # -- timing ----------------------------------------------------------------------------------------------------
 def _samples(checkpoint: str, obs_type: str, n_problems: int) -> list[tuple]:
-    """`(q, network action, obstacles arrays, goal, observation)` along guarded rollouts of cubby problems: the
+    """`(q, network action, obstacles arrays, observation)` along guarded rollouts of cubby problems: the
     states the guard meets in use, near the shelves."""
     import torch
     from lerobot.envs.utils import preprocess_observation
@@ -133,8 +133,8 @@ def _samples(checkpoint: str, obs_type: str, n_problems: int) -> list[tuple]:
                 if obs_type == "depth"
                 else {"cuboids": obs["scene.cuboids"], "cylinders": obs["scene.cylinders"]}
             )
-            r = guard(q, a, observed_obstacles(**arrays), obs["goal"].astype(np.float64))
-            out.append((q, a, arrays, obs["goal"].astype(np.float64), obs))
+            r = guard(q, a, observed_obstacles(**arrays))
+            out.append((q, a, arrays, obs))
             obs, _, terminated, truncated, _ = env.step(r.q)
             if terminated or truncated:
                 break
@@ -186,10 +186,10 @@ def timing(checkpoint: str, n_problems: int) -> dict:
         samples = _samples(checkpoint, obs_type, n_problems)
         per_status: dict[str, list[float]] = {}
         probe: dict[str, list[float]] = {}
-        for q, a, arrays, goal, _ in samples:
+        for q, a, arrays, _ in samples:
             obstacles = observed_obstacles(**arrays)
             t0 = time.perf_counter()
-            r = guard(q, a, obstacles, goal)
+            r = guard(q, a, obstacles)
             dt = time.perf_counter() - t0
             kind = "unchanged" if r.status == CLEAR else "changed"
             per_status.setdefault(kind, []).append(dt)
@@ -218,7 +218,7 @@ def _select_action_ms(checkpoint: str, samples: list[tuple]) -> dict:
 
     from lerobot_avoid_everything.policy.loading import load_policy
 
-    obs = [s[4] for s in samples]
+    obs = [s[3] for s in samples]
     out = {}
     for guard in (False, True):
         policy, pre, post = load_policy(checkpoint, guard=guard)
@@ -292,8 +292,8 @@ Machine: {machine()}. Command: `python benchmarks/bench_guard.py --checkpoint {a
 data), one per scene, the same problems for every method of a family; the 70-step protocol, the env's exact step.
 `policy` is the network alone (the paper's protocol), `policy_guarded` the same checkpoint through
 `collision.guard` (3 mm from the primitives, 1 cm from a cloud's points). Success: reached (1 cm, 15°) with no
-sphere-model collision up to that step. Brackets: 95 % Wilson intervals. "Guard changed": steps it projected,
-shortened or redirected toward the goal; "held": steps it kept the arm where it was.
+sphere-model collision up to that step. Brackets: 95 % Wilson intervals. "Guard changed": steps it projected or
+shortened; "held": steps it kept the arm where it was.
 
 ### Fully observed (the scene's primitives)
 
@@ -309,7 +309,7 @@ A collision is "with seen geometry" when a colliding sphere lies within 1 cm of 
 ### Cost per step (batch 1, {t["threads"]} torch threads; the guard in numba, the probe in torch float64)
 
 States of guarded cubby rollouts ({args.timing_problems} problems, up to 40 steps each); "changed" are the steps
-the guard projected, shortened, redirected or held. The probe is the issue's first wrapper, timed on the same
+the guard projected, shortened or held. The probe is the issue's first wrapper, timed on the same
 states in the same process.
 
 {timing_table(t)}

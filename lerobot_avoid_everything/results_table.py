@@ -28,7 +28,7 @@ COLUMNS = (
     # From depth: a collision with geometry the cloud shows, or only with geometry it does not.
     ("seen_collision_pct", "collision % with seen geometry", "{:.1f}"),
     ("unseen_collision_pct", "collision % with unseen geometry only", "{:.1f}"),
-    # The run-time guard (method `policy_guarded`): steps it changed (projected, shortened, redirected) or held.
+    # The run-time guard (method `policy_guarded`): steps it changed (projected or shortened) or held.
     ("guard_changed_step_pct", "guard changed % of steps", "{:.1f}"),
     ("guard_held_step_pct", "guard held % of steps", "{:.1f}"),
 )

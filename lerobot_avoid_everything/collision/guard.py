@@ -15,7 +15,9 @@ show is unknown to it: the guard stops the arm short of what is seen, the networ
 A clear action comes back unchanged. Otherwise the guard projects it: Gauss-Newton steps on the violated
 clearances, linearised through the spheres' Jacobians (`sum (target - clearance)^2` over violated rows
 + `PROJECTION_PULL` × the squared distance to the action), so the command slides along the obstacle instead
-of stopping; then, if that fails, it shortens the step toward the current configuration; then it holds.
+of stopping; then, if that fails, it shortens the step toward the current configuration; then it holds. (A step
+toward the goal configuration where the network's step is blocked was measured and bought nothing: the issue's
+note and benchmarks/RESULTS.md, "guard".)
 
 Numba kernels beside the planner's checker (`collision.fast`): the same kinematics, sphere sets and
 primitive SDFs, here returning clearances and their gradients in joint space instead of a verdict.
@@ -59,11 +61,8 @@ _TERM_REACH_M = 0.03  # rows within this of the target are linearised too (they 
 _CLOUD_CELL_M = 0.05
 _CHORD_SPACING_RAD = 0.02  # states of the motion the projection keeps clear (the final check is at the resolution)
 
-CLEAR, PROJECTED, SHORTENED, REDIRECTED, HELD = "clear", "projected", "shortened", "redirected", "held"
-STATUSES = (CLEAR, PROJECTED, SHORTENED, REDIRECTED, HELD)
-import os as _os
-_REDIRECT = _os.environ.get("AE_REDIRECT", "stall")
-STALL_FRACTION = 0.25  # a guarded step that keeps less than this of the policy's step counts as a stall
+CLEAR, PROJECTED, SHORTENED, HELD = "clear", "projected", "shortened", "held"
+STATUSES = (CLEAR, PROJECTED, SHORTENED, HELD)
 
 
 # -- kernels -------------------------------------------------------------------------------------------------
@@ -77,33 +76,33 @@ def _prims_distance(prims, kind, cand, n_cand, x, y, z):
 
 
 @_inline
-def _cloud_nearest(points, cloud_grid, cloud_dims, cell_start, x, y, z, reach, out):
-    """Distance from (x, y, z) to the nearest cloud point within `reach` (inf if none); its xyz in `out`."""
+def _cloud_nearest(points, cloud_grid, cloud_dims, cell_start, x, y, z, reach, first, out):
+    """Distance from (x, y, z) to the nearest cloud point within `reach` (inf if none); its xyz in `out`. With
+    `first`, the first point found within `reach` (a bound test needs no more)."""
     h = cloud_grid[3]
-    lo = np.empty(3, dtype=np.int64)
-    hi = np.empty(3, dtype=np.int64)
-    c = (x, y, z)
-    for a in range(3):
-        lo[a] = max(0, int(math.floor((c[a] - reach - cloud_grid[a]) / h)))
-        hi[a] = min(cloud_dims[a] - 1, int(math.floor((c[a] + reach - cloud_grid[a]) / h)))
-        if lo[a] > hi[a]:
-            return math.inf
+    x0 = max(0, int(math.floor((x - reach - cloud_grid[0]) / h)))
+    x1 = min(cloud_dims[0] - 1, int(math.floor((x + reach - cloud_grid[0]) / h)))
+    y0 = max(0, int(math.floor((y - reach - cloud_grid[1]) / h)))
+    y1 = min(cloud_dims[1] - 1, int(math.floor((y + reach - cloud_grid[1]) / h)))
+    z0 = max(0, int(math.floor((z - reach - cloud_grid[2]) / h)))
+    z1 = min(cloud_dims[2] - 1, int(math.floor((z + reach - cloud_grid[2]) / h)))
+    if x0 > x1 or y0 > y1 or z0 > z1:
+        return math.inf
     best = reach * reach
     found = False
-    for ix in range(lo[0], hi[0] + 1):
-        for iy in range(lo[1], hi[1] + 1):
+    for ix in range(x0, x1 + 1):
+        for iy in range(y0, y1 + 1):
             base = (ix * cloud_dims[1] + iy) * cloud_dims[2]
-            for k in range(cell_start[base + lo[2]], cell_start[base + hi[2] + 1]):
-                dx = x - points[k, 0]
-                dy = y - points[k, 1]
-                dz = z - points[k, 2]
-                d2 = dx * dx + dy * dy + dz * dz
+            for k in range(cell_start[base + z0], cell_start[base + z1 + 1]):
+                d2 = (x - points[k, 0]) ** 2 + (y - points[k, 1]) ** 2 + (z - points[k, 2]) ** 2
                 if d2 <= best:
                     best = d2
                     found = True
                     out[0] = points[k, 0]
                     out[1] = points[k, 1]
                     out[2] = points[k, 2]
+                    if first:
+                        return math.sqrt(best)
     return math.sqrt(best) if found else math.inf
 
 
@@ -121,11 +120,12 @@ def _jacobian_row(T, joint_frame, affects, f, px, py, pz, nx, ny, nz, row):
 
 
 @_inline
-def _distance(obs, cand, n_cand, x, y, z, reach, near):
-    """Distance from (x, y, z) to the observed obstacles, exact below `reach` (above it, anything > `reach`)."""
+def _distance(obs, cand, n_cand, x, y, z, reach, bound, near):
+    """Distance from (x, y, z) to the observed obstacles, exact below `reach` (above it, anything > `reach`); for
+    a `bound` test of a cloud, any distance below `reach` (the first point found)."""
     cloud_mode, prims, kind, points, cloud_grid, cloud_dims, cell_start = obs
     if cloud_mode:
-        return _cloud_nearest(points, cloud_grid, cloud_dims, cell_start, x, y, z, reach, near)
+        return _cloud_nearest(points, cloud_grid, cloud_dims, cell_start, x, y, z, reach, bound, near)
     return _prims_distance(prims, kind, cand, n_cand, x, y, z)
 
 
@@ -180,15 +180,15 @@ def _scene_terms(T, geo, obs, reach, want_rows, stop_below, rows_c, rows_g, rows
         n_cand = 0 if cloud_mode else _candidates(prims, bx, by, bz, br, reach, cand)
         if not cloud_mode and n_cand == 0:
             continue
-        if _distance(obs, cand, n_cand, bx, by, bz, br + reach, near) > br + reach:
+        if _distance(obs, cand, n_cand, bx, by, bz, br + reach, True, near) > br + reach:
             continue
         for c in range(link_clusters[link], link_clusters[link + 1]):
             cx, cy, cz = _apply(T, f, clusters[c, 0], clusters[c, 1], clusters[c, 2])
-            if _distance(obs, cand, n_cand, cx, cy, cz, clusters[c, 3] + reach, near) > clusters[c, 3] + reach:
+            if _distance(obs, cand, n_cand, cx, cy, cz, clusters[c, 3] + reach, True, near) > clusters[c, 3] + reach:
                 continue
             for s in range(int(clusters[c, 4]), int(clusters[c, 5])):
                 x, y, z = _apply(T, f, scene[s, 0], scene[s, 1], scene[s, 2])
-                d = _distance(obs, cand, n_cand, x, y, z, scene[s, 3] + reach, near)
+                d = _distance(obs, cand, n_cand, x, y, z, scene[s, 3] + reach, False, near)
                 clearance = d - scene[s, 3]
                 if clearance >= reach:
                     continue
@@ -547,21 +547,13 @@ def _clear_step(k: _Kinematics, q, action, obstacles: ObservedObstacles, floor: 
 
 
 def guard(
-    q: np.ndarray,
-    action: np.ndarray,
-    obstacles: ObservedObstacles,
-    goal: np.ndarray | None = None,
-    resolution: float = EDGE_RESOLUTION_RAD,
+    q: np.ndarray, action: np.ndarray, obstacles: ObservedObstacles, resolution: float = EDGE_RESOLUTION_RAD
 ) -> GuardResult:
     """A configuration the arm may be commanded to from `q`: `action` itself when clear, else the nearest clear
     configuration found by projection or a shorter step, else `q` (held) with the reason.
 
     Clear: every scene sphere `obstacles.margin` from the obstacles (or, where `q` itself is nearer, no nearer
-    than `q`), no self-collision, inside the joint limits, and the motion from `q` collision-free.
-
-    With the problem's `goal` configuration: where the clear version of the action keeps less than
-    `STALL_FRACTION` of its step (the policy pushing into a shelf), a step of the same length toward the goal is
-    guarded the same way and taken if it moves further (status `redirected`)."""
+    than `q`), no self-collision, inside the joint limits, and the motion from `q` collision-free."""
     q = check_array("q", q, (DOF,))
     action = check_array("action", action, (DOF,))
     if not (np.isfinite(q).all() and np.isfinite(action).all()):
@@ -574,27 +566,6 @@ def guard(
     # Inside the margin already (a start near a wall): no step may go nearer than where it is.
     floor = min(obstacles.margin, scene_q)
     step = _clear_step(k, q, action, obstacles, floor, resolution)
-    wanted = float(np.abs(action - q).max())
-    moved = 0.0 if step is None else float(np.abs(step[0] - q).max())
-    if goal is not None and (step is None or step[1] != CLEAR):
-        goal = check_array("goal", goal, (DOF,))
-        to_goal = goal - q
-        far = float(np.abs(to_goal).max())
-        gap = lambda x: float(np.linalg.norm(goal - x))  # noqa: E731
-        if _REDIRECT == "none":
-            trigger = False
-        elif _REDIRECT == "stall":
-            trigger = moved < STALL_FRACTION * wanted
-        else:
-            trigger = step is None or gap(step[0]) >= gap(q) - 1e-6
-        if far > 1e-9 and trigger:
-            detour = _clear_step(k, q, q + to_goal * min(1.0, wanted / far), obstacles, floor, resolution)
-            better = detour is not None and (
-                float(np.abs(detour[0] - q).max()) > moved if _REDIRECT == "stall"
-                else step is None or gap(detour[0]) < gap(step[0])
-            )
-            if better:
-                return GuardResult(detour[0], REDIRECTED, "the policy's step was blocked: a step toward the goal")
     if step is None:
         return GuardResult(q, HELD, "no clear configuration near the action that a clear motion reaches")
     return GuardResult(step[0], step[1], "")

@@ -292,8 +292,7 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
             cyl = batch[OBS_SCENE_CYLINDERS].detach().cpu().double().numpy()
             margin = self.config.guard_scene_margin
             obstacles = [observed_obstacles(c, y, margin=margin) for c, y in zip(cub, cyl, strict=True)]
-        goals = batch[OBS_GOAL].detach().cpu().double().numpy() if OBS_GOAL in batch else [None] * len(q)
-        self.guard_results = [guard(*row) for row in zip(q, a, obstacles, goals, strict=True)]
+        self.guard_results = [guard(*row) for row in zip(q, a, obstacles, strict=True)]
         out = np.stack([r.q for r in self.guard_results])
         return torch.as_tensor(out, dtype=action.dtype, device=action.device)
 
