@@ -2,6 +2,7 @@
 
 `batched`: torch, `(B, 7)` against batched scenes, differentiable, for losses and metrics.
 `fast`: numba, one scene, single configurations, batches and edges, for planners (`PlannerCollisionChecker`).
+`guard`: the run-time guard, a policy's next configuration moved out of what it observes (numba, one configuration).
 `mujoco_validation`: agreement of the sphere model with MuJoCo's mesh contacts.
 """
 

@@ -12,12 +12,12 @@ signed distance), or the obstacle cloud of a depth camera (the distance to the n
 grid of the points built once per frame); never the true scene behind a camera. Geometry the camera does not
 show is unknown to it: the guard stops the arm short of what is seen, the network's priors must do the rest.
 
-A clear action comes back unchanged. Otherwise the guard projects it: Gauss-Newton steps on the violated
-clearances, linearised through the spheres' Jacobians (`sum (target - clearance)^2` over violated rows
-+ `PROJECTION_PULL` × the squared distance to the action), so the command slides along the obstacle instead
-of stopping; then, if that fails, it shortens the step toward the current configuration; then it holds. (A step
-toward the goal configuration where the network's step is blocked was measured and bought nothing: the issue's
-note and benchmarks/RESULTS.md, "guard".)
+A clear action comes back unchanged. Otherwise the guard projects it: the configuration nearest the action
+that satisfies the clearances of its end state and of the states along its motion, linearised through the
+spheres' Jacobians around the action and then around each iterate (a least-distance problem, solved by NNLS),
+so the command slides along what it pressed into instead of stopping; failing that, a shorter step toward it;
+failing that, it holds. (A step toward the goal configuration where the network's step was blocked was
+measured and bought nothing: benchmarks/RESULTS.md, "guard".)
 
 Numba kernels beside the planner's checker (`collision.fast`): the same kinematics, sphere sets and
 primitive SDFs, here returning clearances and their gradients in joint space instead of a verdict.
@@ -54,8 +54,6 @@ CLOUD_MARGIN_M = 0.010
 EDGE_RESOLUTION_RAD = 0.01  # the expert's edge resolution (expert.planner.ExpertConfig.edge_resolution)
 PROJECTION_OVERSHOOT_M = 0.001  # the projection aims this far past the margin: linearisation lands short
 PROJECTION_ITERATIONS = 8
-PROJECTION_PULL = 1e-3  # weight of |x - action|^2 against the clearance rows (m^2 per rad^2)
-MAX_PROJECTION_STEP_RAD = 0.1  # trust region of one Gauss-Newton step (max over joints)
 SELF_TARGET_M = 0.002  # the projection's target gap for self-collision pairs
 _TERM_REACH_M = 0.03  # rows within this of the target are linearised too (they become active after a step)
 _CLOUD_CELL_M = 0.05
@@ -383,7 +381,8 @@ def observed_obstacles(cuboids=None, cylinders=None, cloud=None, margin: float |
 
 # -- the guard -----------------------------------------------------------------------------------------------
 class _Kinematics:
-    """The robot arrays of the checker plus what Jacobians need: each joint's frame, which frames it moves."""
+    """The robot arrays of the checker plus what Jacobians need: each joint's frame, which frames it moves; and
+    the row buffers the kernel writes (one set per process: the guard is not meant to be called from threads)."""
 
     _instance: _Kinematics | None = None
 
@@ -535,7 +534,7 @@ def _clear_step(k: _Kinematics, q, action, obstacles: ObservedObstacles, floor: 
     # and which is clear, when that does not converge.
     for start in (action, q):
         projected = _project(k, q, action, obstacles, obstacles.margin + PROJECTION_OVERSHOOT_M, resolution, start)
-        if projected is not None and _clear(k, projected, obstacles, floor):
+        if projected is not None:  # clear at the margin, which is at least `floor`
             return projected, PROJECTED
     # Nothing clear near the action, reached by a clear motion: a shorter step along it.
     toward = np.clip(action, k.lower, k.upper)

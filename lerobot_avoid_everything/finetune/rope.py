@@ -91,7 +91,9 @@ def reached(q: Tensor, target: Tensor) -> Tensor:
 def rollout(policy, batch: dict[str, Tensor], horizon: int) -> dict[str, Tensor]:
     """Roll the policy out from the batch's states: per rollout the states visited `(B, horizon + 1, 7)`,
     `steps (B,)` taken, and how it ended: `collided (B,)` (the last step's configuration collides, sphere
-    model), `reached (B,)`. A rollout stops at its first collision or on reaching."""
+    model), `reached (B,)`. A rollout stops at its first collision or on reaching. The network alone
+    (`predict_action_chunk`), whatever `policy.config.guard` says: ROPE and DAgger learn from its collisions,
+    which the run-time guard would hide."""
     from lerobot_avoid_everything.collision.batched import scene_collision
 
     q = batch[OBS_STATE].float()

@@ -58,6 +58,22 @@ def deviations(config) -> str:
     )
 
 
+def guard_text(config) -> str:
+    """What the run-time guard does with this checkpoint, and how the evaluation reports it."""
+    how = (
+        f"`select_action` moves each command out of the obstacles the observation shows ({config.guard_scene_margin * 1000:g}"
+        f" mm from the scene's primitives, {config.guard_cloud_margin * 1000:g} mm from a cloud's points), off"
+        " self-collision, inside the joint limits and through nothing on the way (`lerobot_avoid_everything.collision"
+        ".guard`), or holds the arm; a clear command passes unchanged. It reads only the observation the network reads:"
+        " from a camera, what the camera does not show is unknown to it. `predict_action_chunk` is the network alone."
+        " In the evaluation tables, `policy` is the network alone (the paper's protocol) and `policy_guarded` the same"
+        " checkpoint through the guard, on the same problems."
+    )
+    if config.guard:
+        return f"**On** (`guard=true`; `--policy.guard=false` turns it off): {how}"
+    return f"**Off** (`guard=false`; `--policy.guard=true` turns it on). With it on, {how}"
+
+
 def _json(value, indent: int | None = None) -> str:
     return json.dumps(asdict(value) if is_dataclass(value) else value, indent=indent, default=str)
 
@@ -143,6 +159,7 @@ def render_model_card(policy, cfg=None, dataset_meta=None, license: str | None =
         template_str=template,
         repo_id=getattr(pc, "repo_id", None) or "<repo_id>",
         network=network,
+        guard=guard_text(pc),
         training=training,
         dataset_line=dataset_line,
         generation=generation,

@@ -200,3 +200,29 @@ def test_finetune_needs_a_checkpoint(cubby_dataset, run_module, tmp_path):
         tmp_path,
     )
     assert r.returncode != 0 and "policy.path" in r.stderr
+
+
+def test_rope_rollouts_are_the_network_alone_whatever_the_guard_setting(cubby_dataset, tiny_overrides, scene_policy):
+    """A box where the network sends the hand: ROPE's rollout walks into it with the guard on in the config
+    (the collisions are what it learns from), exactly as with the guard off."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_avoid_everything.finetune.rope import rollout
+
+    root, repo_id = cubby_dataset
+    batch = next(iter(torch.utils.data.DataLoader(LeRobotDataset(repo_id, root=root), batch_size=4)))
+    policy = scene_policy(**tiny_overrides, deterministic=True, guard=True).eval()
+    with torch.no_grad():
+        policy.model.head.bias.fill_(2.0)
+    first = policy.predict_action_chunk(batch)[:, 0]
+    hand = frame_pose(first.double())[:, :3, 3].float()
+    cuboids = batch[OBS_SCENE_CUBOIDS].clone()
+    for i in range(4):
+        cuboids[i, int((cuboids[i] != 0).any(-1).sum())] = torch.tensor([*hand[i], 1, 0, 0, 0, 0.05, 0.05, 0.05])
+    batch[OBS_SCENE_CUBOIDS] = cuboids
+    guarded_config = rollout(policy, batch, 3)
+    policy.config.guard = False
+    network = rollout(policy, batch, 3)
+    assert guarded_config["collided"].all()
+    for key in ("states", "steps", "collided", "reached"):
+        assert torch.equal(guarded_config[key], network[key]), key

@@ -20,7 +20,7 @@ def run_parts(tiny_checkpoint, cubby_dataset, tmp_path_factory):
     cfg.output_dir = out
     evaluate(
         EvalSettings(
-            methods=("policy",),
+            methods=("policy", "policy_guarded"),
             policy_path=str(tiny_checkpoint),
             num_problems=2,
             seed=5,
@@ -47,6 +47,14 @@ def test_card_carries_training_generation_and_evaluation(run_parts):
     assert "| method |" in text and "| **policy** |" in text  # the evaluation table
     assert card.data.datasets == [cfg.dataset.repo_id] or card.data.datasets == cfg.dataset.repo_id
     assert "mytag" in card.data.tags and "No evaluation" not in text
+    # The guard: its setting, and both figures on the same problems.
+    assert "## Run-time guard" in text and "**On** (`guard=true`" in text and "| **policy_guarded** |" in text
+    policy.config.guard = False
+    try:
+        off = str(policy.generate_model_card(cfg.dataset.repo_id, "avoid_everything", None, [], cfg=cfg))
+    finally:
+        policy.config.guard = True
+    assert "**Off** (`guard=false`" in off
 
 
 def test_push_writes_the_card(run_parts, monkeypatch, tmp_path):
