@@ -67,7 +67,7 @@ def _rate(episodes: list[dict], key: str) -> str:
     if n == 0:
         return "–"
     lo, hi = wilson(k, n)
-    return f"{100.0 * k / n:.0f} [{lo:.0f}, {hi:.0f}]"
+    return f"{100.0 * k / n:.0f} [{max(lo, 0.0):.0f}, {min(hi, 100.0):.0f}]"
 
 
 def _row(method: str, family: str, episodes: list[dict], depth: bool) -> str:
@@ -265,12 +265,14 @@ def main() -> None:
     from lerobot_avoid_everything.checkpoints import cpu_checkpoint
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--checkpoint", default=str(cpu_checkpoint()))
+    ap.add_argument("--checkpoint", default=None, help="a pretrained_model folder (default: the shipped checkpoint)")
     ap.add_argument("--problems", type=int, default=100)
     ap.add_argument("--octomap-problems", type=int, default=50)
     ap.add_argument("--timing-problems", type=int, default=12)
     ap.add_argument("--name", default="guard")
     args = ap.parse_args()
+    flag = f"--checkpoint {args.checkpoint} " if args.checkpoint else ""
+    args.checkpoint = args.checkpoint or str(cpu_checkpoint())
     root = Path("outputs") / "bench_guard" / args.name
     both = ("policy", "policy_guarded")
     scene = [(f, evaluate(args.checkpoint, f, "scene", args.problems, both, root / f"{f}_scene")) for f in FAMILIES]
@@ -287,8 +289,8 @@ def main() -> None:
     (root / "timing.json").write_text(json.dumps(t, indent=1))
     md = f"""## The run-time guard: the network alone against the network through the guard
 
-Machine: {machine()}. Command: `python benchmarks/bench_guard.py --checkpoint {args.checkpoint} --problems
-{args.problems} --octomap-problems {args.octomap_problems}`. Fresh problems (seed {SEED}, never in the training
+Machine: {machine()}. Command: `python benchmarks/bench_guard.py {flag}--problems {args.problems}
+--octomap-problems {args.octomap_problems}` ({"the shipped checkpoint" if not flag else "that checkpoint"}). Fresh problems (seed {SEED}, never in the training
 data), one per scene, the same problems for every method of a family; the 70-step protocol, the env's exact step.
 `policy` is the network alone (the paper's protocol), `policy_guarded` the same checkpoint through
 `collision.guard` (3 mm from the primitives, 1 cm from a cloud's points). Success: reached (1 cm, 15°) with no
