@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_avoid_everything.contract import ENV_CLOUD
 from lerobot_avoid_everything.evaluation.metrics import EpisodeMetrics, judge_trajectory, summarize
 from lerobot_avoid_everything.policy.loading import load_policy
 from lerobot_avoid_everything.sim.env import AvoidEverythingEnv, EpisodeProblem, sample_problem
@@ -182,8 +183,6 @@ def rollout_policy(s: EvalSettings, problems: list[EpisodeProblem], progress=pri
     import torch
     from lerobot.envs.utils import preprocess_observation
 
-    from lerobot_avoid_everything.contract import ENV_CLOUD
-
     policy, pre, post = load_policy(s.policy_path, s.device, guard=guard)
     out = []
     for b0 in range(0, len(problems), s.batch_size):
@@ -205,8 +204,8 @@ def rollout_policy(s: EvalSettings, problems: list[EpisodeProblem], progress=pri
                 action = post(policy.select_action(pre(preprocess_observation(stacked))))
             policy_time += time.perf_counter() - t0
             action = action.cpu().numpy()
-            for r, j in zip(policy.guard_results or [], active, strict=False):
-                verdicts[j].append(r.status)
+            for r, j in zip(policy.guard_results or [None] * len(active), active, strict=True):
+                verdicts[j].append(r and r.status)
             active = _advance(envs, obs, qs, frames, active, action)
         for env in envs:
             env.close()
@@ -256,13 +255,14 @@ def rollout_baseline(s: EvalSettings, method: str, problems: list[EpisodeProblem
     out = []
     for i, p in enumerate(problems):
         t0 = time.perf_counter()
+        cloud = None  # the oracle plans on the true scene and observes nothing
         if method == "expert":
             oracle = ExpertConfig(time_limit=s.expert_time_limit, check_budget=None)  # a time budget, not data
             result = expert_plan(p, oracle, seed=s.seed + i)
         else:
             env, obs = _env(s, p, s.seed + i)  # the same randomised camera the policy saw
             points, origin = env.camera_points()
-            cloud = obs["environment_state"]
+            cloud = obs[ENV_CLOUD]
             env.close()
             result = octomap_rrtconnect_plan(
                 p, points, origin, s.octomap_resolution, s.rrtconnect_time_limit, seed=s.seed + i
@@ -277,7 +277,7 @@ def rollout_baseline(s: EvalSettings, method: str, problems: list[EpisodeProblem
                 "found": result.success,
                 "reason": result.reason,
                 "planning_s": elapsed,
-                "cloud": None if method == "expert" else cloud,
+                "cloud": cloud,
             }
         )
         progress(f"  {method}: {i + 1}/{len(problems)} problems")
@@ -317,7 +317,7 @@ def evaluate(s: EvalSettings, progress=print) -> dict:
             "episodes": [e.to_dict() for e in episodes],
             "problems_per_minute": 60.0 * len(problems) / wall,
         }
-        if s.obs_type == "depth":
+        if s.obs_type == "depth" and method != "expert":
             _add_seen_collisions(entry, problems, runs)
         if method == "policy_guarded":
             _add_guard_counts(entry, runs)

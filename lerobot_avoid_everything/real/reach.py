@@ -8,15 +8,15 @@
 
 The goal configuration (the one IK solution of the target the policy is handed, `task.choose_goal`) is chosen
 once, on the first tick, from the joints and the camera's cloud then (or given: `--goal`). Each tick (`rate_hz`,
-the paper ran ~25 Hz): read joints and the newest depth frames (camera), build the
-obstacle cloud (`DepthToCloudProcessorStep`), run the policy (model) through the run-time guard against that
-tick's cloud (`--guard`, on by default: the command is moved out of what the camera shows, or the arm held),
-send its next configuration through the robot's safety layer (send); then wait for the next tick. The per-tick
-latency of each stage and the guard's verdict are logged and summarised; the loop stops when the gripper
-reaches the target (1 cm, 15°, the paper's success thresholds), at `timeout_s`, when the safety layer refuses a
-command (the arm is then held), or when the guard has held the arm for `max_held_ticks` ticks in a row (nothing
-clear near what the policy asks for). The per-tick log is written on every exit. The dry run renders the depth camera of a MuJoCo scene every tick and applies the same cloud
-pipeline and the same safety checks to a simulated arm.
+the paper ran ~25 Hz): read joints and the newest depth frames (camera), build the obstacle cloud
+(`DepthToCloudProcessorStep`), run the policy (model) through the run-time guard against that tick's cloud
+(`--guard`, on by default: the command is moved out of what the camera shows, or the arm held), send its next
+configuration through the robot's safety layer (send); then wait for the next tick. The per-tick latency of each
+stage and the guard's verdict are logged and summarised; the loop stops when the gripper reaches the target
+(1 cm, 15°, the paper's success thresholds), at `timeout_s`, when the safety layer refuses a command (the arm is
+then held), or when the guard has held the arm for `max_held_ticks` ticks in a row (nothing clear near what the
+policy asks for). The per-tick log is written on every exit. The dry run renders the depth camera of a MuJoCo
+scene every tick and applies the same cloud pipeline and the same safety checks to a simulated arm.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_avoid_everything.collision.guard import HELD
 from lerobot_avoid_everything.contract import OBS_GOAL, OBS_TARGET
 from lerobot_avoid_everything.real.config_franka_panda import FrankaPandaConfig
 from lerobot_avoid_everything.real.safety import (
@@ -323,9 +324,9 @@ def control_loop(
 ) -> str:
     """Run ticks until reached, timeout, a refused command (the arm is then held) or `max_held_ticks` ticks in a
     row that the guard held; appends one record per tick to `ticks` (so a crash keeps the finished ones) and
-    returns why it stopped. Without a `session.goal`, the rule
-    chooses it on the first tick from the joints and the cloud (`task.choose_goal`), once for the reach; a target
-    with no admissible goal stops the loop before any command is sent."""
+    returns why it stopped. Without a `session.goal`, the rule chooses it on the first tick from the joints and
+    the cloud (`task.choose_goal`), once for the reach; a target with no admissible goal stops the loop before any
+    command is sent."""
     period = 1.0 / rate_hz
     held = 0
     start = next_tick = time.perf_counter()
@@ -342,7 +343,7 @@ def control_loop(
         q_next = policy(q, cloud, session.target, session.goal)
         t2 = time.perf_counter()
         verdict = policy.verdict
-        held = held + 1 if verdict is not None and verdict.status == "held" else 0
+        held = held + 1 if verdict is not None and verdict.status == HELD else 0
         if held:
             logger.warning("tick %d: the guard held the arm: %s", len(ticks), verdict.reason)
         try:

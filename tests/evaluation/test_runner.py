@@ -68,8 +68,9 @@ def test_runner_evaluates_policy_and_baselines_from_a_dataset_split(
     for method in ("policy", "policy_guarded", "expert", "octomap_rrtconnect"):
         entry = results["methods"][method]
         assert entry["summary"]["n"] == 2 and len(entry["episodes"]) == 2
-        # From depth, every collision is with geometry the cloud shows or only with geometry it does not.
-        for e in entry["episodes"]:
+        # From depth, every collision of a method that observes is with geometry the cloud shows or only with
+        # geometry it does not.
+        for e in entry["episodes"] if method != "expert" else []:
             assert not (e["seen_collision"] and e["unseen_collision_only"])
             assert e["sphere_collision"] == (e["seen_collision"] or e["unseen_collision_only"])
         for e in entry["episodes"]:
