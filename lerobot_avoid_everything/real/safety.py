@@ -26,6 +26,9 @@ import numpy as np
 from lerobot_avoid_everything.robot import constants as C
 
 READING_TOLERANCE = 0.01  # rad a joint reading may lie past a limit (encoder noise at the stops)
+# rad a target may lie past a limit and be clamped onto it: float32 rounding of the limit itself (a policy at a
+# limit returns float32(-0.0698) = -0.06979999..., past joint 4's upper limit by 3e-9 rad).
+TARGET_TOLERANCE = 1e-6
 # The longest control period the limiter is derived for: a larger dt (or inf) would let one command after a pause
 # move a joint by a velocity limit times that pause.
 MAX_DT_S = 1.0
@@ -129,8 +132,9 @@ def _checked_joints(q_in, what: str, tolerance: float = 0.0) -> np.ndarray:
 
 
 def check_target(q_target: np.ndarray) -> np.ndarray:
-    """`q_target` as float64 `(7,)` if finite and inside the joint limits; else `UnsafeCommandError`."""
-    return _checked_joints(q_target, "target")
+    """`q_target` as float64 `(7,)` if finite and inside the joint limits (within `TARGET_TOLERANCE`, clamped
+    onto them); else `UnsafeCommandError`."""
+    return C.clamp_to_limits(_checked_joints(q_target, "target", TARGET_TOLERANCE))
 
 
 def check_reading(q_reading: np.ndarray) -> np.ndarray:

@@ -8,6 +8,7 @@ EVAL = "lerobot_avoid_everything.evaluation"
 
 
 def test_lerobot_eval_runs_a_tiny_checkpoint(tiny_checkpoint, lerobot_cli, tmp_path):
+    """LeRobot's own eval, through the run-time guard (`select_action`; on by default, named here)."""
     out = tmp_path / "eval"
     r = lerobot_cli(
         "lerobot-eval",
@@ -18,6 +19,7 @@ def test_lerobot_eval_runs_a_tiny_checkpoint(tiny_checkpoint, lerobot_cli, tmp_p
             "--eval.n_episodes=2",
             "--eval.batch_size=2",
             "--policy.device=cpu",
+            "--policy.guard=true",
             f"--output_dir={out}",
         ],
     )

@@ -279,3 +279,24 @@ def test_a_guarded_reach_never_commands_the_arm_into_what_the_camera_shows(peer,
     assert any(t["guard"] != "clear" for t in ticks)  # it acted
     assert all(t["guard_reason"] for t in ticks if t["guard"] == "held")
     assert guarded["summary"]["guard"] and json.loads((tmp_path / "guard_True.json").read_text())["ticks"]
+
+
+def test_the_reach_loop_stops_after_the_guard_held_the_arm_for_max_held_ticks(tiny_checkpoint, tmp_path):
+    """Dry run (MuJoCo), a network leaning into the cubby and a guard margin no step can keep: every tick is held,
+    with its reason in the log, and the loop stops after `max_held_ticks` of them with a one-line reason."""
+    from lerobot_avoid_everything.real.reach import DryRunSession, PolicyStep, control_loop
+
+    cfg = ReachConfig(policy_path=str(tiny_checkpoint), dry_run=True, family="cubby", seed=2, rate_hz=10.0)
+    policy = PolicyStep(str(_leaning_checkpoint(tiny_checkpoint, tmp_path)), guard=True)
+    policy.policy.config.guard_cloud_margin = 0.2  # nearer than 20 cm to anything seen: no step may go nearer
+    session = DryRunSession(cfg)
+    ticks: list[dict] = []
+    try:
+        reason = control_loop(session, policy, cfg.rate_hz, timeout_s=20.0, ticks=ticks, max_held_ticks=3)
+    finally:
+        session.close()
+    assert reason.startswith("held: the guard held the arm for 3 ticks in a row") and "\n" not in reason, reason
+    held = [t for t in ticks if t["guard"] == "held"]
+    assert len(held) >= 3 and all(t["guard_reason"] for t in held)
+    assert [t["guard"] for t in ticks[-3:]] == ["held"] * 3
+    np.testing.assert_allclose(ticks[-1]["policy_q"], ticks[-1]["q"], atol=1e-6)  # held: the current configuration

@@ -31,6 +31,12 @@ def test_check_target_refuses_and_names_the_joint():
         check_target(np.where(np.arange(7) == 5, 3.9, q))
     with pytest.raises(UnsafeCommandError, match="shape"):
         check_target(q[:6])
+    # A policy's float32 output at a limit lies past it by a rounding: clamped onto the limit, not refused.
+    at_limit = np.asarray(C.JOINT_LIMITS_UPPER, dtype=np.float32).astype(np.float64)
+    assert (at_limit > C.JOINT_LIMITS_UPPER).any()
+    np.testing.assert_array_equal(check_target(at_limit), np.minimum(at_limit, C.JOINT_LIMITS_UPPER))
+    with pytest.raises(UnsafeCommandError, match="panda_joint4"):
+        check_target(np.where(np.arange(7) == 3, C.JOINT_LIMITS_UPPER[3] + 1e-4, q))
 
 
 def test_limit_step_bounds_velocity_and_acceleration():
