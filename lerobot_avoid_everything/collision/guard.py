@@ -17,7 +17,7 @@ that satisfies the clearances of its end state and of the states along its motio
 spheres' Jacobians around the action and then around each iterate (a least-distance problem, solved by NNLS),
 so the command slides along what it pressed into instead of stopping; failing that, a shorter step toward it;
 failing that, it holds. (A step toward the goal configuration where the network's step was blocked was
-measured and bought nothing: benchmarks/RESULTS.md, "guard".)
+measured and bought nothing: benchmarks/RESULTS.md, "guard_design".)
 
 Numba kernels beside the planner's checker (`collision.fast`): the same kinematics, sphere sets and
 primitive SDFs, here returning clearances and their gradients in joint space instead of a verdict.
