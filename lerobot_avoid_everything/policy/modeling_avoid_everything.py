@@ -89,10 +89,14 @@ JOINT_TOLERANCE_RAD = 0.05
 
 
 def _check_batch(batch: dict) -> None:
-    """Refuse a meaningless batch with the key named: differing batch sizes, a target quaternion of zero norm,
-    an empty obstacle cloud, or positions further than `WORKSPACE_RADIUS_M` from the base."""
+    """Refuse a meaningless batch with the key named: a tensor that is not floating-point, differing batch sizes,
+    a target quaternion of zero norm, an empty obstacle cloud, or positions further than `WORKSPACE_RADIUS_M`
+    from the base."""
     keys = (OBS_STATE, OBS_TARGET, OBS_GOAL, ACTION, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_ENV_STATE)
     tensors = {k: batch[k] for k in keys if isinstance(batch.get(k), Tensor) and batch[k].ndim > 0}
+    for key, t in tensors.items():  # before any range check: a bool or complex tensor has no range to check
+        if not t.is_floating_point():
+            raise ValueError(f"`{key}` must be a floating-point tensor (float32 or float64), got dtype {t.dtype}")
     sizes = {k: v.shape[0] for k, v in tensors.items()}
     if len(set(sizes.values())) > 1:
         raise ValueError(f"the batch's keys hold different batch sizes: {sizes}")

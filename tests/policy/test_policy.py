@@ -105,6 +105,9 @@ def test_bad_batches_are_named(cubby_dataset, tiny_overrides, scene_policy):
         policy.select_action({**batch, "observation.scene.cuboids": torch.zeros(2, 40, 9)})
     with pytest.raises(ValueError, match="observation.state"):
         policy.select_action({**batch, "observation.state": torch.zeros(2, 6)})
+    for dtype in (torch.bool, torch.complex64, torch.int64):  # the dtype is named before any range is checked
+        with pytest.raises(ValueError, match=r"`observation.state` must be a floating-point tensor"):
+            policy.select_action({**batch, "observation.state": torch.ones(2, 7, dtype=dtype)})
     with pytest.raises(KeyError, match="action"):
         policy.train()
         policy({k: v for k, v in batch.items() if k != "action"})
