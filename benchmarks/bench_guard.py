@@ -72,11 +72,10 @@ def _rate(episodes: list[dict], key: str) -> str:
 
 def _row(method: str, family: str, episodes: list[dict], depth: bool) -> str:
     by_type = [_rate([e for e in episodes if e["problem_type"] == t], "success") for t in TYPES]
-    steps = max(1, sum(e["steps"] for e in episodes))
-    changed = held = "–"
-    if episodes and "guard_changed_steps" in episodes[0]:
-        changed = f"{100.0 * sum(e['guard_changed_steps'] for e in episodes) / steps:.1f}"
-        held = f"{100.0 * sum(e['guard_held_steps'] for e in episodes) / steps:.1f}"
+    from lerobot_avoid_everything.results_table import guard_step_pct
+
+    shares = guard_step_pct(episodes)
+    changed, held = (f"{v:.1f}" for v in shares) if shares else ("–", "–")
     cells = [
         method,
         family,

@@ -93,6 +93,16 @@ def type_table(results: dict) -> str:
     return "\n".join(rows)
 
 
+def guard_step_pct(episodes: list[dict]) -> tuple[float, float] | None:
+    """`(changed %, held %)` of the steps of guarded episodes (`guard_changed_steps`, `guard_held_steps`), or None
+    for episodes of a method without the guard."""
+    if not episodes or "guard_changed_steps" not in episodes[0]:
+        return None
+    steps = max(1, sum(e["steps"] for e in episodes))
+    changed = 100.0 * sum(e["guard_changed_steps"] for e in episodes) / steps
+    return changed, 100.0 * sum(e["guard_held_steps"] for e in episodes) / steps
+
+
 def summary_lines(results: dict) -> list[str]:
     """One line per method and family: success per problem type first, then overall and collisions."""
     lines = []
@@ -104,10 +114,8 @@ def summary_lines(results: dict) -> list[str]:
                 f"{method} · {family}: success by type {per_type}; all {_pct(every, 'success')} %"
                 f" of {len(every)}, collisions {_pct(every, 'sphere_collision')} %"
             )
-            if every and "guard_changed_steps" in every[0]:
-                steps = max(1, sum(e["steps"] for e in every))
-                changed = 100.0 * sum(e["guard_changed_steps"] for e in every) / steps
-                held = 100.0 * sum(e["guard_held_steps"] for e in every) / steps
-                line += f"; the guard changed {changed:.1f} % and held {held:.1f} % of the steps"
+            shares = guard_step_pct(every)
+            if shares:
+                line += f"; the guard changed {shares[0]:.1f} % and held {shares[1]:.1f} % of the steps"
             lines.append(line)
     return lines

@@ -360,13 +360,12 @@ def _add_seen_collisions(entry: dict, problems: list[EpisodeProblem], runs: list
 def _add_guard_counts(entry: dict, runs: list[dict]) -> None:
     """How often the guard let a step pass, changed it (projected or shortened) or held the arm."""
     from lerobot_avoid_everything.collision.guard import HELD, PROJECTED, SHORTENED
+    from lerobot_avoid_everything.results_table import guard_step_pct
 
     for e, r in zip(entry["episodes"], runs, strict=True):
         counts = Counter(r["guard"])
         e["guard_changed_steps"] = counts[PROJECTED] + counts[SHORTENED]
         e["guard_held_steps"] = counts[HELD]
     for target, eps in _summaries(entry):
-        steps = max(1, sum(e["steps"] for e in eps))
-        target["guard_changed_step_pct"] = 100.0 * sum(e["guard_changed_steps"] for e in eps) / steps
-        target["guard_held_step_pct"] = 100.0 * sum(e["guard_held_steps"] for e in eps) / steps
+        target["guard_changed_step_pct"], target["guard_held_step_pct"] = guard_step_pct(eps)
         target["guard_held_episode_pct"] = 100.0 * sum(e["guard_held_steps"] > 0 for e in eps) / max(1, len(eps))
