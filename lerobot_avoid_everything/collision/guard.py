@@ -31,6 +31,7 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import nnls
 
 from lerobot_avoid_everything._validation import check_array
 from lerobot_avoid_everything.collision.fast import (
@@ -484,8 +485,6 @@ def _rows(k: _Kinematics, x, obs: ObservedObstacles, target: float, weight: floa
 def _nearest_feasible(action, G, h):
     """argmin |x − action| subject to G x >= h (a least-distance problem, solved through NNLS as Lawson and
     Hanson do), or None where the rows admit no solution."""
-    from scipy.optimize import nnls
-
     if len(h) == 0 or (G @ action >= h).all():
         return action.copy()
     E = np.vstack([G.T, (h - G @ action)[None]])
@@ -568,3 +567,18 @@ def guard(
     if step is None:
         return GuardResult(q, HELD, "no clear configuration near the action that a clear motion reaches")
     return GuardResult(step[0], step[1], "")
+
+
+def warm_up() -> None:
+    """One blocked step, from a cloud and from primitives: the first projection pays for loading the compiled
+    kernels and for the solver's first call (up to a second on a loaded machine), which a control loop must not
+    pay on its first blocked tick."""
+    from lerobot_avoid_everything.collision.fast import sphere_centers_numpy
+    from lerobot_avoid_everything.robot.constants import NEUTRAL_CONFIG
+
+    q = np.asarray(NEUTRAL_CONFIG, dtype=np.float64)
+    action = q + np.array([0.0, 0.15, 0.0, 0.1, 0.0, 0.0, 0.0])
+    hand = sphere_centers_numpy(action)[-1]  # a finger's sphere: where the step goes
+    guard(q, action, observed_obstacles(cloud=hand[None] + np.random.default_rng(0).normal(0, 0.02, (64, 3))))
+    box = np.array([[*hand, 1, 0, 0, 0, 0.04, 0.04, 0.04]])
+    guard(q, action, observed_obstacles(box, np.zeros((0, 9))))

@@ -210,6 +210,10 @@ class PolicyStep:
         self.policy, self.pre, self.post = load_policy(policy_path, device, guard=guard)
         self.policy.config.guard_cloud_margin += robot_margin
         self.verdict = None
+        if guard:
+            from lerobot_avoid_everything.collision.guard import warm_up
+
+            warm_up()
         # One call before the loop: the first pays for JIT compilation (numba ball query) and allocator warm-up,
         # hundreds of ms that would otherwise trip the watchdog on the first tick.
         rng = np.random.default_rng(0)
