@@ -472,14 +472,13 @@ def _motion_clear(k: _Kinematics, q0, q1, obs: ObservedObstacles, resolution: fl
 
 
 def _rows(k: _Kinematics, x, obs: ObservedObstacles, target: float, weight: float):
-    """The clearance rows near `x`, linearised there: `(G, h, clear)` with `G x' >= h` the linear model of
-    "every sphere `target` clear, every self pair `SELF_TARGET_M` apart" for an end state that moves `weight`
-    times as far as the state `x` itself; `clear`: `x` is clear at `target` − overshoot."""
-    n, scene_min, self_min = k.terms(x, obs, target + _TERM_REACH_M, SELF_TARGET_M + _TERM_REACH_M, True)
+    """The clearance rows near `x`, linearised there: `(G, h)` with `G x' >= h` the linear model of "every sphere
+    `target` clear, every self pair `SELF_TARGET_M` apart" for an end state that moves `weight` times as far as the
+    state `x` itself."""
+    n, _, _ = k.terms(x, obs, target + _TERM_REACH_M, SELF_TARGET_M + _TERM_REACH_M, True)
     c, G, is_self = k.rows_c[:n], weight * k.rows_g[:n], k.rows_self[:n]
     goal = np.where(is_self, SELF_TARGET_M, target)
-    clear = scene_min >= target - PROJECTION_OVERSHOOT_M and self_min >= 0.0
-    return G, goal - c + G @ x, clear
+    return G, goal - c + G @ x
 
 
 def _nearest_feasible(action, G, h):
@@ -507,12 +506,12 @@ def _project(k: _Kinematics, q, action, obs: ObservedObstacles, target: float, r
     passes the checks, or None."""
     x = np.clip(start, k.lower, k.upper)
     for _ in range(PROJECTION_ITERATIONS):
-        G, h, _ = _rows(k, x, obs, target, 1.0)
+        G, h = _rows(k, x, obs, target, 1.0)
         blocks, bounds = [G], [h]
         n = int(math.ceil(float(np.abs(x - q).max()) / _CHORD_SPACING_RAD))
         for i in range(1, n):
             s_t = q + (i / n) * (x - q)
-            G_t, h_t, _ = _rows(k, s_t, obs, PROJECTION_OVERSHOOT_M, i / n)
+            G_t, h_t = _rows(k, s_t, obs, PROJECTION_OVERSHOOT_M, i / n)
             # `_rows` linearises around s_t itself; the end state moves from x, so shift by G_t (x − s_t)
             blocks.append(G_t)
             bounds.append(h_t + G_t @ (x - s_t))

@@ -204,8 +204,8 @@ def rollout_policy(s: EvalSettings, problems: list[EpisodeProblem], progress=pri
                 action = post(policy.select_action(pre(preprocess_observation(stacked))))
             policy_time += time.perf_counter() - t0
             action = action.cpu().numpy()
-            for r, j in zip(policy.guard_results or [None] * len(active), active, strict=True):
-                verdicts[j].append(r and r.status)
+            for r, j in zip(policy.guard_results or (), active if guard else (), strict=True):
+                verdicts[j].append(r.status)
             active = _advance(envs, obs, qs, frames, active, action)
         for env in envs:
             env.close()
