@@ -36,21 +36,24 @@ DEPTH_FAMILIES = ("tabletop", "cubby", "merged_cubby", "dresser")
 TYPES = ("neutral-goal", "neutral-start", "task-oriented")
 
 
-def evaluate(checkpoint: str, family: str, obs_type: str, n: int, methods: tuple[str, ...], out: Path) -> dict:
+def evaluate(
+    checkpoint: str, family: str, obs_type: str, n: int, methods: tuple[str, ...], out: Path, seed: int = SEED
+) -> dict:
     from lerobot_avoid_everything.evaluation.runner import EvalSettings
     from lerobot_avoid_everything.evaluation.runner import evaluate as run
 
     path = out / "results.json"
     if path.exists():
         kept = json.loads(path.read_text())
-        if set(kept["methods"]) >= set(methods) and kept["settings"]["num_problems"] == n:
+        same = kept["settings"]["num_problems"] == n and kept["settings"]["seed"] == seed
+        if set(kept["methods"]) >= set(methods) and same:
             return kept
     s = EvalSettings(
         methods=methods,
         policy_path=checkpoint,
         family=family,
         num_problems=n,
-        seed=SEED,
+        seed=seed,
         obs_type=obs_type,
         render_episodes=0,
         output_dir=str(out),

@@ -27,8 +27,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lerobot_avoid_everything._cli import USER_ERRORS, ArgumentParser, error_text
-from lerobot_avoid_everything.data.writer import SPLITS, Episode, RootInUseError, check_root, root_lock, write_dataset
+from lerobot_avoid_everything._cli import USER_ERRORS, ArgumentParser, error_text, fail, flag_names
+from lerobot_avoid_everything._resources import (
+    check_distinct,
+    check_hub_reachable,
+    check_output_apart,
+    check_repo_id,
+    resolve_path,
+)
+from lerobot_avoid_everything.data.writer import SPLITS, Episode, check_root, root_lock, write_dataset
 from lerobot_avoid_everything.scenes.families import FAMILIES
 from lerobot_avoid_everything.task import DEFAULT_FPS
 
@@ -178,6 +185,9 @@ def read_reference(path: Path, task: str, split: str, max_joint_step: float = MA
         missing = [k for k in OBSTACLE_KEYS if k not in f]
         if missing:
             raise KeyError(f"{path}: {layout} layout but missing obstacle key(s) {missing}")
+        for k in (key, *OBSTACLE_KEYS, *(("global_solutions_lengths",) if layout == "avoid_everything" else ())):
+            if not isinstance(f[k], h5py.Dataset):
+                raise ValueError(f"{path}: '{k}' is an HDF5 {type(f[k]).__name__.lower()}, not an array")
         _check_shapes(path, key, {k: f[k].shape for k in (key, *OBSTACLE_KEYS)})
         sols = np.asarray(f[key], dtype=np.float64)
         lengths = (
@@ -205,8 +215,8 @@ def read_reference(path: Path, task: str, split: str, max_joint_step: float = MA
 
 def main(argv: list[str] | None = None) -> None:
     p = ArgumentParser(prog="python -m dataset_builders.convert_reference", description=__doc__.split("\n\n")[0])
-    p.add_argument("hdf5", type=Path, nargs="+", help="reference .hdf5 file(s)")
-    p.add_argument("--root", type=Path, required=True)
+    p.add_argument("hdf5", nargs="+", help="reference .hdf5 file(s)")
+    p.add_argument("--root", required=True)
     p.add_argument("--repo-id", default="local/avoid_everything_reference")
     p.add_argument("--family", choices=tuple(FAMILIES), default="cubby", help="scene family, used in the `task` string")
     p.add_argument("--split", choices=SPLITS, default="train")
@@ -224,8 +234,17 @@ def main(argv: list[str] | None = None) -> None:
         p.error(f"--fps must be >= 1, got {args.fps}")
     if not 0 < args.max_joint_step < np.inf:
         p.error(f"--max-joint-step must be a positive finite number of rad, got {args.max_joint_step}")
-    root = args.root.absolute()
-    params = {"sources": [str(h.resolve()) for h in args.hdf5], "family": args.family, "split": args.split}
+    try:  # paths resolved (symlinks too) before the lock and any check that decides with them
+        inputs = [resolve_path(h, "hdf5") for h in args.hdf5]
+        check_distinct(inputs, "hdf5")
+        root = resolve_path(args.root, "root")
+        check_output_apart(root, inputs, "root", "hdf5")
+        check_repo_id(args.repo_id, "repo_id")
+        if args.push_to_hub:
+            check_hub_reachable(args.repo_id, "push_to_hub")
+    except USER_ERRORS as exc:
+        p.error(flag_names(error_text(exc), p))
+    params = {"sources": [str(h) for h in inputs], "family": args.family, "split": args.split}
     # The root first, then every input read and validated, all under the root's lock: nothing is written until
     # all of it is good, and no other writer changes the root in between.
     try:
@@ -233,19 +252,27 @@ def main(argv: list[str] | None = None) -> None:
             check_root(root, params, args.overwrite)
             episodes = [
                 ep
-                for path in args.hdf5
+                for path in inputs
                 for ep in read_reference(path, f"{args.family}/reference", args.split, args.max_joint_step)
             ]
             k = max(len(e.cuboids) for e in episodes)
             m = max(len(e.cylinders) for e in episodes)
             write_dataset(root, args.repo_id, episodes, args.fps, k, m, params=params, overwrite=args.overwrite)
-    except (*USER_ERRORS, ImportError, OSError, RootInUseError) as exc:
+    except (*USER_ERRORS, ImportError, OSError) as exc:
         p.error(error_text(exc))
     print(f"{len(episodes)} episodes written to {root}")
     if args.push_to_hub:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-        LeRobotDataset(args.repo_id, root=root).push_to_hub(tags=["avoid-everything", "franka-panda"])
+        try:
+            LeRobotDataset(args.repo_id, root=root).push_to_hub(tags=["avoid-everything", "franka-panda"])
+        except Exception as exc:  # the network or the Hub failing now: the dataset is written and kept
+            fail(
+                p.prog,
+                f"the dataset is written to {root}, but pushing it to {args.repo_id} failed"
+                f" ({type(exc).__name__}: {error_text(exc)[:200]}); rerun the same command to push it",
+                status=1,
+            )
 
 
 if __name__ == "__main__":

@@ -6,9 +6,8 @@ card; the Hub push), which says how the dataset is made.
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from lerobot_avoid_everything._cli import USER_ERRORS, ArgumentParser, error_text, flag_names
+from lerobot_avoid_everything._cli import USER_ERRORS, ArgumentParser, error_text, fail, flag_names
+from lerobot_avoid_everything._resources import check_hub_reachable, check_repo_id, resolve_path
 from lerobot_avoid_everything.data.generation import GenerationConfig, build, push
 from lerobot_avoid_everything.scenes.families import FAMILIES
 
@@ -27,7 +26,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=1, help="local processes (or Ray CPUs with --ray)")
     p.add_argument("--scenes-per-shard", type=int, default=2)
-    p.add_argument("--root", type=Path, required=True, help="output dataset folder (LeRobotDataset root)")
+    p.add_argument("--root", required=True, help="output dataset folder (LeRobotDataset root)")
     p.add_argument(
         "--overwrite", action="store_true", help="replace whatever --root holds (by default only this builder's own)"
     )
@@ -84,19 +83,28 @@ def main(argv: list[str] | None = None) -> None:
             split=tuple(args.split),
             expert=expert,
         )
+        root = resolve_path(args.root, "root")
+        check_repo_id(args.repo_id, "repo_id")
+        if args.push_to_hub:  # before any planning: an offline push would fail after the whole build
+            check_hub_reachable(args.repo_id, "push_to_hub")
     except USER_ERRORS as exc:
         p.error(flag_names(error_text(exc), p))
     try:  # what build checks itself (the root, the shards, the lock, the padding) comes before its planning too
-        summary = build(
-            cfg, args.root, args.repo_id, args.workers, args.ray, args.ray_address, overwrite=args.overwrite
-        )
+        summary = build(cfg, root, args.repo_id, args.workers, args.ray, args.ray_address, overwrite=args.overwrite)
     except (*USER_ERRORS, RuntimeError) as exc:  # RuntimeError: the root in use, or no problem solved
         p.error(flag_names(error_text(exc), p))
     s = summary["statistics"]
     print(f"{s['solved']}/{s['problems']} problems solved ({100 * s['solve_rate']:.1f} %), splits {summary['splits']}")
-    print(f"dataset written to {args.root}")
+    print(f"dataset written to {root}")
     if args.push_to_hub:
-        push(args.root, args.repo_id, args.private)
+        try:
+            push(root, args.repo_id, args.private)
+        except Exception as exc:  # the network or the Hub failing now: the dataset is written and kept
+            fail(
+                p.prog,
+                f"the dataset is written to {root}, but pushing it to {args.repo_id} failed ({type(exc).__name__}: {error_text(exc)[:200]}); rerun the same command to push it",
+                status=1,
+            )
 
 
 if __name__ == "__main__":

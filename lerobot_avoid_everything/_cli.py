@@ -15,8 +15,21 @@ import sys
 from collections.abc import Mapping
 from typing import NoReturn
 
-# What a wrong setting, path or input raises in this project (a CLI adds its own, e.g. the root lock's).
-USER_ERRORS = (ValueError, TypeError, KeyError, FileExistsError, FileNotFoundError, NotADirectoryError, PermissionError)
+from lerobot_avoid_everything._resources import ResourceError
+
+# What a wrong setting, path or input raises in this project, and what an expected fault does (a missing device,
+# renderer or Hub, a folder another run holds): `ResourceError`.
+USER_ERRORS = (
+    ValueError,
+    TypeError,
+    KeyError,
+    FileExistsError,
+    FileNotFoundError,
+    NotADirectoryError,
+    IsADirectoryError,
+    PermissionError,
+    ResourceError,
+)
 
 
 def error_text(exc: BaseException) -> str:
@@ -24,9 +37,10 @@ def error_text(exc: BaseException) -> str:
     return " ".join(str(text).split())  # one line
 
 
-def fail(prog: str, message: str) -> NoReturn:
+def fail(prog: str, message: str, status: int = 2) -> NoReturn:
+    """One line on stderr and exit: 2 for a user's mistake, 1 for a fault after the work was done (a push)."""
     sys.stderr.write(f"{prog}: error: {' '.join(message.split())}\n")
-    sys.exit(2)
+    sys.exit(status)
 
 
 class ArgumentParser(argparse.ArgumentParser):

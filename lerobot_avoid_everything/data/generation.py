@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_avoid_everything._resources import check_repo_id, resolve_path
 from lerobot_avoid_everything.contract import MAX_CUBOIDS, MAX_CYLINDERS
 from lerobot_avoid_everything.data.writer import SPLITS, Episode, check_root, root_lock, write_dataset
 from lerobot_avoid_everything.scenes.families import FAMILIES
@@ -245,7 +246,7 @@ def _run_ray(cfg: GenerationConfig, todo: list[int], shard_dir: Path, workers: i
         log_to_driver=False,
     )
     nodes_path = shard_dir / NODES
-    nodes = json.loads(nodes_path.read_text()) if nodes_path.exists() else {}
+    nodes = _read_json(nodes_path, "which node planned each shard") if nodes_path.exists() else {}
     try:
         task = ray.remote(num_cpus=1)(_plan_on_node)
         pending = [task.remote(cfg, s) for s in todo]
@@ -266,7 +267,7 @@ def _shards_by_node(shard_dir: Path) -> dict[str, int] | None:
     path = shard_dir / NODES
     if not path.exists():
         return None
-    return dict(Counter(json.loads(path.read_text()).values()))
+    return dict(Counter(_read_json(path, "which node planned each shard").values()))
 
 
 class _Progress:
@@ -346,7 +347,8 @@ def build(
 
     expert_cfg = ExpertConfig(**cfg.expert)
     _check_scene_rows(cfg)
-    root = Path(root).absolute()
+    check_repo_id(repo_id, "repo_id")
+    root = resolve_path(root, "root")  # symlinks too: the lock and the shard folder belong to the real folder
     params = json.loads(json.dumps(asdict(cfg)))  # as stored (tuples become lists)
     check_root(root, params, overwrite)
     shard_dir = root.parent / f"{root.name}.shards"
@@ -415,13 +417,12 @@ def _check_scene_rows(cfg: GenerationConfig, probes: int = 32) -> None:
 def _check_shards(shard_dir: Path, params: dict) -> None:
     """Every shard already in `shard_dir` was made with `params` (each shard carries its own copy)."""
     manifest = shard_dir / "generation.json"
-    if manifest.exists() and json.loads(manifest.read_text()) != params:
+    if manifest.exists() and _read_json(manifest, "the shard folder's parameters") != params:
         raise ValueError(
             f"{shard_dir} holds shards of other generation parameters ({manifest}); use another --root or delete it"
         )
     for path in sorted(shard_dir.glob(SHARDS)):
-        with np.load(path) as data:
-            made_with = json.loads(str(data["params"])) if "params" in data.files else None
+        made_with = _shard_params(path)
         if made_with != params:
             what = (
                 "no recorded parameters"
@@ -432,6 +433,27 @@ def _check_shards(shard_dir: Path, params: dict) -> None:
                 f"shard {path} was made with {what}; nothing was planned:"
                 " use another --root or delete that shard folder"
             )
+
+
+def _read_json(path: Path, what: str):
+    try:
+        return json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path} ({what}) is not valid JSON ({exc}): delete it to start that folder over") from None
+
+
+def _shard_params(path: Path) -> dict | None:
+    """The parameters a shard file records; a truncated or corrupt one named, with what to do."""
+    import zipfile
+
+    try:
+        with np.load(path) as data:
+            return json.loads(str(data["params"])) if "params" in data.files else None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise ValueError(
+            f"shard {path} is truncated or corrupt ({type(exc).__name__}: {' '.join(str(exc).split())[:80]});"
+            " delete it and rerun: its scenes are planned again"
+        ) from None
 
 
 def push(root: Path, repo_id: str, private: bool = False) -> None:

@@ -4,33 +4,40 @@ One episode per trajectory; frame t holds the state at t and, as the action, the
 frame's action repeats its state: "stay"). Episodes are written split by split (train, val, test), so each
 split is a contiguous episode range, recorded in `meta/info.json` under `splits` as LeRobot expects.
 
-Nothing the writer did not write is ever deleted:
+Nothing the writer did not write is ever deleted, and a root is never left half-installed:
+- `root` is resolved first (symlinks included), so the lock and every check see the folder it leads to;
 - a dataset is written into `<root>.partial/dataset` (the `.partial` claimed by an owner file naming `root`; one
-  without it is refused and kept) and moved into `root` when complete;
+  without it is refused and kept);
 - an existing `root` is written into only when it is empty, when it holds this writer's marker
-  (`meta/avoid_everything_writer.json`) with the same parameters, or with `overwrite=True` (which replaces it);
-- the marker lists every file the write made (size, mtime): a rerun moves away only those, and only where they
-  are unchanged; whatever the user added stays, and a user's file on a path the new write needs is renamed
-  `<name>.user-<time>` beside it, with a warning;
+  (`meta/avoid_everything_writer.json`) with the same parameters, or with `overwrite=True` (which replaces it and
+  deletes what it held: the refusals say how many files);
+- the marker lists every file the write made (size, mtime). Whatever else the old root holds (the user's files,
+  and the old write's files edited since) is hard-linked into the new write at the same place (a user's file on
+  a path the new write needs as `<name>.user-<time>`, with a warning; a parquet file where LeRobot reads frames
+  with another), and then the two folders are swapped in one atomic step (`renameat2(RENAME_EXCHANGE)`). At any
+  instant `root` is the old dataset or the new one, whole, with the user's files; an interrupted rerun's
+  `.partial` is cleaned (or, after the two-rename fallback of a filesystem without the swap, completed) by the
+  next write of the root;
 - one lock per root (`root_lock`, a flock on `.<root>.lock` beside it) is held by every writer of a root:
   generate for its whole run, the converter, each DAgger round.
 """
 
 from __future__ import annotations
 
-import contextlib
 import json
 import logging
 import os
 import shutil
 import sys
 import time
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from lerobot.utils.constants import ACTION, OBS_STATE
 
+from lerobot_avoid_everything._resources import FolderInUseError, folder_lock, resolve_path
 from lerobot_avoid_everything.contract import OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
 from lerobot_avoid_everything.geometry.scene import CUBOID_DIM, CYLINDER_DIM
 from lerobot_avoid_everything.robot.constants import JOINT_NAMES
@@ -83,8 +90,9 @@ def _pad(rows: np.ndarray, n: int, width: int, name: str) -> np.ndarray:
 def check_root(root: Path, params: dict | None = None, overwrite: bool = False) -> None:
     """Refuse, before any work is done, a `root` the writer may not write: not a directory, not writable, holding
     anything but this writer's dataset of the same `params` (unless `overwrite`), or with a `.partial` beside it
-    that another writer made."""
-    root = Path(root).absolute()
+    that another writer made. `root` is resolved first (symlinks included): the checks, the lock and the write
+    all see the folder the path leads to."""
+    root = resolve_path(root, "root")
     if root.exists() and not root.is_dir():
         raise NotADirectoryError(f"dataset root {root} is a file, not a folder")
     existing = next(p for p in (root, *root.parents) if p.exists())
@@ -94,17 +102,25 @@ def check_root(root: Path, params: dict | None = None, overwrite: bool = False) 
     if overwrite or not root.exists() or not any(root.iterdir()):
         return
     marker = root / "meta" / MARKER
+    deletes = f"--overwrite replaces it and deletes all {_count_files(root)} files under {root}"
     if not marker.is_file():
         raise FileExistsError(
             f"dataset root {root} is not empty and is not a dataset this builder wrote (no meta/{MARKER});"
-            " nothing was changed: choose a new or empty folder, or pass --overwrite to replace it"
+            f" nothing was changed: choose a new or empty folder ({deletes})"
         )
-    written = json.loads(marker.read_text()).get("params")
+    try:
+        written = json.loads(marker.read_text()).get("params")
+    except (ValueError, AttributeError):
+        raise ValueError(f"{marker} is not this writer's JSON marker; nothing was changed ({deletes})") from None
     if params is not None and written != _as_stored(params):
         raise FileExistsError(
             f"dataset root {root} holds a dataset of other parameters ({marker}); nothing was changed:"
-            " choose another folder, or pass --overwrite to replace it"
+            f" choose another folder ({deletes})"
         )
+
+
+def _count_files(folder: Path) -> int:
+    return sum(1 for p in folder.rglob("*") if not p.is_dir())
 
 
 def _partial_of(root: Path) -> Path:
@@ -119,7 +135,8 @@ def _check_partial(root: Path) -> None:
     try:
         ours = json.loads(owner.read_text()).get("root") == str(root)
     except (OSError, ValueError, AttributeError):
-        ours = False
+        # Empty: the last step of removing one (`_remove_partial`) was cut short; there is nothing in it to lose.
+        ours = partial.is_dir() and not any(partial.iterdir())
     if not ours:
         raise FileExistsError(
             f"{partial} exists and is not an interrupted write of {root} (no {PARTIAL_OWNER} naming it);"
@@ -131,51 +148,14 @@ def _as_stored(params: dict) -> dict:
     return json.loads(json.dumps(params, default=str))  # tuples as lists, as the marker holds them
 
 
-class RootInUseError(RuntimeError):
-    """Another process holds the root's lock."""
+RootInUseError = FolderInUseError  # another process holds the root's lock
 
 
-_HELD: dict[str, int] = {}  # lock path -> depth, so one process may nest the lock (generate around the writer)
-
-
-@contextlib.contextmanager
 def root_lock(root: Path, who: str | None = None):
-    """Hold the one lock of `root` for the block: a second writer of the same root (another generate, a converter,
-    a DAgger round) is refused at once, naming the holder. The OS releases it when the process dies, so a killed
-    run never leaves a stale lock; the empty `.<root>.lock` file stays beside the root."""
-    import fcntl
-
-    root = Path(root).absolute()
-    path = root.with_name(f".{root.name}.lock")
-    key = str(path)
-    if _HELD.get(key):
-        _HELD[key] += 1
-        try:
-            yield
-        finally:
-            _HELD[key] -= 1
-        return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a+") as f:
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            f.seek(0)
-            holder = f.read().strip() or "pid ?"
-            raise RootInUseError(
-                f"another run ({holder}) is writing {root}; wait for it to finish or choose another root"
-            ) from None
-        f.seek(0)
-        f.truncate()
-        f.write(f"{who or Path(sys.argv[0]).name or 'python'}, pid {os.getpid()}")
-        f.flush()
-        _HELD[key] = 1
-        try:
-            yield
-        finally:
-            del _HELD[key]
-            f.seek(0)
-            f.truncate()
+    """Hold the one lock of `root` for the block (`_resources.folder_lock`): a second writer of the same root
+    (another generate, a converter, a DAgger round) is refused at once, naming the holder. The OS releases it
+    when the process dies; the empty `.<root>.lock` file stays beside the root."""
+    return folder_lock(root, who, "root")
 
 
 def _file_table(folder: Path) -> dict[str, list[int]]:
@@ -185,6 +165,13 @@ def _file_table(folder: Path) -> dict[str, list[int]]:
             st = path.stat()
             table[path.relative_to(folder).as_posix()] = [st.st_size, st.st_mtime_ns]
     return table
+
+
+def _write_id(root: Path) -> str | None:
+    try:
+        return json.loads((root / "meta" / MARKER).read_text()).get("write_id")
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 def _owned_files(root: Path) -> dict[str, list[int] | None]:
@@ -204,46 +191,132 @@ def _owned_files(root: Path) -> dict[str, list[int] | None]:
     return owned
 
 
-def _install(new: Path, root: Path, trash: Path) -> None:
-    """Move the finished dataset `new` into `root`: the old write's unchanged files go to `trash` first, a file of
-    the user's on a path the new write needs is renamed aside, and the marker moves last, in one atomic replace."""
-    if not root.exists():
+def _users_entries(root: Path) -> list[Path]:
+    """What in `root` is not the last write's, unchanged: the user's files, links and empty folders (relative)."""
+    owned = _owned_files(root)
+    entries = []
+    for path in sorted(root.rglob("*")):
+        rel = path.relative_to(root).as_posix()
+        if path.is_dir() and not path.is_symlink():
+            if not any(path.iterdir()):
+                entries.append(Path(rel))
+            continue
+        if rel in owned and path.is_file() and not path.is_symlink():
+            recorded, st = owned[rel], path.stat()
+            if recorded is None or [st.st_size, st.st_mtime_ns] == list(recorded):
+                continue  # the old write's own file, unchanged: replaced by the new write
+        entries.append(Path(rel))
+    return entries
+
+
+def _carry(old: Path, new: Path, entries: list[Path], stamp: str) -> None:
+    """Put the user's `entries` of `old` into the finished write `new` at the same places, as hard links (a copy
+    where the filesystem has none): before the swap the user's files are in the old root, after it in the new one,
+    never only in the `.partial`. One on a path the new write needs is named `<name>.user-<stamp>`."""
+    for rel in entries:
+        src, dest = old / rel, new / rel
+        if src.is_dir() and not src.is_symlink():
+            dest.mkdir(parents=True, exist_ok=True)
+            continue
+        if dest.exists() or dest.is_symlink():
+            dest = dest.with_name(f"{dest.name}.user-{stamp}")
+            log.warning("%s was changed or added after the last write: kept as %s", src, old / dest.relative_to(new))
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        if src.is_symlink():
+            os.symlink(os.readlink(src), dest)
+        else:
+            try:
+                os.link(src, dest)
+            except OSError:
+                shutil.copy2(src, dest)
+        if _read_by_lerobot(rel):
+            log.warning(
+                "%s is not part of this dataset but LeRobot reads every parquet file under data/ and meta/episodes/:"
+                " move it out of the dataset, or LeRobot will load frames that meta/ does not announce",
+                old / rel,
+            )
+
+
+def _read_by_lerobot(rel: Path) -> bool:
+    parts = rel.parts
+    return rel.suffix == ".parquet" and (parts[0] == "data" or parts[:2] == ("meta", "episodes"))
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths in one atomic step (Linux `renameat2(RENAME_EXCHANGE)`); False where the OS or the
+    filesystem cannot, and nothing moved."""
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+    import errno
+
+    fn = getattr(ctypes.CDLL(None, use_errno=True), "renameat2", None)
+    if fn is None:
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    at_fdcwd, rename_exchange = -100, 2
+    if fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP, errno.ENOTSUP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+INSTALL_JOURNAL = "install.json"  # in <root>.partial/: the write being installed, and where the old tree goes
+
+
+def _install(new: Path, root: Path, partial: Path, overwrite: bool) -> None:
+    """Put the finished write `new` in place of `root` so that at every instant `root` is the old dataset or the
+    new one, each complete: the user's files are linked into `new`, the journal names the write, and the two
+    folders are swapped in one step (`_exchange`; elsewhere two renames, which `_recover` completes if they are
+    interrupted between them). With `overwrite` nothing of the old root is carried."""
+    if not root.exists() or (root.is_dir() and not any(root.iterdir())):
         os.replace(new, root)
         return
-    _stash_unchanged(root, trash)
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    marker = f"meta/{MARKER}"
-    names = sorted(_file_table(new))
-    for rel in [n for n in names if n != marker] + [marker]:
-        dest = root / rel
-        if dest.exists() and rel != marker:
-            aside = dest.with_name(f"{dest.name}.user-{stamp}")
-            os.replace(dest, aside)
-            log.warning("%s was changed or added after the last write: kept as %s", dest, aside)
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        os.replace(new / rel, dest)
+    if not overwrite:
+        _carry(root, new, _users_entries(root), time.strftime("%Y%m%d-%H%M%S"))
+    if _exchange(new, root):
+        return  # the old tree is now in the `.partial`, removed with it
+    _write_json_atomic(partial / INSTALL_JOURNAL, {"write_id": _write_id(new)})
+    os.replace(root, partial / "old")
+    os.replace(new, root)
 
 
-def _stash_unchanged(root: Path, trash: Path) -> None:
-    owned = _owned_files(root)
-    for rel, recorded in owned.items():
-        path = root / rel
-        if not path.is_file():
-            continue
-        st = path.stat()
-        if recorded is not None and [st.st_size, st.st_mtime_ns] != list(recorded):
-            continue  # edited since the write: the user's now
-        (trash / rel).parent.mkdir(parents=True, exist_ok=True)
-        os.replace(path, trash / rel)
-    _remove_emptied_folders(root, {Path(rel).parent for rel in owned})
+def _write_json_atomic(path: Path, value: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(value))
+    os.replace(tmp, path)
 
 
-def _remove_emptied_folders(root: Path, folders: set[Path]) -> None:
-    """Remove the folders the old write's files lived in where moving them left them empty (deepest first)."""
-    every = {p for f in folders for p in (f, *f.parents) if p != Path(".")}
-    for rel in sorted(every, key=lambda p: len(p.parts), reverse=True):
-        with contextlib.suppress(OSError):  # not empty: something of the user's is in it
-            (root / rel).rmdir()
+def _recover(root: Path) -> None:
+    """Under the root's lock, before a write: finish or discard this root's interrupted write. A write stopped
+    before its swap leaves the old root whole: its `.partial` is removed. One stopped between the two renames of
+    the fallback (no `root`, the new write complete in the `.partial`) is moved into place."""
+    partial = _partial_of(root)
+    if not partial.exists():
+        return
+    _check_partial(root)
+    journal = partial / INSTALL_JOURNAL
+    if journal.is_file() and not root.exists():
+        wid = json.loads(journal.read_text())["write_id"]
+        if _write_id(partial / "dataset") == wid:
+            os.replace(partial / "dataset", root)
+            log.warning("finished installing the interrupted write of %s", root)
+    _remove_partial(partial)
+
+
+def _remove_partial(partial: Path) -> None:
+    """Delete a `.partial`, its owner file last: stopped halfway, it is still recognised as this root's."""
+    owner = partial / PARTIAL_OWNER
+    for child in partial.iterdir():
+        if child != owner:
+            if child.is_dir() and not child.is_symlink():
+                shutil.rmtree(child)
+            else:
+                child.unlink()
+    owner.unlink(missing_ok=True)
+    partial.rmdir()
 
 
 def write_dataset(
@@ -261,19 +334,22 @@ def write_dataset(
     """Write the dataset at `root` (see `check_root` for when an existing one is written into); returns
     (episodes in written order, splits). `finish(folder, ordered, splits)`, when given, writes its own files (a
     card, a summary) into the finished dataset before it is moved into `root`, so they are the write's too."""
-    root = Path(root).absolute()  # `--root .` has no name to put a `.partial` sibling beside
+    root = resolve_path(root, "root")
     with root_lock(root):
+        _recover(root)
         check_root(root, params, overwrite)
         partial = _partial_of(root)
-        if partial.exists():  # ours (checked): an interrupted write of this root, under the lock
-            shutil.rmtree(partial)
         partial.mkdir(parents=True)
         (partial / PARTIAL_OWNER).write_text(json.dumps({"root": str(root), "pid": os.getpid()}))
         new = partial / "dataset"
         ordered, splits = _write(new, repo_id, episodes, fps, max_cuboids, max_cylinders, progress)
         if finish is not None:
             finish(new, ordered, splits)
-        marker = {"writer": "lerobot_avoid_everything", "params": None if params is None else _as_stored(params)}
+        marker = {
+            "writer": "lerobot_avoid_everything",
+            "params": None if params is None else _as_stored(params),
+            "write_id": uuid.uuid4().hex,
+        }
         # Whether every value written is finite: training then reads only the data files changed since the write
         # (their size or mtime differs from the table) to find a NaN (`frames.check_all_finite`).
         marker["frames_finite"] = all(
@@ -283,10 +359,8 @@ def write_dataset(
         )
         marker["files"] = _file_table(new)  # the marker itself is always the writer's (`_owned_files`)
         (new / "meta" / MARKER).write_text(json.dumps(marker, indent=2))
-        if overwrite and root.exists():
-            shutil.rmtree(root)
-        _install(new, root, partial / "replaced")
-        shutil.rmtree(partial)
+        _install(new, root, partial, overwrite)
+        _remove_partial(partial)
     return ordered, splits
 
 

@@ -13,8 +13,10 @@ import dataclasses
 import os
 import sys
 
-from lerobot_avoid_everything._cli import USER_ERRORS, ArgumentParser, error_text, flag_names
+from lerobot_avoid_everything._cli import USER_ERRORS, ArgumentParser, error_text, fail, flag_names
+from lerobot_avoid_everything._resources import FolderInUseError
 from lerobot_avoid_everything.evaluation.runner import METHODS, EvalSettings, evaluate
+from lerobot_avoid_everything.task import NoAdmissibleGoalError
 
 
 def parse_args(argv: list[str] | None = None) -> EvalSettings:
@@ -31,7 +33,9 @@ def parse_args(argv: list[str] | None = None) -> EvalSettings:
     )
     ap.add_argument("--dataset-root", help="take problems from this generated dataset's --split")
     ap.add_argument("--split", default=d.split)
-    ap.add_argument("--family", default=d.family, help="sample fresh problems of this family (no --dataset-root)")
+    ap.add_argument(
+        "--family", default=None, help=f"sample fresh problems of this family (default {d.family}; no --dataset-root)"
+    )
     ap.add_argument("--num-problems", type=int, default=d.num_problems)
     ap.add_argument("--seed", type=int, default=d.seed)
     ap.add_argument("--obs-type", choices=("scene", "depth"), default=d.obs_type)
@@ -43,13 +47,15 @@ def parse_args(argv: list[str] | None = None) -> EvalSettings:
     ap.add_argument("--device", default=d.device)
     ap.add_argument("--output-dir", default=d.output_dir)
     a = ap.parse_args(argv)
+    if a.family is not None and a.dataset_root is not None:
+        ap.error("--family is not used with --dataset-root: a dataset's problems carry their own family; drop one")
     try:
         return EvalSettings(
             methods=tuple(a.methods),
             policy_path=a.policy_path,
             dataset_root=a.dataset_root,
             split=a.split,
-            family=a.family,
+            family=a.family or d.family,
             num_problems=a.num_problems,
             seed=a.seed,
             obs_type=a.obs_type,
@@ -68,7 +74,10 @@ def parse_args(argv: list[str] | None = None) -> EvalSettings:
 def main(argv: list[str] | None = None) -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
     settings = parse_args(argv)
-    results = evaluate(settings, progress=lambda msg: print(msg, flush=True))
+    try:
+        results = evaluate(settings, progress=lambda msg: print(msg, flush=True))
+    except (FolderInUseError, NoAdmissibleGoalError) as exc:  # another evaluation there; or no problem to run
+        fail("python -m lerobot_avoid_everything.evaluation", flag_names(error_text(exc)))
     from lerobot_avoid_everything.results_table import markdown_table, summary_lines, type_table
 
     print(type_table(results))

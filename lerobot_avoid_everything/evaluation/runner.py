@@ -38,7 +38,7 @@ class EvalSettings:
     policy_path: str | None = None
     dataset_root: str | None = None  # problems from this dataset's split ...
     split: str = "test"
-    family: str = "cubby"  # ... or sampled fresh from this family
+    family: str | None = "cubby"  # ... or sampled fresh from this family (None with a dataset)
     num_problems: int = 8
     seed: int = 0
     obs_type: str = "scene"  # "scene" (fully observed) or "depth"
@@ -65,6 +65,7 @@ class EvalSettings:
         if self.obs_type not in ("scene", "depth"):
             raise ValueError(f"`obs_type` must be 'scene' or 'depth', got {self.obs_type!r}")
         self._check_numbers()
+        self._check_resources()
         if self.fps is None:
             self.fps = dataset_fps(self.dataset_root) if self.dataset_root else DEFAULT_FPS
         # Before any method runs: a bad checkpoint or split must not cost the baselines' time first.
@@ -99,12 +100,26 @@ class EvalSettings:
 
             if self.family not in FAMILIES:
                 raise ValueError(f"`family` must be one of {tuple(FAMILIES)}, got {self.family!r}")
-        import torch
+        else:
+            self.family = None  # a dataset's problems carry their own family: none is used, none is recorded
 
-        try:
-            torch.device(self.device)
-        except RuntimeError:
-            raise ValueError(f"`device` {self.device!r} is not a torch device (cpu, cuda, cuda:1, mps)") from None
+    def _check_resources(self) -> None:
+        """The output folder, the device and (where a frame is rendered) MuJoCo's backend, before any method
+        runs: finding one missing after the baselines' minutes would waste them."""
+        from lerobot_avoid_everything._resources import (
+            check_device,
+            check_output_dir,
+            check_rendering,
+            resolve_path,
+        )
+
+        self.output_dir = str(check_output_dir(self.output_dir, "output_dir"))
+        if self.dataset_root is not None:
+            self.dataset_root = str(resolve_path(self.dataset_root, "dataset_root"))
+        if set(self.methods) & set(POLICY_METHODS):
+            check_device(self.device, "device")
+        if self.obs_type == "depth" or (self.render_episodes and set(self.methods) & set(POLICY_METHODS)):
+            check_rendering()
 
 
 # -- problems ------------------------------------------------------------------------------------------------
@@ -176,10 +191,19 @@ def _env(s: EvalSettings, problem: EpisodeProblem, seed: int) -> tuple[AvoidEver
     return env, obs
 
 
-def rollout_policy(s: EvalSettings, problems: list[EpisodeProblem], progress=print, guard: bool = False) -> list[dict]:
+def rollout_policy(
+    s: EvalSettings,
+    problems: list[EpisodeProblem],
+    progress=print,
+    guard: bool = False,
+    seeds: list[int] | None = None,
+    on_runs=None,
+) -> list[dict]:
     """Batched closed-loop rollouts of the network alone, or through the run-time guard; per episode the
     executed configurations, the policy time per step, the guard's verdict per step (with `guard`), the cloud
-    the policy saw (depth) and, for the first `render_episodes`, the rendered frames."""
+    the policy saw (depth) and, for the first `render_episodes`, the rendered frames. Problem i's env is seeded
+    with `seeds[i]` (default `s.seed + i`); `on_runs(runs so far)` is called after every batch."""
+    seeds = _seeds(s, problems, seeds)
     import torch
     from lerobot.envs.utils import preprocess_observation
 
@@ -187,7 +211,7 @@ def rollout_policy(s: EvalSettings, problems: list[EpisodeProblem], progress=pri
     out = []
     for b0 in range(0, len(problems), s.batch_size):
         batch = list(enumerate(problems[b0 : b0 + s.batch_size], start=b0))
-        envs, obs = zip(*(_env(s, p, s.seed + i) for i, p in batch), strict=True)
+        envs, obs = zip(*(_env(s, p, seeds[i]) for i, p in batch), strict=True)
         obs = list(obs)
         qs = [[o["agent_pos"].astype(np.float64)] for o in obs]
         frames = [[e.render()] if i < s.render_episodes else [] for (i, _), e in zip(batch, envs, strict=True)]
@@ -217,7 +241,17 @@ def rollout_policy(s: EvalSettings, problems: list[EpisodeProblem], progress=pri
             out.append(run)
         name = "policy_guarded" if guard else "policy"
         progress(f"  {name}: {min(b0 + s.batch_size, len(problems))}/{len(problems)} episodes")
+        if on_runs is not None:
+            on_runs(out)
     return out
+
+
+def _seeds(s: EvalSettings, problems: list, seeds: list[int] | None) -> list[int]:
+    if seeds is None:
+        return [s.seed + i for i in range(len(problems))]
+    if len(seeds) != len(problems):
+        raise ValueError(f"`seeds` has {len(seeds)} entries for {len(problems)} problems")
+    return list(seeds)
 
 
 def _advance(envs, obs, qs, frames, active: list[int], action: np.ndarray) -> list[int]:
@@ -248,27 +282,38 @@ def execute_plan(s: EvalSettings, problem: EpisodeProblem, trajectory: np.ndarra
     return np.stack(qs)
 
 
-def rollout_baseline(s: EvalSettings, method: str, problems: list[EpisodeProblem], progress=print) -> list[dict]:
+def rollout_baseline(
+    s: EvalSettings,
+    method: str,
+    problems: list[EpisodeProblem],
+    progress=print,
+    seeds: list[int] | None = None,
+    on_runs=None,
+) -> list[dict]:
+    """A classical method's plan for each problem, executed through the env (seeds and `on_runs` as in
+    `rollout_policy`, `on_runs` after every problem)."""
     from lerobot_avoid_everything.evaluation.baselines import expert_plan, octomap_rrtconnect_plan
     from lerobot_avoid_everything.expert.planner import ExpertConfig
 
+    seeds = _seeds(s, problems, seeds)
     out = []
     for i, p in enumerate(problems):
+        seed = seeds[i]
         t0 = time.perf_counter()
         cloud = None  # the oracle plans on the true scene and observes nothing
         if method == "expert":
             oracle = ExpertConfig(time_limit=s.expert_time_limit, check_budget=None)  # a time budget, not data
-            result = expert_plan(p, oracle, seed=s.seed + i)
+            result = expert_plan(p, oracle, seed=seed)
         else:
-            env, obs = _env(s, p, s.seed + i)  # the same randomised camera the policy saw
+            env, obs = _env(s, p, seed)  # the same randomised camera the policy saw
             points, origin = env.camera_points()
             cloud = obs[ENV_CLOUD]
             env.close()
             result = octomap_rrtconnect_plan(
-                p, points, origin, s.octomap_resolution, s.rrtconnect_time_limit, seed=s.seed + i
+                p, points, origin, s.octomap_resolution, s.rrtconnect_time_limit, seed=seed
             )
         elapsed = time.perf_counter() - t0
-        qs = execute_plan(s, p, result.trajectory, s.seed + i)
+        qs = execute_plan(s, p, result.trajectory, seed)
         out.append(
             {
                 "qs": qs,
@@ -281,59 +326,107 @@ def rollout_baseline(s: EvalSettings, method: str, problems: list[EpisodeProblem
             }
         )
         progress(f"  {method}: {i + 1}/{len(problems)} problems")
+        if on_runs is not None:
+            on_runs(out)
     return out
 
 
 # -- the whole evaluation ------------------------------------------------------------------------------------
 def evaluate(s: EvalSettings, progress=print) -> dict:
     """Run every method of `s` on the problem set; writes results.json, results.md, plots and GIFs under
-    `s.output_dir` and returns the results dictionary."""
+    `s.output_dir` and returns the results dictionary. One evaluation at a time holds `s.output_dir`
+    (`_resources.folder_lock`). results.json is rewritten after every batch: finished methods under "methods", the
+    one running under "running" with the episodes done so far. A problem without an admissible goal (`task.
+    choose_goal`) is left out of every method, counted and named under "skipped_problems"."""
+    from lerobot_avoid_everything._resources import folder_lock
     from lerobot_avoid_everything.evaluation.report import write_report, write_results
 
-    if s.dataset_root:
-        problems = dataset_problems(s.dataset_root, s.split, s.num_problems)
-    else:
-        problems = fresh_problems(s.family, s.num_problems, s.seed)
-    progress(f"evaluating {list(s.methods)} on {len(problems)} problems ({s.obs_type} observation)")
-    results: dict = {"settings": asdict(s), "methods": {}}
-    rollouts = {}
-    for method in s.methods:
-        t0 = time.perf_counter()
-        if method in POLICY_METHODS:
-            runs = rollout_policy(s, problems, progress, guard=method == "policy_guarded")
+    out_dir = Path(s.output_dir)
+    with folder_lock(out_dir, "evaluation", "output_dir"):
+        if s.dataset_root:
+            problems = dataset_problems(s.dataset_root, s.split, s.num_problems)
         else:
-            runs = rollout_baseline(s, method, problems, progress)
-        wall = time.perf_counter() - t0
-        episodes: list[EpisodeMetrics] = [
-            judge_trajectory(p.cuboids, p.cylinders, p.target, r["qs"], p.family, p.problem_type, r["seconds_per_step"])
-            for p, r in zip(problems, runs, strict=True)
-        ]
-        entry = {
-            "summary": summarize(episodes),
-            "by_group": {
-                f"{f}/{t}": summarize([e for e in episodes if (e.family, e.problem_type) == (f, t)])
-                for f, t in sorted({(e.family, e.problem_type) for e in episodes})
-            },
-            "episodes": [e.to_dict() for e in episodes],
-            "problems_per_minute": 60.0 * len(problems) / wall,
-        }
-        if s.obs_type == "depth" and method != "expert":
-            _add_seen_collisions(entry, problems, runs)
-        if method == "policy_guarded":
-            _add_guard_counts(entry, runs)
-        if method not in POLICY_METHODS:
-            entry["summary"]["plan_found_pct"] = 100.0 * float(np.mean([r["found"] for r in runs]))
-            entry["summary"]["found_and_collided_pct"] = (
-                100.0 * float(np.mean([e.sphere_collision for e, r in zip(episodes, runs, strict=True) if r["found"]]))
-                if any(r["found"] for r in runs)
-                else float("nan")
-            )
-            entry["failures"] = dict(Counter(r["reason"] for r in runs))
-        results["methods"][method] = entry
-        rollouts[method] = runs
-        write_results(results, Path(s.output_dir))  # each method's results as soon as it finishes
-    write_report(results, rollouts, Path(s.output_dir), s.fps)
+            problems = fresh_problems(s.family, s.num_problems, s.seed)
+        problems, seeds, skipped = _admissible(s, problems)
+        progress(
+            f"evaluating {list(s.methods)} on {len(problems)} problems ({s.obs_type} observation)"
+            + (f"; {len(skipped)} without an admissible goal left out (see skipped_problems)" if skipped else "")
+        )
+        results: dict = {"settings": asdict(s), "methods": {}, "skipped_problems": skipped}
+        rollouts = {}
+        for method in s.methods:
+            judged: list[EpisodeMetrics] = []
+
+            def on_runs(runs: list[dict], method: str = method, judged: list = judged) -> None:
+                for p, r in zip(problems[len(judged) : len(runs)], runs[len(judged) :], strict=True):
+                    judged.append(_judge(p, r))
+                results["running"] = {"method": method, "done": len(judged), "of": len(problems)}
+                results["running"]["episodes"] = [e.to_dict() for e in judged]
+                write_results(results, out_dir)  # the problems done so far survive a crash of this method
+
+            t0 = time.perf_counter()
+            if method in POLICY_METHODS:
+                runs = rollout_policy(s, problems, progress, method == "policy_guarded", seeds, on_runs)
+            else:
+                runs = rollout_baseline(s, method, problems, progress, seeds, on_runs)
+            wall = time.perf_counter() - t0
+            on_runs(runs)
+            results.pop("running")
+            results["methods"][method] = _entry(s, method, problems, runs, judged, wall)
+            rollouts[method] = runs
+            write_results(results, out_dir)  # each method's results as soon as it finishes
+        write_report(results, rollouts, out_dir, s.fps)
     return results
+
+
+def _judge(p: EpisodeProblem, r: dict) -> EpisodeMetrics:
+    return judge_trajectory(p.cuboids, p.cylinders, p.target, r["qs"], p.family, p.problem_type, r["seconds_per_step"])
+
+
+def _admissible(s: EvalSettings, problems: list[EpisodeProblem]) -> tuple[list, list[int], list[dict]]:
+    """The problems whose env finds a goal configuration, the seed each keeps (`s.seed` + its index in the
+    whole set, so leaving one out changes no other), and the ones left out, named."""
+    from lerobot_avoid_everything.task import NoAdmissibleGoalError
+
+    kept, seeds, skipped = [], [], []
+    for i, p in enumerate(problems):
+        try:
+            env, _ = _env(s, p, s.seed + i)
+            env.close()
+        except NoAdmissibleGoalError as exc:
+            skipped.append({"index": i, "family": p.family, "problem_type": p.problem_type, "reason": str(exc)})
+            continue
+        kept.append(p)
+        seeds.append(s.seed + i)
+    if not kept:
+        raise ValueError(f"no problem of the {len(problems)} has an admissible goal: {skipped[0]['reason']}")
+    return kept, seeds, skipped
+
+
+def _entry(s: EvalSettings, method: str, problems: list, runs: list[dict], episodes: list, wall: float) -> dict:
+    """A finished method's results: the summary, by family and type, every episode, and what the method adds."""
+    entry = {
+        "summary": summarize(episodes),
+        "by_group": {
+            f"{f}/{t}": summarize([e for e in episodes if (e.family, e.problem_type) == (f, t)])
+            for f, t in sorted({(e.family, e.problem_type) for e in episodes})
+        },
+        "episodes": [e.to_dict() for e in episodes],
+        "problems_per_minute": 60.0 * len(problems) / wall,
+    }
+    if s.obs_type == "depth" and method != "expert":
+        _add_seen_collisions(entry, problems, runs)
+    if method == "policy_guarded":
+        _add_guard_counts(entry, runs)
+    if method not in POLICY_METHODS:
+        entry["summary"]["plan_found_pct"] = 100.0 * float(np.mean([r["found"] for r in runs]))
+        entry["summary"]["found_and_collided_pct"] = (
+            100.0 * float(np.mean([e.sphere_collision for e, r in zip(episodes, runs, strict=True) if r["found"]]))
+            if any(r["found"] for r in runs)
+            else float("nan")
+        )
+        entry["failures"] = dict(Counter(r["reason"] for r in runs))
+    return entry
 
 
 def _summaries(entry: dict):

@@ -90,7 +90,7 @@ JOINT_TOLERANCE_RAD = 0.05
 
 def _check_batch(batch: dict) -> None:
     """Refuse a meaningless batch with the key named: a tensor that is not floating-point, differing batch sizes,
-    a target quaternion of zero norm, an empty obstacle cloud, or positions further than `WORKSPACE_RADIUS_M`
+    no row at all, a target quaternion of zero norm, an empty obstacle cloud, or positions further than `WORKSPACE_RADIUS_M`
     from the base."""
     keys = (OBS_STATE, OBS_TARGET, OBS_GOAL, ACTION, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_ENV_STATE)
     tensors = {k: batch[k] for k in keys if isinstance(batch.get(k), Tensor) and batch[k].ndim > 0}
@@ -100,6 +100,9 @@ def _check_batch(batch: dict) -> None:
     sizes = {k: v.shape[0] for k, v in tensors.items()}
     if len(set(sizes.values())) > 1:
         raise ValueError(f"the batch's keys hold different batch sizes: {sizes}")
+    empty = [k for k, n in sizes.items() if n == 0]
+    if empty:
+        raise ValueError(f"`{empty[0]}` holds 0 rows: a batch needs at least one sample")
     target = tensors.get(OBS_TARGET)
     if target is not None and target.shape[-1] == 7:
         zero = target[..., 3:].norm(dim=-1) < 1e-6

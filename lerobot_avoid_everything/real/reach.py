@@ -53,6 +53,9 @@ logger = logging.getLogger(__name__)
 STAGES = ("camera", "cloud", "model", "send")
 
 
+MAX_RATE_HZ = 1000.0  # franky's own control rate: no tick can be shorter
+
+
 @dataclass
 class ReachConfig:
     policy_path: str = ""
@@ -91,11 +94,17 @@ class ReachConfig:
         self._check_target_and_goal()
         if self.rate_hz is None:
             self.rate_hz = self.robot.control_rate_hz
-        if not self.rate_hz >= 1 or not 0 < self.timeout_s < float("inf"):
+        if not 1 <= self.rate_hz <= MAX_RATE_HZ or not 0 < self.timeout_s < float("inf"):
             raise ValueError(
-                f"--rate_hz must be >= 1 and --timeout_s positive and finite, got {self.rate_hz}, {self.timeout_s}"
+                f"--rate_hz must be in [1, {MAX_RATE_HZ:g}] Hz and --timeout_s positive and finite, got"
+                f" {self.rate_hz}, {self.timeout_s}"
             )
         self._check_scene_settings()
+        from lerobot_avoid_everything._resources import check_device, check_output_file
+
+        check_device(self.device, "device")
+        if self.log_file is not None:  # before connecting: a bad path would lose the run's log at its end
+            self.log_file = check_output_file(self.log_file, "log_file")
         from lerobot_avoid_everything.policy.loading import resolve_checkpoint
 
         self.policy_path = resolve_checkpoint(self.policy_path)

@@ -1,0 +1,211 @@
+"""Fine-tuning the shipped checkpoint (issue "The network itself collides less"): each stage, per family and type.
+
+`python benchmarks/bench_finetune_goal.py` generates fine-tuning data (tabletop and cubby scenes, seed 12),
+fine-tunes copies of the shipped checkpoint with `python -m lerobot_avoid_everything.finetune` (`--stages`: ROPE
+alone, conservative DAgger alone, DAgger then ROPE; the learning rate held at 1e-4), picks each stage's
+checkpoint on validation problems of their own seed (34000: fewest sphere collisions, tabletop and cubby pooled,
+among the checkpoints at least as successful as the shipped one), and evaluates the shipped checkpoint and each
+stage's pick on the guard benchmark's test problems (seed 33000, 100 per family): fully observed on all four
+families, from the depth camera on tabletop and cubby, the network alone. OctoMap + RRTConnect (depth) and the
+expert (merged cubby, dresser) stand beside them. Everything lands under `outputs/bench_finetune_goal/` (a
+rerun reuses what is finished) and in RESULTS.md, section "finetune_goal".
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from _results import machine, write_section  # noqa: E402
+from bench_finetune import finetune, held_lr  # noqa: E402
+from bench_guard import SEED as TEST_SEED  # noqa: E402
+from bench_guard import TYPES, _rate  # noqa: E402
+from bench_guard import evaluate as run_eval  # noqa: E402
+from lerobot.common.train_utils import get_step_checkpoint_dir  # noqa: E402
+
+from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT  # noqa: E402
+
+GUARD_RESULTS = (
+    Path(__file__).resolve().parents[1] / "outputs" / "bench_guard" / "guard"
+)  # bench_guard's evaluations of the shipped checkpoint
+VALIDATION_SEED = 34000  # never training data (small seeds) nor test problems (33000)
+DATA_SEED = 12
+FAMILIES = ("tabletop", "cubby", "merged_cubby", "dresser")
+DEPTH_FAMILIES = ("tabletop", "cubby")
+VALIDATION_FAMILIES = ("tabletop", "cubby")
+
+COMMON = ["--batch_size=32", "--rope.rollout_batch_size=128", *held_lr("1e-4")]
+DAGGER = ["--dagger.expert=conservative", "--dagger.workers=2", "--dagger.rollouts_per_round=128"]
+STAGES = {
+    "rope": ("ROPE r = 0.5", ["--method=rope", "--rope.ratio=0.5"]),
+    "dagger": ("DAgger (2 cm expert)", ["--method=dagger", *DAGGER, "--dagger.rounds=2"]),
+    "dagger_rope": ("DAgger (2 cm), then ROPE r = 0.5", ["--method=dagger_rope", *DAGGER, "--rope.ratio=0.5"]),
+}
+
+
+def data(work: Path, scenes: int, problems: int) -> tuple[Path, str]:
+    from lerobot_avoid_everything.data.generation import GenerationConfig, build
+
+    root, repo_id = work / "data", "local/bench_finetune_goal"
+    if not (root / "meta" / "info.json").exists():
+        cfg = GenerationConfig(family="tabletop,cubby", num_scenes=scenes, problems_per_scene=problems, seed=DATA_SEED)
+        build(cfg, root, repo_id, progress=False)
+    return root, repo_id
+
+
+def pooled(results: list[dict], method: str = "policy") -> dict:
+    eps = [e for r in results for e in r["methods"][method]["episodes"]]
+    n = len(eps)
+    return {
+        "episodes": eps,
+        "success_pct": 100.0 * sum(e["success"] for e in eps) / n,
+        "collision_pct": 100.0 * sum(e["sphere_collision"] for e in eps) / n,
+    }
+
+
+def validate(ckpt: Path, out: Path, n: int) -> dict:
+    return pooled(
+        [
+            run_eval(str(ckpt), f, "scene", n, ("policy",), out / f"{f}_validation", VALIDATION_SEED)
+            for f in VALIDATION_FAMILIES
+        ]
+    )
+
+
+def choose(validation: dict[int, dict]) -> int:
+    """Fewest pooled sphere collisions among the checkpoints at least as successful as the shipped one (step
+    0), fewer updates on a tie."""
+    floor = validation[0]["success_pct"]
+    eligible = [s for s, v in validation.items() if v["success_pct"] >= floor]
+    return min(eligible, key=lambda s: (validation[s]["collision_pct"], s))
+
+
+def row(label: str, minutes: str, episodes: list[dict]) -> str:
+    by_type = [_rate([e for e in episodes if e["problem_type"] == t], "success") for t in TYPES]
+    cells = [label, str(len(episodes)), *by_type, _rate(episodes, "success"), _rate(episodes, "reached")]
+    cells += [_rate(episodes, "sphere_collision"), _rate(episodes, "mesh_collision"), minutes]
+    return "| " + " | ".join(cells) + " |"
+
+
+HEAD = (
+    "| checkpoint | n | " + " | ".join(f"{t} success %" for t in TYPES) + " | all success % | reached % |"
+    " collision % (spheres) | collision % (meshes) | fine-tune minutes (2 cores) |\n" + "|---" * 10 + "|"
+)
+
+
+def run_stage(key: str, args, work: Path, dataset: tuple[Path, str]) -> tuple[tuple, dict[int, dict]]:
+    """Fine-tune one stage (reused when finished), validate its checkpoints, pick one: `((label, checkpoint,
+    minutes, updates), validation by updates)`."""
+    label, flags = STAGES[key]
+    out = work / key
+    flags = [*COMMON, *flags, f"--steps={args.updates}", f"--save_freq={args.every}"]
+    if key == "dagger":
+        flags.append(f"--dagger.steps_per_round={args.updates // 2}")
+    elif key == "dagger_rope":
+        flags.append(f"--dagger.steps_per_round={args.updates // 3}")
+    print(f"fine-tuning: {label}", flush=True)
+    _, seconds, _ = finetune(CPU_CHECKPOINT, dataset, out, flags)
+    steps = {0: CPU_CHECKPOINT}
+    for s in range(args.every, args.updates + 1, args.every):
+        steps[s] = get_step_checkpoint_dir(out, args.updates, s) / "pretrained_model"
+    validation = {
+        s: validate(c, work / "eval" / ("shipped" if s == 0 else f"{key}_{s}"), args.validation_problems)
+        for s, c in steps.items()
+    }
+    chosen = choose(validation)
+    return (f"{label}, {chosen} updates", steps[chosen], seconds / 60, chosen), validation
+
+
+def test_tables(args, work: Path, stages: dict[str, tuple]) -> list[str]:
+    """One table per family and observation: every stage's pick on the test problems, with a baseline."""
+    sections = []
+    for obs, families in (("scene", FAMILIES), ("depth", DEPTH_FAMILIES)):
+        for family in families:
+            rows = []
+            for key, (label, ckpt, minutes, step) in stages.items():
+                name = "shipped" if step == 0 else f"{key}_{step}"
+                out = work / "eval" / f"{name}_{family}_{obs}"
+                if step == 0 and (GUARD_RESULTS / f"{family}_{obs}").exists():
+                    out = GUARD_RESULTS / f"{family}_{obs}"  # the same evaluation: the guard section's problems
+                r = run_eval(str(ckpt), family, obs, args.problems, ("policy",), out)
+                rows.append(row(label, f"{minutes:.0f}", r["methods"]["policy"]["episodes"]))
+            if obs == "depth":
+                # OctoMap's 50 problems of the guard section (the first 50 of the same seed): ~8 s each here.
+                octomap = GUARD_RESULTS / f"{family}_octomap"
+                octomap = octomap if octomap.exists() else work / "eval" / f"octomap_{family}"
+                base = ("octomap_rrtconnect", args.octomap_problems, octomap)
+            elif family in ("merged_cubby", "dresser"):
+                base = ("expert", args.problems, work / "eval" / f"expert_{family}")
+            else:
+                base = None
+            if base:
+                method, n, out = base
+                r = run_eval(str(CPU_CHECKPOINT), family, obs, n, (method,), out)
+                rows.append(row(method, "–", r["methods"][method]["episodes"]))
+            title = "fully observed (the scene's primitives)" if obs == "scene" else "from the depth camera"
+            sections.append(f"### {family}, {title}\n\n{HEAD}\n" + "\n".join(rows))
+    return sections
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--stages", nargs="+", default=["rope", "dagger_rope"], choices=list(STAGES))
+    ap.add_argument("--updates", type=int, default=300, help="policy updates per stage (DAgger's included)")
+    ap.add_argument("--every", type=int, default=75, help="a checkpoint every K updates, each validated")
+    ap.add_argument("--scenes", type=int, default=160)
+    ap.add_argument("--problems-per-scene", type=int, default=4)
+    ap.add_argument("--problems", type=int, default=100, help="test problems per family")
+    ap.add_argument("--octomap-problems", type=int, default=50, help="per depth family")
+    ap.add_argument("--validation-problems", type=int, default=100, help="per validation family")
+    ap.add_argument("--work", type=Path, default=Path("outputs/bench_finetune_goal"))
+    args = ap.parse_args()
+    work = args.work.resolve()
+    dataset = data(work, args.scenes, args.problems_per_scene)
+    stages = {"shipped": ("pretrained (shipped)", CPU_CHECKPOINT, 0.0, 0)}
+    picks = []
+    for key in args.stages:
+        stages[key], validation = run_stage(key, args, work, dataset)
+        picks += [(STAGES[key][0], s, v, s == stages[key][3]) for s, v in validation.items() if s]
+    (work / "picks.json").write_text(json.dumps({k: [str(v[1]), v[2], v[3]] for k, v in stages.items()}, indent=1))
+
+    sections = test_tables(args, work, stages)
+    choice = ["| stage | updates | success % [95 %] | collision % (spheres) [95 %] | chosen |", "|---|---|---|---|---|"]
+    shipped_v = validate(CPU_CHECKPOINT, work / "eval" / "shipped", args.validation_problems)
+    choice.append(
+        f"| pretrained (shipped) | 0 | {_rate(shipped_v['episodes'], 'success')} | {_rate(shipped_v['episodes'], 'sphere_collision')} | |"
+    )
+    for label, s, v, chosen in picks:
+        choice.append(
+            f"| {label} | {s} | {_rate(v['episodes'], 'success')} | {_rate(v['episodes'], 'sphere_collision')} |"
+            f" {'**yes**' if chosen else ''} |"
+        )
+    md = f"""## Fine-tuning the shipped checkpoint: each stage per family and type (issue "The network itself collides less")
+
+Machine: {machine()}. Command: `python benchmarks/bench_finetune_goal.py --stages {" ".join(args.stages)} --updates
+{args.updates} --every {args.every} --scenes {args.scenes} --problems {args.problems}`. Fine-tuning data:
+{args.scenes * args.problems_per_scene} expert problems on {args.scenes} tabletop and cubby scenes (seed {DATA_SEED}): ROPE's and
+DAgger's rollout starts and the imitation half of every batch. Each stage: `python -m lerobot_avoid_everything.finetune
+--policy.path=<shipped> --steps={args.updates} --batch_size=32 --save_freq={args.every}`, the learning rate held at 1e-4,
+ROPE r = 0.5 from 128 rollouts at a time, DAgger with the conservative (2 cm) expert from 128 rollouts per round
+(every state before a collision relabelled). Each stage's checkpoint is chosen on validation problems
+(seed {VALIDATION_SEED}, {args.validation_problems} tabletop and {args.validation_problems} cubby, fully observed): the fewest sphere collisions among
+those at least as successful as the shipped checkpoint. Test: the guard benchmark's problems (seed {TEST_SEED}, {args.problems}
+per family, so its guarded figures stand beside these), the network alone, the 70-step protocol. Brackets: 95 %
+Wilson intervals. Minutes: the stage's wall time on this machine's 2 cores (rollouts, corrections, expert and updates).
+
+### Choosing each stage's checkpoint (validation, tabletop and cubby pooled)
+
+{chr(10).join(choice)}
+
+{(chr(10) * 2).join(sections)}
+"""
+    write_section("finetune_goal", md)
+    print(md)
+
+
+if __name__ == "__main__":
+    main()
