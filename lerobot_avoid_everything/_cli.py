@@ -90,6 +90,8 @@ def parse_config(cls, args: list[str] | None, prog: str):
         return draccus.parse(cls, args=args)
     except DraccusException as exc:
         fail(prog, config_error_message(exc))
+    except USER_ERRORS as exc:  # raised by a config's own checks, which draccus does not wrap
+        fail(prog, flag_names(error_text(exc)))
 
 
 def check_at_least(values: Mapping[str, float], least: float) -> None:

@@ -178,14 +178,21 @@ def check_device(device: str, name: str = "device") -> str:
 
 def check_rendering() -> None:
     """MuJoCo's rendering backend (`MUJOCO_GL`, EGL unless set) opens an offscreen context and renders a frame."""
-    import mujoco
+    import warnings
 
     backend = os.environ.get("MUJOCO_GL", "(unset)")
     try:
-        model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='0.1'/></worldbody></mujoco>")
-        with mujoco.Renderer(model, 16, 16) as renderer:
-            renderer.update_scene(mujoco.MjData(model))
-            renderer.render()
+        with warnings.catch_warnings():  # GLFW warns once per failed call: the one line below says it all
+            warnings.simplefilter("ignore")
+            import mujoco
+
+            model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='0.1'/></worldbody></mujoco>")
+            renderer = mujoco.Renderer(model, 16, 16)
+            try:
+                renderer.update_scene(mujoco.MjData(model))
+                renderer.render()
+            finally:
+                renderer.close()
     except Exception as exc:
         reason = " ".join(str(exc).split())[:160] or type(exc).__name__
         raise ResourceError(

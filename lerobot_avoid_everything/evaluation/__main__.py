@@ -77,7 +77,9 @@ def main(argv: list[str] | None = None) -> None:
     try:
         results = evaluate(settings, progress=lambda msg: print(msg, flush=True))
     except (FolderInUseError, NoAdmissibleGoalError) as exc:  # another evaluation there; or no problem to run
-        fail("python -m lerobot_avoid_everything.evaluation", flag_names(error_text(exc)))
+        fail(
+            "python -m lerobot_avoid_everything.evaluation", flag_names(error_text(exc), {"output_dir": "--output-dir"})
+        )
     from lerobot_avoid_everything.results_table import markdown_table, summary_lines, type_table
 
     print(type_table(results))
