@@ -513,8 +513,10 @@ def drills() -> list[tuple[str, str, Callable]]:
 
 
 def run_drills(tree: Path, fx: dict, work: Path, progress=print) -> list[tuple[str, str, Outcome]]:
+    import _fault_drills
+
     rows = []
-    for i, (group, what, drill) in enumerate(drills()):
+    for i, (group, what, drill) in enumerate(drills() + _fault_drills.drills()):
         folder = work / f"drill_{i:02d}"
         folder.mkdir(parents=True)
         t0 = time.monotonic()

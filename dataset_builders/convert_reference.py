@@ -259,7 +259,7 @@ def main(argv: list[str] | None = None) -> None:
             m = max(len(e.cylinders) for e in episodes)
             write_dataset(root, args.repo_id, episodes, args.fps, k, m, params=params, overwrite=args.overwrite)
     except (*USER_ERRORS, ImportError, OSError) as exc:
-        p.error(error_text(exc))
+        p.error(flag_names(error_text(exc), p))
     print(f"{len(episodes)} episodes written to {root}")
     if args.push_to_hub:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset

@@ -57,8 +57,10 @@ def flag_names(message: str, parser: argparse.ArgumentParser | Mapping[str, str]
     if parser is None:
         return re.sub(r"`([A-Za-z_][\w.]*)`", r"--\1", message)
     if isinstance(parser, argparse.ArgumentParser):
-        names = {
-            a.dest: max(a.option_strings, key=len) for a in parser._actions if a.option_strings and a.dest != "help"
+        names = {  # a positional argument by its name in the usage line
+            a.dest: max(a.option_strings, key=len) if a.option_strings else (a.metavar or a.dest)
+            for a in parser._actions
+            if a.dest != "help"
         }
     else:
         names = dict(parser)

@@ -52,7 +52,7 @@ def check_output_apart(output: Path, inputs: Iterable[Path], out_name: str, in_n
     for p in inputs:
         if p == output or output in p.parents:
             what = "is" if p == output else "contains"
-            raise ValueError(f"`{out_name}` {output} {what} the input {p} (`{in_name}`): choose an output elsewhere")
+            raise ValueError(f"`{out_name}` {output} {what} the input {p} ({in_name}): choose an output elsewhere")
 
 
 def check_output_dir(path: Path, name: str) -> Path:

@@ -116,8 +116,7 @@ class EvalSettings:
         self.output_dir = str(check_output_dir(self.output_dir, "output_dir"))
         if self.dataset_root is not None:
             self.dataset_root = str(resolve_path(self.dataset_root, "dataset_root"))
-        if set(self.methods) & set(POLICY_METHODS):
-            check_device(self.device, "device")
+        check_device(self.device, "device")
         if self.obs_type == "depth" or (self.render_episodes and set(self.methods) & set(POLICY_METHODS)):
             check_rendering()
 
