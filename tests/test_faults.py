@@ -223,3 +223,22 @@ def test_a_batch_of_no_rows_names_its_key(scene_policy):
     batch = {"observation.state": torch.zeros(0, 7), "observation.target": torch.zeros(0, 7)}
     with pytest.raises(ValueError, match=r"`observation.state` holds 0 rows"):
         scene_policy().select_action(batch)
+
+
+def test_pushing_a_checkpoint_checks_the_repo_id_and_the_hub_first(capsys):
+    from lerobot_avoid_everything.checkpoints import cpu_checkpoint
+    from lerobot_avoid_everything.policy.push import main
+
+    _one_line(capsys, main, [str(cpu_checkpoint()), "--repo-id", "bad id"], "--repo-id 'bad id' is not a Hub repo id")
+    _one_line(capsys, main, [str(cpu_checkpoint()), "--repo-id", "me/ae"], "HF_HUB_OFFLINE")
+
+
+def test_finetune_with_a_push_checks_the_hub_before_training(tmp_path, run_module):
+    from lerobot_avoid_everything.checkpoints import cpu_checkpoint
+
+    args = [f"--policy.path={cpu_checkpoint()}", "--dataset.repo_id=local/x", f"--dataset.root={tmp_path / 'd'}"]
+    args += [f"--output_dir={tmp_path / 'run'}", "--policy.push_to_hub=true", "--policy.repo_id=me/ae"]
+    r = run_module("lerobot_avoid_everything.finetune", args, timeout=300)
+    lines = [line for line in r.stderr.strip().splitlines() if "INFO" not in line[:40] and "WARNING" not in line[:40]]
+    assert r.returncode == 2 and len(lines) == 1 and "HF_HUB_OFFLINE" in lines[0], r.stderr[-2000:]
+    assert not (tmp_path / "run").exists()

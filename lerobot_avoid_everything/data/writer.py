@@ -102,20 +102,23 @@ def check_root(root: Path, params: dict | None = None, overwrite: bool = False) 
     if overwrite or not root.exists() or not any(root.iterdir()):
         return
     marker = root / "meta" / MARKER
-    deletes = f"--overwrite replaces it and deletes all {_count_files(root)} files under {root}"
+
+    def deletes() -> str:  # what the flag a refusal names would cost
+        return f"--overwrite replaces it and deletes all {_count_files(root)} files under {root}"
+
     if not marker.is_file():
         raise FileExistsError(
             f"dataset root {root} is not empty and is not a dataset this builder wrote (no meta/{MARKER});"
-            f" nothing was changed: choose a new or empty folder ({deletes})"
+            f" nothing was changed: choose a new or empty folder ({deletes()})"
         )
     try:
         written = json.loads(marker.read_text()).get("params")
     except (ValueError, AttributeError):
-        raise ValueError(f"{marker} is not this writer's JSON marker; nothing was changed ({deletes})") from None
+        raise ValueError(f"{marker} is not this writer's JSON marker; nothing was changed ({deletes()})") from None
     if params is not None and written != _as_stored(params):
         raise FileExistsError(
             f"dataset root {root} holds a dataset of other parameters ({marker}); nothing was changed:"
-            f" choose another folder ({deletes})"
+            f" choose another folder ({deletes()})"
         )
 
 

@@ -79,6 +79,12 @@ class FinetuneConfig(TrainPipelineConfig):
             raise ValueError("fine-tuning starts from a checkpoint: pass `--policy.path=<.../pretrained_model>`")
         if self.policy.type != "avoid_everything":
             raise ValueError(f"ROPE/DAgger fine-tune the avoid_everything policy, got `{self.policy.type}`")
+        from lerobot_avoid_everything._resources import check_device, check_hub_reachable, check_repo_id
+
+        check_device(self.policy.device or "cpu", "policy.device")
+        if self.policy.push_to_hub:  # the push comes after the whole run: its Hub is checked first
+            check_repo_id(self.policy.repo_id or "", "policy.repo_id")
+            check_hub_reachable(self.policy.repo_id, "policy.push_to_hub")
 
 
 def _infinite(loader):

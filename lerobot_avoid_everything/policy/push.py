@@ -32,7 +32,8 @@ def push(checkpoint: Path, repo_id: str, private: bool = False) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from lerobot_avoid_everything._cli import ArgumentParser, error_text, flag_names
+    from lerobot_avoid_everything._cli import USER_ERRORS, ArgumentParser, error_text, fail, flag_names
+    from lerobot_avoid_everything._resources import check_hub_reachable, check_repo_id
     from lerobot_avoid_everything.policy.loading import resolve_checkpoint
 
     ap = ArgumentParser(description=__doc__.splitlines()[0])
@@ -42,11 +43,20 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     try:
         resolve_checkpoint(args.checkpoint, "checkpoint")
-    except ValueError as exc:
-        ap.error(flag_names(error_text(exc), {"checkpoint": "checkpoint"}))
+        check_repo_id(args.repo_id, "repo_id")
+        check_hub_reachable(args.repo_id, "push")
+    except USER_ERRORS as exc:
+        ap.error(flag_names(error_text(exc), ap))
     if not (args.checkpoint / "train_config.json").exists():
         ap.error(f"{args.checkpoint} has no train_config.json: pass a checkpoint's pretrained_model folder")
-    print(push(args.checkpoint, args.repo_id, args.private))  # noqa: T201
+    try:
+        print(push(args.checkpoint, args.repo_id, args.private))  # noqa: T201
+    except Exception as exc:  # the network or the Hub failing mid-push: nothing local is lost
+        fail(
+            ap.prog,
+            f"pushing {args.checkpoint} to {args.repo_id} failed ({type(exc).__name__}: {error_text(exc)[:200]})",
+            1,
+        )
 
 
 if __name__ == "__main__":
