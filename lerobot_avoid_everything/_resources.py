@@ -26,6 +26,10 @@ class ResourceError(RuntimeError):
     """A resource the run needs is missing or unusable (a device, the renderer, the Hub, a held lock)."""
 
 
+class CorruptFileError(ResourceError):
+    """A file the run reads is truncated or corrupt (named in the message)."""
+
+
 class FolderInUseError(ResourceError):
     """Another process holds the folder's lock."""
 

@@ -242,3 +242,17 @@ def test_finetune_with_a_push_checks_the_hub_before_training(tmp_path, run_modul
     lines = [line for line in r.stderr.strip().splitlines() if "INFO" not in line[:40] and "WARNING" not in line[:40]]
     assert r.returncode == 2 and len(lines) == 1 and "HF_HUB_OFFLINE" in lines[0], r.stderr[-2000:]
     assert not (tmp_path / "run").exists()
+
+
+def test_a_truncated_data_file_is_named_on_one_line(tmp_path, capsys):
+    from lerobot_avoid_everything.evaluation.__main__ import main
+
+    root = tmp_path / "ds"
+    write_dataset(root, "local/x", _episodes() * 2, 18, 4, 2, progress=False)
+    info = json.loads((root / "meta" / "info.json").read_text())
+    info["splits"] = {"test": "0:2"}
+    (root / "meta" / "info.json").write_text(json.dumps(info))
+    (data,) = (root / "data").rglob("*.parquet")
+    data.write_bytes(data.read_bytes()[:100])
+    argv = ["--methods", "expert", "--dataset-root", str(root), "--output-dir", str(tmp_path / "e")]
+    _one_line(capsys, main, argv, str(data), "not a readable parquet file")

@@ -31,13 +31,27 @@ def _to_numpy(column) -> np.ndarray:
 def read_frames(root: str | Path, columns: list[str] | None = None) -> dict[str, np.ndarray]:
     """Every frame of the dataset at `root`, column by column: `{key: (num_frames, *shape)}`, in file order."""
     import pyarrow as pa
-    import pyarrow.parquet as pq
 
     files = sorted((Path(root) / "data").rglob("*.parquet"))
     if not files:
         raise FileNotFoundError(f"{root}: no parquet files under data/ (not a LeRobotDataset root?)")
-    table = pa.concat_tables([pq.read_table(f, columns=columns) for f in files])
+    table = pa.concat_tables([_read_table(f, columns) for f in files])
     return {name: _to_numpy(table[name].combine_chunks()) for name in table.column_names}
+
+
+def _read_table(path: Path, columns: list[str] | None = None):
+    """One data file; a truncated or corrupt one named (`CorruptFileError`), not a pyarrow traceback."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from lerobot_avoid_everything._resources import CorruptFileError
+
+    try:
+        return pq.read_table(path, columns=columns)
+    except (pa.ArrowException, OSError) as exc:
+        raise CorruptFileError(
+            f"{path} is not a readable parquet file ({type(exc).__name__}: {' '.join(str(exc).split())[:120]})"
+        ) from None
 
 
 def check_finite(frames: dict[str, np.ndarray], root: str | Path) -> None:
@@ -65,8 +79,6 @@ def check_all_finite(root: str | Path) -> None:
     marker recorded) is not read again: the writer checked it."""
     import json
 
-    import pyarrow.parquet as pq
-
     from lerobot_avoid_everything.data.writer import MARKER
 
     root = Path(root)
@@ -80,6 +92,6 @@ def check_all_finite(root: str | Path) -> None:
         st = path.stat()
         if known.get(path.relative_to(root).as_posix()) == [st.st_size, st.st_mtime_ns]:
             continue
-        table = pq.read_table(path)
+        table = _read_table(path)
         frames = {name: _to_numpy(table[name].combine_chunks()) for name in table.column_names}
         check_finite(frames, root)

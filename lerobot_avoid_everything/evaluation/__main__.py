@@ -14,7 +14,7 @@ import os
 import sys
 
 from lerobot_avoid_everything._cli import USER_ERRORS, ArgumentParser, error_text, fail, flag_names
-from lerobot_avoid_everything._resources import FolderInUseError
+from lerobot_avoid_everything._resources import ResourceError
 from lerobot_avoid_everything.evaluation.runner import METHODS, EvalSettings, evaluate
 from lerobot_avoid_everything.task import NoAdmissibleGoalError
 
@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> None:
     settings = parse_args(argv)
     try:
         results = evaluate(settings, progress=lambda msg: print(msg, flush=True))
-    except (FolderInUseError, NoAdmissibleGoalError) as exc:  # another evaluation there; or no problem to run
+    except (ResourceError, NoAdmissibleGoalError) as exc:  # another evaluation there, a corrupt data file; no problem
         fail(
             "python -m lerobot_avoid_everything.evaluation", flag_names(error_text(exc), {"output_dir": "--output-dir"})
         )

@@ -398,7 +398,7 @@ def _admissible(s: EvalSettings, problems: list[EpisodeProblem]) -> tuple[list, 
         kept.append(p)
         seeds.append(s.seed + i)
     if not kept:
-        raise ValueError(f"no problem of the {len(problems)} has an admissible goal: {skipped[0]['reason']}")
+        raise NoAdmissibleGoalError(f"no problem of the {len(problems)} has an admissible goal: {skipped[0]['reason']}")
     return kept, seeds, skipped
 
 
