@@ -103,6 +103,11 @@ def test_evaluation_checks_its_output_folder_and_device_before_any_method(tmp_pa
         argv = ["--methods", "expert", "policy", "--policy-path", ckpt, "--device", "cuda:0"]
         _one_line(capsys, main, [*argv, "--output-dir", str(tmp_path / "e")], "--device 'cuda:0'", "no CUDA")
     _one_line(capsys, main, [*expert, "--dataset-root", str(tmp_path), "--family", "dresser"], "--family is not used")
+    data = tmp_path / "ds"
+    write_dataset(data, "local/x", _episodes(), 18, 4, 2, progress=False)
+    info = json.loads((data / "meta" / "info.json").read_text())
+    (data / "meta" / "info.json").write_text(json.dumps({**info, "splits": {"test": "0:1"}}))
+    _one_line(capsys, main, [*expert, "--dataset-root", str(data), "--output-dir", str(tmp_path)], "contains the input")
     assert afile.read_text() == "" and not (tmp_path / "e").exists()
 
 

@@ -75,6 +75,12 @@ class EvalSettings:
             self.policy_path = resolve_checkpoint(self.policy_path)
         if self.dataset_root:
             split_range(self.dataset_root, self.split)
+        from lerobot_avoid_everything._resources import check_output_apart
+
+        inputs = [Path(p) for p in (self.dataset_root, self.policy_path) if p and Path(p).exists()]
+        check_output_apart(
+            Path(self.output_dir), [p.resolve() for p in inputs], "output_dir", "a dataset or checkpoint"
+        )
 
     def _check_numbers(self) -> None:
         """Every count, time, size and the device, before any method runs."""
