@@ -21,26 +21,24 @@ _GEN = "dataset_builders.generate"
 _EVAL = "lerobot_avoid_everything.evaluation"
 _TINY = ["--family", "tabletop", "--num-scenes", "1", "--problems-per-scene", "1", "--seed", "4"]
 
-# Dies before the 2nd move of the install (`writer._install`: a link, a rename or the swap), a rerun stopped there.
+# Dies just before the install puts the new write's first file in place (on the former code, once the old files
+# are moved aside; now, at the swap): a rerun stopped mid-install, at the same point of either tree.
 _KILLED_RERUN = """
 import os, sys
 from lerobot_avoid_everything.data import writer as W
-count = [0]
-def counted(fn):
-    def call(*a, **k):
-        count[0] += 1
-        if count[0] == 2:
+def dying(fn):
+    def call(src, dst, *a, **k):
+        if ".partial/dataset" in str(src):
             os._exit(137)
-        return fn(*a, **k)
+        return fn(src, dst, *a, **k)
     return call
 install = W._install
-def install_counted(*a, **k):
-    for name in ("link", "replace", "rename"):
-        setattr(os, name, counted(getattr(os, name)))
+def install_dying(*a, **k):
+    os.replace, os.rename = dying(os.replace), dying(os.rename)
     if hasattr(W, "_exchange"):
-        W._exchange = counted(W._exchange)
+        W._exchange = dying(W._exchange)
     return install(*a, **k)
-W._install = install_counted
+W._install = install_dying
 from dataset_builders.generate import main
 main(sys.argv[1:])
 """
@@ -188,7 +186,7 @@ def two_evaluations_one_folder(tree: Path, fx: dict, work: Path) -> Outcome:
     out = work / "eval"
     cmd = [sys.executable, "-m", _EVAL, "--methods", "expert", "--family", "tabletop", "--output-dir", str(out)]
     first = subprocess.Popen(
-        [*cmd, "--num-problems", "6"],
+        [*cmd, "--num-problems", "40"],
         cwd=tree,
         env=_env(tree),
         stdout=subprocess.PIPE,
