@@ -102,7 +102,8 @@ def main(argv: list[str] | None = None) -> None:
         except Exception as exc:  # the network or the Hub failing now: the dataset is written and kept
             fail(
                 p.prog,
-                f"the dataset is written to {root}, but pushing it to {args.repo_id} failed ({type(exc).__name__}: {error_text(exc)[:200]}); rerun the same command to push it",
+                f"the dataset is written to {root}, but pushing it to {args.repo_id} failed"
+                f" ({type(exc).__name__}: {error_text(exc)[:200]}); rerun the same command to push it",
                 status=1,
             )
 

@@ -90,8 +90,8 @@ JOINT_TOLERANCE_RAD = 0.05
 
 def _check_batch(batch: dict) -> None:
     """Refuse a meaningless batch with the key named: a tensor that is not floating-point, differing batch sizes,
-    no row at all, a target quaternion of zero norm, an empty obstacle cloud, or positions further than `WORKSPACE_RADIUS_M`
-    from the base."""
+    no row at all, a target quaternion of zero norm, an empty obstacle cloud, or positions further than
+    `WORKSPACE_RADIUS_M` from the base."""
     keys = (OBS_STATE, OBS_TARGET, OBS_GOAL, ACTION, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_ENV_STATE)
     tensors = {k: batch[k] for k in keys if isinstance(batch.get(k), Tensor) and batch[k].ndim > 0}
     for key, t in tensors.items():  # before any range check: a bool or complex tensor has no range to check
