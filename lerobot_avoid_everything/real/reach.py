@@ -100,9 +100,11 @@ class ReachConfig:
                 f" {self.rate_hz}, {self.timeout_s}"
             )
         self._check_scene_settings()
-        from lerobot_avoid_everything._resources import check_device, check_output_file
+        from lerobot_avoid_everything._resources import check_device, check_output_file, check_rendering
 
         check_device(self.device, "device")
+        if self.dry_run:  # the dry run renders the env's depth camera every tick
+            check_rendering()
         if self.log_file is not None:  # before connecting: a bad path would lose the run's log at its end
             self.log_file = check_output_file(self.log_file, "log_file")
         from lerobot_avoid_everything.policy.loading import resolve_checkpoint
