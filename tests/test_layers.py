@@ -12,7 +12,20 @@ PACKAGE = Path(__file__).resolve().parents[1] / "lerobot_avoid_everything"
 
 # Lowest first; a module may import its own layer and the ones before it.
 LAYERS = (
-    ("core", {"_validation", "_caching", "_cli", "contract", "results_table", "checkpoints", "robot", "geometry"}),
+    (
+        "core",
+        {
+            "_validation",
+            "_caching",
+            "_cli",
+            "_resources",
+            "contract",
+            "results_table",
+            "checkpoints",
+            "robot",
+            "geometry",
+        },
+    ),
     ("collision and task", {"collision", "task"}),
     ("scenes and expert", {"scenes", "expert"}),
     ("policy, sim, data", {"policy", "sim", "data"}),
