@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lerobot_avoid_everything._cli import USER_ERRORS, ArgumentParser, error_text, fail, flag_names
+from lerobot_avoid_everything._cli import USER_ERRORS, ArgumentParser, error_text, flag_names, push_failed
 from lerobot_avoid_everything._resources import (
     check_distinct,
     check_hub_reachable,
@@ -267,12 +267,7 @@ def main(argv: list[str] | None = None) -> None:
         try:
             LeRobotDataset(args.repo_id, root=root).push_to_hub(tags=["avoid-everything", "franka-panda"])
         except Exception as exc:  # the network or the Hub failing now: the dataset is written and kept
-            fail(
-                p.prog,
-                f"the dataset is written to {root}, but pushing it to {args.repo_id} failed"
-                f" ({type(exc).__name__}: {error_text(exc)[:200]}); rerun the same command to push it",
-                status=1,
-            )
+            push_failed(p.prog, root, args.repo_id, exc)
 
 
 if __name__ == "__main__":

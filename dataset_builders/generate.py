@@ -6,7 +6,7 @@ card; the Hub push), which says how the dataset is made.
 
 from __future__ import annotations
 
-from lerobot_avoid_everything._cli import USER_ERRORS, ArgumentParser, error_text, fail, flag_names
+from lerobot_avoid_everything._cli import USER_ERRORS, ArgumentParser, error_text, flag_names, push_failed
 from lerobot_avoid_everything._resources import check_hub_reachable, check_repo_id, resolve_path
 from lerobot_avoid_everything.data.generation import GenerationConfig, build, push
 from lerobot_avoid_everything.scenes.families import FAMILIES
@@ -100,12 +100,7 @@ def main(argv: list[str] | None = None) -> None:
         try:
             push(root, args.repo_id, args.private)
         except Exception as exc:  # the network or the Hub failing now: the dataset is written and kept
-            fail(
-                p.prog,
-                f"the dataset is written to {root}, but pushing it to {args.repo_id} failed"
-                f" ({type(exc).__name__}: {error_text(exc)[:200]}); rerun the same command to push it",
-                status=1,
-            )
+            push_failed(p.prog, root, args.repo_id, exc)
 
 
 if __name__ == "__main__":

@@ -43,6 +43,16 @@ def fail(prog: str, message: str, status: int = 2) -> NoReturn:
     sys.exit(status)
 
 
+def push_failed(prog: str, root, repo_id: str, exc: BaseException) -> NoReturn:
+    """A push that failed after the dataset was written (the network, the Hub): one line, exit 1; nothing lost."""
+    fail(
+        prog,
+        f"the dataset is written to {root}, but pushing it to {repo_id} failed"
+        f" ({type(exc).__name__}: {error_text(exc)[:200]}); rerun the same command to push it",
+        status=1,
+    )
+
+
 class ArgumentParser(argparse.ArgumentParser):
     """argparse, with its usage block left out of errors: one line naming the flag, exit 2."""
 

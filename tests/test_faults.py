@@ -261,3 +261,22 @@ def test_a_truncated_data_file_is_named_on_one_line(tmp_path, capsys):
     data.write_bytes(data.read_bytes()[:100])
     argv = ["--methods", "expert", "--dataset-root", str(root), "--output-dir", str(tmp_path / "e")]
     _one_line(capsys, main, argv, str(data), "not a readable parquet file")
+
+
+def test_a_push_that_fails_after_the_write_is_one_line_and_keeps_the_dataset(tmp_path, capsys, monkeypatch):
+    import dataset_builders.generate as generate
+
+    def refused(*args, **kwargs):
+        raise ConnectionError("the network went down")
+
+    monkeypatch.setattr(generate, "check_hub_reachable", lambda repo_id, name: None)
+    monkeypatch.setattr(generate, "push", refused)
+    root = tmp_path / "ds"
+    argv = ["--root", str(root), "--family", "tabletop", "--num-scenes", "1", "--problems-per-scene", "1"]
+    with pytest.raises(SystemExit) as exc:
+        generate.main([*argv, "--repo-id", "me/ds", "--push-to-hub"])
+    err = capsys.readouterr().err
+    last = err.strip().splitlines()[-1]  # after the progress bars of the build
+    assert exc.value.code == 1 and "Traceback" not in err, err
+    assert "the network went down" in last and "rerun the same command" in last, last
+    assert (root / "meta" / "info.json").exists()
