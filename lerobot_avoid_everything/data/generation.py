@@ -1,17 +1,23 @@
 """Expert demonstrations into a LeRobotDataset v3: the library behind `python -m dataset_builders.generate`.
 
-Scenes are split into shards of `--scenes-per-shard`; each shard is planned by one worker (a local process,
-or a Ray task with `--ray`, on any node of a cluster: the shard's file comes back to the driver through Ray's
-object store) and saved atomically by the driver as `<root>.shards/shard_XXXXX.npz`. Scene i always draws from
-the generator seeded with (seed, i), so the result does not depend on the number of workers or on
-interruptions: a killed run (even `kill -9`) rerun with the same arguments skips finished shards, and the
-dataset is (re)written from all shards at the end, so no finished episode is lost and none is duplicated.
-Failed problems are kept in the shards with their reason and reported in the card and in
-`meta/avoid_everything.json`.
+Each scene's split is known before any planning (`scene_split`), so the scenes are grouped into shards of one
+split each, of `--scenes-per-shard`, in the order the dataset holds them (train, val, test; scene order within
+each). Each shard is planned by one worker (a local process, or a Ray task with `--ray`, on any node of a
+cluster: the shard's file comes back to the driver through Ray's object store), which also takes its episodes'
+statistics (LeRobot's `compute_episode_stats`), and is saved atomically by the driver as
+`<root>.shards/shard_XXXXX.npz`. The build streams: as soon as a shard and every shard before it are saved, the
+driver writes its episodes into the dataset (`stream.DatasetStream`), so writing overlaps planning, the driver
+holds one shard at a time, and the end of a build is only metadata.
+
+Scene i always draws from the generator seeded with (seed, i), so the result does not depend on the number of
+workers or on interruptions: a killed run (even `kill -9`) rerun with the same arguments skips finished shards
+and writes the dataset again from all of them, so no finished episode is lost and none is duplicated. Failed
+problems are kept in the shards with their reason and reported in the card and in `meta/avoid_everything.json`.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import time
@@ -23,12 +29,24 @@ import numpy as np
 
 from lerobot_avoid_everything._resources import check_repo_id, resolve_path
 from lerobot_avoid_everything.contract import MAX_CUBOIDS, MAX_CYLINDERS
-from lerobot_avoid_everything.data.writer import SPLITS, Episode, check_root, root_lock, write_dataset
+from lerobot_avoid_everything.data.stream import (
+    EpisodeBatch,
+    concat,
+    episode_frames,
+    episode_stats,
+    prepare,
+    stack_stats,
+    unstack_stats,
+)
+from lerobot_avoid_everything.data.writer import SPLITS, Episode, check_root, root_lock, write_stream
 from lerobot_avoid_everything.scenes.families import FAMILIES
 from lerobot_avoid_everything.task import GOAL_RULE
 
 SHARDS = "shard_[0-9][0-9][0-9][0-9][0-9].npz"  # finished shards, in `<root>.shards`
 PARTIAL_SHARDS = "shard_*.tmp.npz"  # a shard being written (renamed to its name when complete)
+# How scenes are grouped into shards: of one split each, in the dataset's order (`GenerationConfig.shard_scenes`).
+SHARD_LAYOUT = "by_split"
+WRITE_BATCH = 256  # episodes the driver gathers from consecutive saved shards into one write
 
 
 @dataclass
@@ -47,6 +65,9 @@ class GenerationConfig:
     # Recorded, not chosen: how each episode's goal configuration was chosen (`task.choose_goal`). Shards of
     # another rule (or of none: earlier builds planned to any of 8 IK solutions) are never resumed into this one.
     goal_rule: str = GOAL_RULE
+    # Recorded, not chosen: shards of another layout (earlier builds mixed the splits in a shard) hold other
+    # scenes under the same shard number, so they are never resumed into this one.
+    shard_layout: str = SHARD_LAYOUT
 
     def __post_init__(self) -> None:
         bad = [f for f in self.family.split(",") if f not in FAMILIES]
@@ -74,9 +95,14 @@ class GenerationConfig:
     def scene_family(self, scene_index: int) -> str:
         return self.families[scene_index % len(self.families)]
 
-    @property
-    def num_shards(self) -> int:
-        return -(-self.num_scenes // self.scenes_per_shard)
+    def shard_scenes(self) -> list[list[int]]:
+        """The scenes of each shard: of one split each, train's first, then val's, then test's, in scene order
+        within each: the order the dataset holds them, so a shard is written as soon as those before it are."""
+        by_split: dict[str, list[int]] = {s: [] for s in SPLITS}
+        for i in range(self.num_scenes):
+            by_split[scene_split(self.seed, i, self.split)].append(i)
+        n = self.scenes_per_shard
+        return [scenes[k : k + n] for scenes in by_split.values() for k in range(0, len(scenes), n)]
 
 
 def scene_split(seed: int, scene_index: int, fractions: tuple[float, float, float]) -> str:
@@ -97,9 +123,9 @@ def _scene_failure(scene_index: int, reason: str) -> dict:
     }
 
 
-def generate_shard(cfg: GenerationConfig, shard: int, shard_dir: str) -> dict:
+def generate_shard(cfg: GenerationConfig, shard: int, scenes: list[int], shard_dir: str) -> dict:
     """Plan the shard's scenes and save them to `shard_dir/shard_XXXXX.npz` atomically; returns its stats."""
-    stats, data = plan_shard(cfg, shard)
+    stats, data = plan_shard(cfg, shard, scenes)
     save_shard(Path(shard_dir), shard, data)
     return stats
 
@@ -112,8 +138,9 @@ def save_shard(shard_dir: Path, shard: int, data: bytes) -> None:
     os.replace(tmp, path)
 
 
-def plan_shard(cfg: GenerationConfig, shard: int) -> tuple[dict, bytes]:
-    """Plan the shard's scenes: `(stats, the shard file's bytes)`. Writes nothing, so it runs wherever a worker
+def plan_shard(cfg: GenerationConfig, shard: int, scenes: list[int]) -> tuple[dict, bytes]:
+    """Plan the shard's `scenes` (`cfg.shard_scenes()[shard]`): `(stats, the shard file's bytes)`, the file
+    holding the trajectories and each episode's LeRobot statistics. Writes nothing, so it runs wherever a worker
     is (a Ray node without access to the driver's disk) and the driver saves what comes back."""
     import io
 
@@ -127,8 +154,7 @@ def plan_shard(cfg: GenerationConfig, shard: int) -> tuple[dict, bytes]:
     torch.set_num_threads(1)
     expert_cfg = ExpertConfig(**cfg.expert)
     records, arrays = [], {}
-    first = shard * cfg.scenes_per_shard
-    for scene_index in range(first, min(first + cfg.scenes_per_shard, cfg.num_scenes)):
+    for scene_index in scenes:
         rng = np.random.default_rng([cfg.seed, scene_index])
         try:
             family = cfg.scene_family(scene_index)
@@ -174,68 +200,87 @@ def plan_shard(cfg: GenerationConfig, shard: int) -> tuple[dict, bytes]:
                     "length": int(len(result.trajectory)) if result.success else 0,
                 }
             )
+    # The episodes' statistics are LeRobot's (`compute_episode_stats`), taken here beside the planning so that
+    # the driver, which writes every shard, only places them.
+    frames = [
+        episode_frames(e, expert_cfg.fps, cfg.max_cuboids, cfg.max_cylinders) for e in _episodes(cfg, records, arrays)
+    ]
+    arrays.update(stack_stats([episode_stats(f, cfg.max_cuboids, cfg.max_cylinders) for f in frames]))
     params = np.array(json.dumps(asdict(cfg)))  # each shard says what it was made with (resumes check it)
     buffer = io.BytesIO()
     np.savez_compressed(buffer, records=np.array(json.dumps(records)), params=params, **arrays)
-    stats = {"shard": shard, "solved": sum(r["success"] for r in records), "problems": len(records)}
+    stats = {
+        "shard": shard,
+        "solved": sum(r["success"] for r in records),
+        "problems": len(records),
+        "finished_at": time.time(),  # the build's planning time ends with its last shard's (nodes' clocks agree)
+    }
     return stats, buffer.getvalue()
 
 
-def load_shards(cfg: GenerationConfig, shard_dir: Path) -> tuple[list[Episode], list[dict]]:
-    episodes, records = [], []
-    for shard in range(cfg.num_shards):
-        with np.load(shard_dir / f"shard_{shard:05d}.npz") as data:
-            recs = json.loads(str(data["records"]))
-            for r in recs:
-                records.append(r)
-                if not r["success"]:  # failed problems and scenes stay in the records, with their reason
-                    continue
-                key = f"{r['scene_index']}_{r['problem']}"
-                episodes.append(
-                    Episode(
-                        trajectory=data[f"traj_{key}"],
-                        target=data[f"target_{key}"],
-                        goal=data[f"goal_{key}"],
-                        cuboids=data[f"cuboids_{r['scene_index']}"],
-                        cylinders=data[f"cylinders_{r['scene_index']}"],
-                        task=f"{cfg.scene_family(r['scene_index'])}/{r['type']}",
-                        split=scene_split(cfg.seed, r["scene_index"], cfg.split),
-                        scene_index=r["scene_index"],
-                    )
-                )
-    return episodes, records
+def _episodes(cfg: GenerationConfig, records: list[dict], data) -> list[Episode]:
+    """The solved problems of a shard's `records` as episodes, from its arrays (a shard file or its dict)."""
+    episodes = []
+    for r in records:
+        if not r["success"]:  # failed problems and scenes stay in the records, with their reason
+            continue
+        key = f"{r['scene_index']}_{r['problem']}"
+        episodes.append(
+            Episode(
+                trajectory=data[f"traj_{key}"],
+                target=data[f"target_{key}"],
+                goal=data[f"goal_{key}"],
+                cuboids=data[f"cuboids_{r['scene_index']}"],
+                cylinders=data[f"cylinders_{r['scene_index']}"],
+                task=f"{cfg.scene_family(r['scene_index'])}/{r['type']}",
+                split=scene_split(cfg.seed, r["scene_index"], cfg.split),
+                scene_index=r["scene_index"],
+            )
+        )
+    return episodes
 
 
-def _run_local(cfg: GenerationConfig, todo: list[int], shard_dir: Path, workers: int, bar) -> None:
+def read_shard(cfg: GenerationConfig, path: Path, fps: int) -> tuple[EpisodeBatch, list[dict]]:
+    """A saved shard as the batch the dataset stream writes (its statistics as the worker took them), and its
+    records (every problem, solved or not)."""
+    with np.load(path) as data:
+        records = json.loads(str(data["records"]))
+        stats = unstack_stats(data) if "stats" in data.files else None  # None: taken here
+        return prepare(_episodes(cfg, records, data), fps, cfg.max_cuboids, cfg.max_cylinders, stats), records
+
+
+def _run_local(cfg: GenerationConfig, todo: dict[int, list[int]], shard_dir: Path, workers: int):
+    """Plan the `todo` shards (number -> scenes) on local processes, yielding each one's stats once it is saved."""
     import multiprocessing as mp
 
     if workers <= 1:
-        for shard in todo:
-            bar.update_with(generate_shard(cfg, shard, str(shard_dir)))
+        for shard, scenes in todo.items():
+            yield generate_shard(cfg, shard, scenes, str(shard_dir))
         return
     with mp.get_context("spawn").Pool(workers) as pool:
-        for stats in pool.imap_unordered(_shard_task, [(cfg, s, str(shard_dir)) for s in todo]):
-            bar.update_with(stats)
+        jobs = [(cfg, shard, scenes, str(shard_dir)) for shard, scenes in todo.items()]
+        yield from pool.imap_unordered(_shard_task, jobs)
 
 
 def _shard_task(args: tuple) -> dict:
     return generate_shard(*args)
 
 
-NODES = "nodes.json"  # in the shard folder: which Ray node planned each shard
+NODES = "nodes.jsonl"  # in the shard folder: which Ray node planned each shard, one line per shard
 
 
-def _plan_on_node(cfg: GenerationConfig, shard: int) -> tuple[dict, bytes, str]:
+def _plan_on_node(cfg: GenerationConfig, shard: int, scenes: list[int]) -> tuple[dict, bytes, str]:
     import ray
 
-    stats, data = plan_shard(cfg, shard)
+    stats, data = plan_shard(cfg, shard, scenes)
     return stats, data, ray.get_runtime_context().get_node_id()
 
 
-def _run_ray(cfg: GenerationConfig, todo: list[int], shard_dir: Path, workers: int, address: str | None, bar) -> None:
+def _run_ray(cfg: GenerationConfig, todo: dict[int, list[int]], shard_dir: Path, workers: int, address: str | None):
     """Each shard a Ray task wherever the cluster has a CPU; its file comes back through the object store and
-    the driver saves it as it arrives, so a worker node needs no access to `--root` and a killed run keeps every
-    shard that arrived."""
+    the driver saves it as it arrives (yielding its stats), so a worker node needs no access to `--root` and a
+    killed run keeps every shard that arrived. Which node planned it is appended to `nodes.jsonl`: one line per
+    shard, never the whole table again."""
     import ray
 
     ray.init(
@@ -245,29 +290,34 @@ def _run_ray(cfg: GenerationConfig, todo: list[int], shard_dir: Path, workers: i
         ignore_reinit_error=True,
         log_to_driver=False,
     )
-    nodes_path = shard_dir / NODES
-    nodes = _read_json(nodes_path, "which node planned each shard") if nodes_path.exists() else {}
     try:
         task = ray.remote(num_cpus=1)(_plan_on_node)
-        pending = [task.remote(cfg, s) for s in todo]
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            stats, data, node = ray.get(done[0])
-            save_shard(shard_dir, stats["shard"], data)
-            nodes[str(stats["shard"])] = node
-            tmp = nodes_path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(nodes, indent=1))
-            os.replace(tmp, nodes_path)
-            bar.update_with(stats)
+        pending = [task.remote(cfg, shard, scenes) for shard, scenes in todo.items()]
+        with open(shard_dir / NODES, "a") as nodes:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                stats, data, node = ray.get(done[0])
+                save_shard(shard_dir, stats["shard"], data)
+                nodes.write(json.dumps({"shard": stats["shard"], "node": node}) + "\n")
+                nodes.flush()
+                yield stats
     finally:
         ray.shutdown()
 
 
 def _shards_by_node(shard_dir: Path) -> dict[str, int] | None:
+    """How many shards each node planned, by the last line of each shard (a line cut by a kill is skipped)."""
     path = shard_dir / NODES
     if not path.exists():
         return None
-    return dict(Counter(_read_json(path, "which node planned each shard").values()))
+    node_of = {}
+    for line in path.read_text().splitlines():
+        try:
+            entry = json.loads(line)
+        except ValueError:
+            continue
+        node_of[entry["shard"]] = entry["node"]
+    return dict(Counter(node_of.values()))
 
 
 class _Progress:
@@ -275,38 +325,64 @@ class _Progress:
         from tqdm import tqdm
 
         self.bar = tqdm(total=total, initial=already, desc="shards", unit="shard")
-        self.solved = self.problems = 0
+        self.solved = self.problems = self.episodes_written = 0
         self.t0 = time.perf_counter()
 
     def update_with(self, stats: dict) -> None:
         self.solved += stats["solved"]
         self.problems += stats["problems"]
-        rate = self.solved / max(time.perf_counter() - self.t0, 1e-9)
-        self.bar.set_postfix(solved=f"{self.solved}/{self.problems}", rate=f"{rate:.2f}/s")
+        self.written(0)
         self.bar.update(1)
+
+    def written(self, episodes: int) -> None:
+        self.episodes_written += episodes
+        self.bar.set_postfix(
+            solved=f"{self.solved}/{self.problems}",
+            rate=f"{self.solved / max(time.perf_counter() - self.t0, 1e-9):.2f}/s",
+            written=self.episodes_written,
+        )
 
     def close(self) -> None:
         self.bar.close()
 
 
-def summarize(all_records: list[dict]) -> dict:
-    records = [r for r in all_records if r["problem"] >= 0]
-    ok = [r for r in records if r["success"]]
-    reasons = dict(Counter(r["reason"] for r in records if not r["success"]))
-    times = [r["planning_time"] + r["smoothing_time"] for r in records]
-    lengths = [r["length"] for r in ok]
-    return {
-        "problems": len(records),
-        "solved": len(ok),
-        "solve_rate": len(ok) / max(len(records), 1),
-        "failures": reasons,
-        "mean_time_per_problem_s": float(np.mean(times)) if times else 0.0,
-        "mean_length": float(np.mean(lengths)) if lengths else 0.0,
-        "max_length": int(max(lengths)) if lengths else 0,
-        "scenes_without_problems": sum(1 for r in all_records if r["problem"] < 0),
-        # Problems whose planning the time cap ended before the check budget: not reproducible on another machine.
-        "time_capped_problems": sum(1 for r in records if r.get("time_capped")),
-    }
+class _Summary:
+    """The build's statistics over every shard's records, folded in shard by shard (never all held at once)."""
+
+    def __init__(self) -> None:
+        self.problems = self.solved = self.scenes_without_problems = self.time_capped = 0
+        self.time_s = 0.0
+        self.length_sum = self.max_length = 0
+        self.failures: Counter = Counter()
+
+    def add(self, records: list[dict]) -> None:
+        for r in records:
+            if r["problem"] < 0:
+                self.scenes_without_problems += 1
+                continue
+            self.problems += 1
+            self.time_s += r["planning_time"] + r["smoothing_time"]
+            # Problems whose planning the time cap ended before the check budget: not reproducible elsewhere.
+            self.time_capped += bool(r.get("time_capped"))
+            if r["success"]:
+                self.solved += 1
+                self.length_sum += r["length"]
+                self.max_length = max(self.max_length, r["length"])
+            else:
+                self.failures[r["reason"]] += 1
+
+    def result(self) -> dict:
+        return {
+            "problems": self.problems,
+            "solved": self.solved,
+            "solve_rate": self.solved / max(self.problems, 1),
+            "failures": dict(self.failures),
+            "mean_time_per_problem_s": self.time_s / self.problems if self.problems else 0.0,
+            "mean_length": self.length_sum / self.solved if self.solved else 0.0,
+            "max_length": self.max_length,
+            "scenes_without_problems": self.scenes_without_problems,
+            "time_capped_problems": self.time_capped,
+        }
 
 
 def render_card(cfg: GenerationConfig, repo_id: str, stats: dict, splits: dict, fps: int) -> str:
@@ -337,14 +413,20 @@ def build(
     ray_address: str | None = None,
     progress: bool = True,
     overwrite: bool = False,
+    timing: dict | None = None,
 ) -> dict:
     """Generate (or resume) and write the dataset; returns the summary written to meta/avoid_everything.json.
 
     Before any planning: the expert settings are validated, `root` must be new, empty or this builder's dataset
     of the same parameters (`overwrite` replaces anything), the shard folder must hold only shards of these
-    parameters, and no other writer may be using the root (`root_lock`, held for the whole build)."""
+    parameters, and no other writer may be using the root (`root_lock`, held for the whole build). `timing`, when
+    given, receives the wall time, the planning time (until the last shard planned by this run was finished),
+    the driver's CPU time spent reading shards and writing them, and the driver's peak resident memory."""
+    import resource
+
     from lerobot_avoid_everything.expert import ExpertConfig
 
+    t0 = time.perf_counter()
     expert_cfg = ExpertConfig(**cfg.expert)
     _check_scene_rows(cfg)
     check_repo_id(repo_id, "repo_id")
@@ -352,6 +434,9 @@ def build(
     params = json.loads(json.dumps(asdict(cfg)))  # as stored (tuples become lists)
     check_root(root, params, overwrite)
     shard_dir = root.parent / f"{root.name}.shards"
+    shards = cfg.shard_scenes()
+    summary_stats = _Summary()
+    clock = {"planning_s": 0.0, "writing_cpu_s": 0.0}
     with root_lock(root, "generate"):
         shard_dir.mkdir(parents=True, exist_ok=True)
         # A shard being written when a run was killed is incomplete (it becomes a shard only by the atomic rename):
@@ -360,42 +445,79 @@ def build(
             partial.unlink()
         _check_shards(shard_dir, params)
         (shard_dir / "generation.json").write_text(json.dumps(params, indent=2))
-        todo = [s for s in range(cfg.num_shards) if not (shard_dir / f"shard_{s:05d}.npz").exists()]
-        bar = _Progress(cfg.num_shards, cfg.num_shards - len(todo))
-        try:
-            if use_ray:
-                _run_ray(cfg, todo, shard_dir, workers, ray_address, bar)
-            else:
-                _run_local(cfg, todo, shard_dir, workers, bar)
-        finally:
-            bar.close()
-        episodes, records = load_shards(cfg, shard_dir)
-        if not episodes:
-            raise RuntimeError(f"no problem was solved ({summarize(records)['failures']}); nothing to write")
-        stats = summarize(records)
-        summary = {"generation": params, "expert": expert_cfg.to_dict(), "statistics": stats}
-        by_node = _shards_by_node(shard_dir) if use_ray else None
-        if by_node is not None:  # every shard planned on Ray so far, this run's and a resumed one's
-            summary["ray_shards_by_node"] = by_node
+        saved = {s for s in range(len(shards)) if (shard_dir / f"shard_{s:05d}.npz").exists()}
+        todo = {s: scenes for s, scenes in enumerate(shards) if s not in saved}
+        if use_ray:
+            planned = _run_ray(cfg, todo, shard_dir, workers, ray_address)
+        else:
+            planned = _run_local(cfg, todo, shard_dir, workers)
 
-        def finish(folder: Path, ordered: list[Episode], splits: dict) -> None:
-            summary.update(splits=splits, episode_scene_index=[e.scene_index for e in ordered])
+        def finish(folder: Path, stream) -> None:
+            stats = summary_stats.result()
+            summary.update(
+                generation=params,
+                expert=expert_cfg.to_dict(),
+                statistics=stats,
+                **({"ray_shards_by_node": _shards_by_node(shard_dir)} if use_ray else {}),
+                splits=stream.splits,
+                episode_scene_index=stream.scene_index.tolist(),
+            )
             (folder / "meta" / "avoid_everything.json").write_text(json.dumps(summary, indent=2))
-            (folder / "README.md").write_text(render_card(cfg, repo_id, stats, splits, expert_cfg.fps))
+            (folder / "README.md").write_text(render_card(cfg, repo_id, stats, stream.splits, expert_cfg.fps))
 
-        write_dataset(
+        summary: dict = {}
+        write_stream(
             root,
             repo_id,
-            episodes,
             expert_cfg.fps,
             cfg.max_cuboids,
             cfg.max_cylinders,
-            progress,
+            _in_order(cfg, shard_dir, len(shards), saved, planned, expert_cfg.fps, summary_stats, clock),
             params,
             overwrite,
             finish=finish,
         )
+    if timing is not None:
+        timing.update(
+            clock,
+            wall_s=time.perf_counter() - t0,
+            driver_peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            episodes=summary_stats.solved,
+        )
     return summary
+
+
+def _in_order(cfg, shard_dir: Path, total: int, saved: set[int], planned, fps: int, summary: _Summary, clock: dict):
+    """The saved shards' episodes, in shard order, each as soon as it and every shard before it are saved (`saved`
+    grows as `planned` yields each finished shard's stats): the batches the build's dataset stream writes."""
+    bar = _Progress(total, len(saved))
+    start = time.time()
+    try:
+        written = 0
+        for stats in itertools.chain([None], planned):
+            if stats is not None:
+                saved.add(stats["shard"])
+                # When the worker finished it (not when the driver, busy writing, took it in).
+                clock["planning_s"] = max(clock["planning_s"], stats["finished_at"] - start)
+                bar.update_with(stats)
+            while written in saved:
+                t = time.process_time()  # the driver's CPU: the planning workers share the machine
+                # The saved shards from here on, up to WRITE_BATCH episodes: one write for several small shards (a
+                # write has a fixed cost), never more than that many episodes held.
+                ready = []
+                while written in saved and sum(len(b.lengths) for b in ready) < WRITE_BATCH:
+                    batch, records = read_shard(cfg, shard_dir / f"shard_{written:05d}.npz", fps)
+                    summary.add(records)
+                    ready.append(batch)
+                    written += 1
+                batch = concat(ready)
+                yield batch  # the stream writes it before it asks for the next
+                clock["writing_cpu_s"] += time.process_time() - t
+                bar.written(len(batch.lengths))
+    finally:
+        bar.close()
+    if not summary.solved:
+        raise RuntimeError(f"no problem was solved ({summary.result()['failures']}); nothing to write")
 
 
 def _check_scene_rows(cfg: GenerationConfig, probes: int = 32) -> None:

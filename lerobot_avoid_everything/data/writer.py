@@ -1,8 +1,7 @@
-"""Write expert trajectories as a LeRobotDataset v3 with exactly the features of the data contract.
+"""Install LeRobotDatasets v3 of the data contract at a root, safely: the files come from `stream.DatasetStream`.
 
-One episode per trajectory; frame t holds the state at t and, as the action, the state at t + 1 (the last
-frame's action repeats its state: "stay"). Episodes are written split by split (train, val, test), so each
-split is a contiguous episode range, recorded in `meta/info.json` under `splits` as LeRobot expects.
+One episode per trajectory (`stream.episode_frames`). Episodes are written split by split (train, val, test),
+so each split is a contiguous episode range, recorded in `meta/info.json` under `splits` as LeRobot expects.
 
 Nothing the writer did not write is ever deleted, and a root is never left half-installed:
 - `root` is resolved first (symlinks included), so the lock and every check see the folder it leads to;
@@ -31,60 +30,19 @@ import shutil
 import sys
 import time
 import uuid
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
-import numpy as np
-from lerobot.utils.constants import ACTION, OBS_STATE
-
 from lerobot_avoid_everything._resources import FolderInUseError, folder_lock, resolve_path
-from lerobot_avoid_everything.contract import OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
-from lerobot_avoid_everything.geometry.scene import CUBOID_DIM, CYLINDER_DIM
-from lerobot_avoid_everything.robot.constants import JOINT_NAMES
+from lerobot_avoid_everything.data.stream import SPLITS, DatasetStream, Episode, EpisodeBatch, features, prepare
 
-SPLITS = ("train", "val", "test")
-ROBOT_TYPE = "franka_panda"
+__all__ = ["SPLITS", "Episode", "features", "check_root", "root_lock", "write_dataset", "write_stream"]
 MARKER = "avoid_everything_writer.json"  # in meta/: this writer made the dataset, from these parameters
 PARTIAL_OWNER = "avoid_everything_partial.json"  # in <root>.partial/: whose interrupted write this is
 # A marker written before the file table: LeRobot's own layout counts as the writer's.
 LEGACY_LAYOUT = ("data", "meta", "README.md")
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class Episode:
-    trajectory: np.ndarray  # (T, 7) rad
-    target: np.ndarray  # (7,) xyz + wxyz
-    cuboids: np.ndarray  # (K', 10) rows of this scene (padded later)
-    cylinders: np.ndarray  # (M', 9)
-    task: str  # "<family>/<problem type>"
-    split: str = "train"
-    scene_index: int = -1
-    # (7,) rad, the goal configuration of the problem (`task.choose_goal`); None: the trajectory's last state,
-    # where the expert ended (converted reference data, whose rule is unknown).
-    goal: np.ndarray | None = None
-
-
-def features(max_cuboids: int, max_cylinders: int) -> dict:
-    joints = list(JOINT_NAMES)
-    return {
-        OBS_STATE: {"dtype": "float32", "shape": (7,), "names": joints},
-        OBS_TARGET: {"dtype": "float32", "shape": (7,), "names": ["x", "y", "z", "qw", "qx", "qy", "qz"]},
-        OBS_GOAL: {"dtype": "float32", "shape": (7,), "names": joints},
-        OBS_SCENE_CUBOIDS: {"dtype": "float32", "shape": (max_cuboids, CUBOID_DIM), "names": None},
-        OBS_SCENE_CYLINDERS: {"dtype": "float32", "shape": (max_cylinders, CYLINDER_DIM), "names": None},
-        ACTION: {"dtype": "float32", "shape": (7,), "names": joints},
-    }
-
-
-def _pad(rows: np.ndarray, n: int, width: int, name: str) -> np.ndarray:
-    rows = np.asarray(rows, dtype=np.float32).reshape(-1, width)
-    if len(rows) > n:
-        raise ValueError(f"a scene has {len(rows)} {name} rows but the dataset holds {n}; raise --max-{name}")
-    out = np.zeros((n, width), dtype=np.float32)
-    out[: len(rows)] = rows
-    return out
 
 
 def check_root(root: Path, params: dict | None = None, overwrite: bool = False) -> None:
@@ -322,6 +280,51 @@ def _remove_partial(partial: Path) -> None:
     partial.rmdir()
 
 
+def write_stream(
+    root: Path,
+    repo_id: str,
+    fps: int,
+    max_cuboids: int,
+    max_cylinders: int,
+    batches: Iterable[EpisodeBatch],
+    params: dict | None = None,
+    overwrite: bool = False,
+    finish: Callable[[Path, DatasetStream], None] | None = None,
+) -> DatasetStream:
+    """Write the dataset at `root` from `batches` as they come (see `check_root` for when an existing root is
+    written into): each batch is written before the next is asked for, so a generator that plans as it yields
+    (`generation.build`) overlaps planning and writing. `finish(folder, stream)`, when given, writes its own files
+    (a card, a summary) into the finished dataset before it is moved into `root`, so they are the write's too.
+    Returns the closed stream (its `splits`, `scene_index`, counts)."""
+    root = resolve_path(root, "root")
+    with root_lock(root):
+        _recover(root)
+        check_root(root, params, overwrite)
+        partial = _partial_of(root)
+        partial.mkdir(parents=True)
+        (partial / PARTIAL_OWNER).write_text(json.dumps({"root": str(root), "pid": os.getpid()}))
+        new = partial / "dataset"
+        stream = DatasetStream(new, repo_id, fps, max_cuboids, max_cylinders)
+        for batch in batches:
+            stream.append(batch)
+        stream.close()
+        if finish is not None:
+            finish(new, stream)
+        marker = {
+            "writer": "lerobot_avoid_everything",
+            "params": None if params is None else _as_stored(params),
+            "write_id": uuid.uuid4().hex,
+            # Whether every value written is finite: training then reads only the data files changed since the
+            # write (their size or mtime differs from the table) to find a NaN (`frames.check_all_finite`).
+            "frames_finite": stream.finite,
+        }
+        marker["files"] = _file_table(new)  # the marker itself is always the writer's (`_owned_files`)
+        (new / "meta" / MARKER).write_text(json.dumps(marker, indent=2))
+        _install(new, root, partial, overwrite)
+        _remove_partial(partial)
+    return stream
+
+
 def write_dataset(
     root: Path,
     repo_id: str,
@@ -332,85 +335,21 @@ def write_dataset(
     progress: bool = True,
     params: dict | None = None,
     overwrite: bool = False,
-    finish=None,
-) -> tuple[list[Episode], dict[str, str]]:
-    """Write the dataset at `root` (see `check_root` for when an existing one is written into); returns
-    (episodes in written order, splits). `finish(folder, ordered, splits)`, when given, writes its own files (a
-    card, a summary) into the finished dataset before it is moved into `root`, so they are the write's too."""
-    root = resolve_path(root, "root")
-    with root_lock(root):
-        _recover(root)
-        check_root(root, params, overwrite)
-        partial = _partial_of(root)
-        partial.mkdir(parents=True)
-        (partial / PARTIAL_OWNER).write_text(json.dumps({"root": str(root), "pid": os.getpid()}))
-        new = partial / "dataset"
-        ordered, splits = _write(new, repo_id, episodes, fps, max_cuboids, max_cylinders, progress)
-        if finish is not None:
-            finish(new, ordered, splits)
-        marker = {
-            "writer": "lerobot_avoid_everything",
-            "params": None if params is None else _as_stored(params),
-            "write_id": uuid.uuid4().hex,
-        }
-        # Whether every value written is finite: training then reads only the data files changed since the write
-        # (their size or mtime differs from the table) to find a NaN (`frames.check_all_finite`).
-        marker["frames_finite"] = all(
-            np.isfinite(np.asarray(a, dtype=np.float64)).all()
-            for e in ordered
-            for a in (e.trajectory, e.target, e.cuboids, e.cylinders, *(() if e.goal is None else (e.goal,)))
-        )
-        marker["files"] = _file_table(new)  # the marker itself is always the writer's (`_owned_files`)
-        (new / "meta" / MARKER).write_text(json.dumps(marker, indent=2))
-        _install(new, root, partial, overwrite)
-        _remove_partial(partial)
-    return ordered, splits
-
-
-def _write(
-    folder: Path, repo_id: str, episodes: list[Episode], fps: int, max_cuboids: int, max_cylinders: int, progress: bool
-) -> tuple[list[Episode], dict[str, str]]:
-    import datasets
-    from lerobot.datasets.io_utils import write_info
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    finish: Callable[[Path, DatasetStream], None] | None = None,
+    batch_size: int = 256,
+) -> dict[str, str]:
+    """`write_stream` of episodes held in memory (the converter's, a DAgger round's), in batches of `batch_size`
+    (their statistics computed here); returns the splits."""
     from tqdm import tqdm
 
-    datasets.disable_progress_bars()  # one "Map" bar per saved episode otherwise; ours counts episodes
-    ds = LeRobotDataset.create(
-        repo_id,
-        fps=fps,
-        features=features(max_cuboids, max_cylinders),
-        root=folder,
-        robot_type=ROBOT_TYPE,
-        use_videos=False,
-    )
     ordered = [e for split in SPLITS for e in episodes if e.split == split]
-    for ep in tqdm(ordered, desc="writing episodes", disable=not progress, unit="ep"):
-        cub = _pad(ep.cuboids, max_cuboids, CUBOID_DIM, "cuboids")
-        cyl = _pad(ep.cylinders, max_cylinders, CYLINDER_DIM, "cylinders")
-        traj = np.asarray(ep.trajectory, dtype=np.float32)
-        target = np.asarray(ep.target, dtype=np.float32)
-        goal = traj[-1] if ep.goal is None else np.asarray(ep.goal, dtype=np.float32)
-        for t in range(len(traj)):
-            ds.add_frame(
-                {
-                    OBS_STATE: traj[t],
-                    OBS_TARGET: target,
-                    OBS_GOAL: goal,
-                    OBS_SCENE_CUBOIDS: cub,
-                    OBS_SCENE_CYLINDERS: cyl,
-                    ACTION: traj[min(t + 1, len(traj) - 1)],
-                    "task": ep.task,
-                }
-            )
-        ds.save_episode()
-    ds.finalize()
-    splits, start = {}, 0
-    for split in SPLITS:
-        n = sum(1 for e in ordered if e.split == split)
-        if n:
-            splits[split] = f"{start}:{start + n}"
-        start += n
-    ds.meta.info.splits = splits
-    write_info(ds.meta.info, ds.root)
-    return ordered, splits
+
+    def batches():
+        with tqdm(total=len(ordered), desc="writing episodes", disable=not progress, unit="ep") as bar:
+            for start in range(0, len(ordered), batch_size):
+                chunk = ordered[start : start + batch_size]
+                yield prepare(chunk, fps, max_cuboids, max_cylinders)
+                bar.update(len(chunk))
+
+    stream = write_stream(root, repo_id, fps, max_cuboids, max_cylinders, batches(), params, overwrite, finish)
+    return stream.splits
