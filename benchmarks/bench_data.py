@@ -25,6 +25,7 @@ from bench_foundation import FORMER_CHECKER  # noqa: E402
 from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker  # noqa: E402
 from lerobot_avoid_everything.expert import ExpertConfig, path_length, planner, solve  # noqa: E402
 from lerobot_avoid_everything.scenes import FAMILIES, sample_scene_and_problems  # noqa: E402
+from lerobot_avoid_everything.task import NoAdmissibleGoalError, choose_goal, observed_checker  # noqa: E402
 
 # The shortcut loop before its geometry was compiled (the former expert's smoothing).
 FORMER_SHORTCUT = "a6b2094"
@@ -64,9 +65,14 @@ def family_row(
         former_checker = former.PlannerCollisionChecker(*scene.arrays(), margin=cfg.margin)
         for k, p in enumerate(problems[: n_problems - attempted]):
             attempted += 1
-            r = solve(checker, p.start, p.goals, cfg, np.random.default_rng([seed, scene_index, k]))
+            try:  # the goal the data is planned to: the task's rule, one per problem
+                goal = choose_goal(p.target_pose, p.start, observed_checker(*scene.arrays()))[None]
+            except NoAdmissibleGoalError:
+                failures["no_admissible_goal"] = failures.get("no_admissible_goal", 0) + 1
+                continue
+            r = solve(checker, p.start, goal, cfg, np.random.default_rng([seed, scene_index, k]))
             with former_expert(former_trajectory):
-                old = solve(former_checker, p.start, p.goals, cfg, np.random.default_rng([seed, scene_index, k]))
+                old = solve(former_checker, p.start, goal, cfg, np.random.default_rng([seed, scene_index, k]))
             busy += r.planning_time + r.smoothing_time
             former_busy += old.planning_time + old.smoothing_time
             former_solved += old.success
@@ -78,7 +84,7 @@ def family_row(
                 continue
             solved += 1
             if len(ratios) < n_reference:
-                ref = solve(checker, p.start, p.goals, reference, np.random.default_rng([seed, scene_index, k]))
+                ref = solve(checker, p.start, goal, reference, np.random.default_rng([seed, scene_index, k]))
                 if ref.success:
                     ratios.append(path_length(r.trajectory) / path_length(ref.trajectory))
     ratio = f"{np.mean(ratios):.3f} (n = {len(ratios)})" if ratios else "–"
@@ -147,7 +153,9 @@ def main() -> None:
 
 Machine: {machine()}. Command: `python benchmarks/bench_data.py --problems {args.problems} --reference-problems {args.reference_problems} --time-limit {args.time_limit}`.
 Default expert: {d.planner}, {d.time_limit} s, margin {d.margin} m, {d.shortcut_iterations} shortcut iterations,
-{d.fps} fps, at most {d.max_steps} steps. Rates are solved problems per second of planning + smoothing on one
+{d.fps} fps, at most {d.max_steps} steps, each problem planned to the one goal configuration of the task's rule
+(`task.choose_goal`, as the data is; a problem without an admissible goal counts as attempted, not solved). Rates
+are solved problems per second of planning + smoothing on one
 core (scene and target sampling excluded). The former expert, on the same problems with the same seeds: OMPL's own
 motion validator calling back into Python for every state, the checker of commit {FORMER_CHECKER} and the shortcut
 loop of commit {FORMER_SHORTCUT} (both imported from the repository's history); now OMPL's validator order runs inside

@@ -153,7 +153,9 @@ def plan_shard(cfg: GenerationConfig, shard: int, scenes: list[int]) -> tuple[di
 
     torch.set_num_threads(1)
     expert_cfg = ExpertConfig(**cfg.expert)
-    records, arrays = [], {}
+    records: list[dict] = []
+    scene_rows: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    solved: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (trajectory, target, goal) in record order
     for scene_index in scenes:
         rng = np.random.default_rng([cfg.seed, scene_index])
         try:
@@ -170,10 +172,9 @@ def plan_shard(cfg: GenerationConfig, shard: int, scenes: list[int]) -> tuple[di
             continue
         checker = PlannerCollisionChecker(cub, cyl, margin=expert_cfg.margin)
         goal_checker = observed_checker(cub, cyl)  # the scene is fully observed here
-        arrays[f"cuboids_{scene_index}"], arrays[f"cylinders_{scene_index}"] = cub, cyl
+        scene_rows[scene_index] = cub, cyl
         for k, problem in enumerate(problems):
             expert_cfg.seed = int(rng.integers(2**31 - 1))
-            key = f"{scene_index}_{k}"
             try:
                 goal = choose_goal(problem.target_pose, problem.start, goal_checker)
             except NoAdmissibleGoalError:
@@ -183,10 +184,8 @@ def plan_shard(cfg: GenerationConfig, shard: int, scenes: list[int]) -> tuple[di
                 # every rollout hands the policy. A problem whose chosen goal the expert cannot reach is dropped
                 # (kept in the records with its reason), never planned to another solution.
                 result = solve(checker, problem.start, goal[None], expert_cfg, rng)
-                arrays[f"goal_{key}"] = goal.astype(np.float32)
             if result.success:
-                arrays[f"traj_{key}"] = result.trajectory.astype(np.float32)
-            arrays[f"target_{key}"] = problem.target_pose.astype(np.float32)
+                solved.append((result.trajectory, problem.target_pose, goal))
             records.append(
                 {
                     "scene_index": scene_index,
@@ -200,6 +199,7 @@ def plan_shard(cfg: GenerationConfig, shard: int, scenes: list[int]) -> tuple[di
                     "length": int(len(result.trajectory)) if result.success else 0,
                 }
             )
+    arrays = _pack(scene_rows, solved)
     # The episodes' statistics are LeRobot's (`compute_episode_stats`), taken here beside the planning so that
     # the driver, which writes every shard, only places them.
     frames = [
@@ -218,23 +218,50 @@ def plan_shard(cfg: GenerationConfig, shard: int, scenes: list[int]) -> tuple[di
     return stats, buffer.getvalue()
 
 
+def _pack(scene_rows: dict[int, tuple[np.ndarray, np.ndarray]], solved: list[tuple]) -> dict[str, np.ndarray]:
+    """A shard's arrays as a few members (each member of an npz costs a read): the scenes' rows and the solved
+    problems' trajectories, one after the other with their counts, and their targets and goals."""
+    lengths = np.array([len(t) for t, _, _ in solved], dtype=np.int64)
+    return {
+        "scene_index": np.array(list(scene_rows), dtype=np.int64),
+        "scene_cuboid_rows": np.array([len(c) for c, _ in scene_rows.values()], dtype=np.int64),
+        "scene_cylinder_rows": np.array([len(c) for _, c in scene_rows.values()], dtype=np.int64),
+        "cuboids": np.concatenate([c for c, _ in scene_rows.values()] or [np.zeros((0, 10))]).astype(np.float32),
+        "cylinders": np.concatenate([c for _, c in scene_rows.values()] or [np.zeros((0, 9))]).astype(np.float32),
+        "trajectory_lengths": lengths,
+        "trajectories": np.concatenate([t for t, _, _ in solved] or [np.zeros((0, 7))]).astype(np.float32),
+        "targets": np.array([p for _, p, _ in solved], dtype=np.float32).reshape(-1, 7),
+        "goals": np.array([g for _, _, g in solved], dtype=np.float32).reshape(-1, 7),
+    }
+
+
+def _split_rows(values: np.ndarray, counts: np.ndarray) -> list[np.ndarray]:
+    return np.split(values, np.cumsum(counts)[:-1]) if len(counts) else []
+
+
 def _episodes(cfg: GenerationConfig, records: list[dict], data) -> list[Episode]:
-    """The solved problems of a shard's `records` as episodes, from its arrays (a shard file or its dict)."""
+    """The solved problems of a shard's `records` as episodes, from its arrays (`_pack`, or its npz file)."""
+    scenes = [int(i) for i in data["scene_index"]]
+    cuboids = dict(zip(scenes, _split_rows(data["cuboids"], data["scene_cuboid_rows"]), strict=True))
+    cylinders = dict(zip(scenes, _split_rows(data["cylinders"], data["scene_cylinder_rows"]), strict=True))
+    trajectories = _split_rows(data["trajectories"], data["trajectory_lengths"])
+    targets, goals = data["targets"], data["goals"]
+    split_of = {i: scene_split(cfg.seed, i, cfg.split) for i in scenes}
     episodes = []
     for r in records:
         if not r["success"]:  # failed problems and scenes stay in the records, with their reason
             continue
-        key = f"{r['scene_index']}_{r['problem']}"
+        i, e = r["scene_index"], len(episodes)
         episodes.append(
             Episode(
-                trajectory=data[f"traj_{key}"],
-                target=data[f"target_{key}"],
-                goal=data[f"goal_{key}"],
-                cuboids=data[f"cuboids_{r['scene_index']}"],
-                cylinders=data[f"cylinders_{r['scene_index']}"],
-                task=f"{cfg.scene_family(r['scene_index'])}/{r['type']}",
-                split=scene_split(cfg.seed, r["scene_index"], cfg.split),
-                scene_index=r["scene_index"],
+                trajectory=trajectories[e],
+                target=targets[e],
+                goal=goals[e],
+                cuboids=cuboids[i],
+                cylinders=cylinders[i],
+                task=f"{cfg.scene_family(i)}/{r['type']}",
+                split=split_of[i],
+                scene_index=i,
             )
         )
     return episodes

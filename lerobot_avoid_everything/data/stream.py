@@ -1,7 +1,7 @@
 """LeRobot v3 files written a batch of episodes at a time: the writer behind every dataset this project makes.
 
 LeRobot's recording path (`add_frame`, then `save_episode`) builds a `datasets.Dataset` per episode and rewrites
-`info.json` and `stats.json` after each one: 9-14 episodes/s here, slower as the dataset grows. This writer makes
+`info.json` and `stats.json` after each one (benchmarks/RESULTS.md "data_scale" times both). This writer makes
 the same files from whole arrays (tests/dataset_builders/test_stream.py compares the two column by column):
 - a batch's frames are one Arrow table in the schema LeRobot derives from the features
   (`get_hf_features_from_features`), one row group per episode as LeRobot writes them, in files of LeRobot's
@@ -11,11 +11,13 @@ the same files from whole arrays (tests/dataset_builders/test_stream.py compares
   episode's place in the dataset (`index`, `episode_index`, `task_index`), whose statistics the stream takes
   (with the same function) when it writes the episode. (Shifting statistics taken at 0 would not do: LeRobot's
   quantiles come from a histogram whose bins do not shift with the values.)
-- the dataset's statistics are LeRobot's `aggregate_stats`, folded in once per batch; tasks are registered by
-  LeRobot's `save_episode_tasks`; `info.json` and `stats.json` are written once, by LeRobot's `write_info` and
-  `write_stats`, when the stream closes.
-The stream holds one batch at a time, so its memory does not grow with the dataset. Episodes arrive split by
-split (train, val, test): each split is a contiguous range, recorded in `info.json` under `splits`.
+- the episode table's rows are written, and their statistics folded into the dataset's by LeRobot's
+  `aggregate_stats`, `FLUSH_EPISODES` at a time; tasks are registered by LeRobot's `save_episode_tasks`;
+  `info.json` and `stats.json` are written once, by LeRobot's `write_info` and `write_stats`, when the stream
+  closes.
+The stream holds one batch and at most `FLUSH_EPISODES` rows, so its memory does not grow with the dataset.
+Episodes arrive split by split (train, val, test): each split is a contiguous range, recorded in `info.json`
+under `splits`.
 """
 
 from __future__ import annotations
@@ -208,6 +210,7 @@ class DatasetStream:
         from lerobot.datasets.compute_stats import aggregate_stats  # noqa: F401
         from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
         from lerobot.datasets.feature_utils import get_hf_features_from_features
+        from lerobot.datasets.utils import DEFAULT_EPISODES_PATH
 
         datasets.disable_progress_bars()
         self.meta = LeRobotDatasetMetadata.create(
@@ -247,7 +250,7 @@ class DatasetStream:
         )
         self._episodes = _RollingParquet(
             self.root,
-            "meta/episodes/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+            DEFAULT_EPISODES_PATH,
             self.meta.chunks_size,
             self.meta.data_files_size_in_mb,
         )
