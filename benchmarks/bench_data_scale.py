@@ -33,8 +33,9 @@ PAPER_EPISODES = 3_270_000
 PROBLEMS_PER_SCENE = 4
 
 
-def _one_build(root: str, scenes: int, workers: int, ray_address: str | None) -> None:
-    """Run in a fresh process: one build, its timing as JSON on the last line of stdout."""
+def _one_build(root: str, scenes: int, workers: int, ray_address: str | None, overwrite: bool) -> None:
+    """Run in a fresh process: one build (with `overwrite`, of a root whose shards are all planned: the writing
+    alone), its timing as JSON on the last line of stdout."""
     from lerobot_avoid_everything.data.generation import GenerationConfig, build
 
     cfg = GenerationConfig(family="tabletop,cubby", num_scenes=scenes, problems_per_scene=PROBLEMS_PER_SCENE)
@@ -53,8 +54,10 @@ def _one_build(root: str, scenes: int, workers: int, ray_address: str | None) ->
     print(json.dumps(timing))
 
 
-def build_in_process(root: Path, scenes: int, workers: int, ray_address: str | None = None) -> dict:
-    cmd = [sys.executable, __file__, "--one-build", str(root), str(scenes), str(workers)]
+def build_in_process(
+    root: Path, scenes: int, workers: int, ray_address: str | None = None, overwrite: bool = False
+) -> dict:
+    cmd = [sys.executable, __file__, "--one-build", str(root), str(scenes), str(workers), str(int(overwrite))]
     if ray_address:
         cmd.append(ray_address)
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "RAY_USAGE_STATS_ENABLED": "0"}
@@ -171,8 +174,9 @@ def training_side(root: Path) -> dict:
 
 
 def _slope_kb(builds: list[dict]) -> float:
-    big = max(builds, key=lambda b: b["episodes"])
-    small = min(builds, key=lambda b: b["episodes"])
+    """The driver's memory growth per episode between the two largest builds (past the first data file, whose row
+    groups' metadata the writer holds until it closes: a fixed cost, not a per-episode one)."""
+    small, big = sorted(builds, key=lambda b: b["episodes"])[-2:]
     return (
         1024 * (big["driver_peak_rss_mb"] - small["driver_peak_rss_mb"]) / max(big["episodes"] - small["episodes"], 1)
     )
@@ -214,6 +218,8 @@ def main() -> None:
             raise SystemExit(f"{root} exists: remove it (a resumed build would not time its planning)")
         b = build_in_process(root, scenes, args.workers)
         b.update(scenes=scenes, root=str(root))
+        # The same dataset written again from its saved shards: the writer alone, on one core, nothing planning.
+        b["rewrite"] = build_in_process(root, scenes, args.workers, overwrite=True)
         builds.append(b)
         print(json.dumps(b), flush=True)
     ray = _ray_cluster_build(tmp / f"ray_{args.ray_scenes}", args.ray_scenes, args.workers)
@@ -224,6 +230,13 @@ def main() -> None:
     print(json.dumps(writer), flush=True)
     train = training_side(Path(builds[-1]["root"]))
     print(json.dumps(train), flush=True)
+
+    def rewrite_row(b: dict) -> str:
+        r = b["rewrite"]
+        return (
+            f"| {b['episodes']:,} | {r['writing_cpu_s']:.1f} s | {r['episodes'] / r['writing_cpu_s']:,.0f}"
+            f" | {r['wall_s']:.1f} s | {r['driver_peak_rss_mb']:,.0f} MB |"
+        )
 
     def row(label: str, b: dict) -> str:
         return (
@@ -256,8 +269,8 @@ The writers alone, on the same {writer["episodes"]} episodes of the first build 
 | the stream with its statistics (the converter, a DAgger round) | {1 / (1 / writer["stats_per_s"] + 1 / writer["stream_placing"]):.0f} |
 
 Projection to {PAPER_EPISODES / 1e6:.2f} M episodes on nodes like this one ({args.workers} cores each, the largest
-build's planning rate per core, the largest build's writer rate, memory extrapolated from the smallest and largest
-builds' peaks: {_slope_kb(builds):.2f} kB per episode):
+build's planning rate per core, the largest rewrite's writer rate, memory extrapolated from the two largest builds' peaks: {_slope_kb(builds):.2f} kB
+per episode):
 
 | planning nodes | cores | planning | writing (driver) | wall | driver memory |
 |---|---|---|---|---|---|
@@ -279,6 +292,12 @@ Training side, on the largest build ({train["frames"]:,} frames, {train["data_mb
 
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "--one-build":
-        _one_build(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), sys.argv[5] if len(sys.argv) > 5 else None)
+        _one_build(
+            sys.argv[2],
+            int(sys.argv[3]),
+            int(sys.argv[4]),
+            sys.argv[6] if len(sys.argv) > 6 else None,
+            bool(int(sys.argv[5])),
+        )
     else:
         main()

@@ -39,6 +39,10 @@ ROBOT_TYPE = "franka_panda"
 # The columns whose values depend on where an episode lands in the dataset: the stream takes their statistics.
 PLACED = ("index", "episode_index", "task_index")
 FLUSH_EPISODES = 256  # episode-table rows (and their statistics) buffered before they are written (folded)
+# LeRobot's size of a data file, here 10 MB, not its 100: a parquet writer holds the metadata of every row group of
+# its open file (~10 kB each, one per episode), which at 100 MB (~25,000 episodes) is ~250 MB of the driver's
+# memory. 10 MB files (~2,500 episodes) hold it to ~25 MB; 3.27 M episodes are then ~1,300 files.
+DATA_FILE_MB = 10
 
 
 @dataclass
@@ -194,7 +198,7 @@ def concat(batches: list[EpisodeBatch]) -> EpisodeBatch:
 
 class DatasetStream:
     """A LeRobotDataset v3 being written at `folder` (new), batch by batch (`append`), closed by `close`.
-    `data_files_size_in_mb` is LeRobot's size of a data file (None: its default)."""
+    `data_files_size_in_mb` is LeRobot's size of a data file (`DATA_FILE_MB`)."""
 
     def __init__(
         self,
@@ -203,7 +207,7 @@ class DatasetStream:
         fps: int,
         max_cuboids: int,
         max_cylinders: int,
-        data_files_size_in_mb: float | None = None,
+        data_files_size_in_mb: float = DATA_FILE_MB,
     ):
         import datasets
         import pyarrow.parquet  # noqa: F401  (imported now, not at the first episode: the first batch is timed)
@@ -467,6 +471,7 @@ def write_by_add_frame(
         root=folder,
         robot_type=ROBOT_TYPE,
         use_videos=False,
+        data_files_size_in_mb=DATA_FILE_MB,
     )
     ordered = [e for split in SPLITS for e in episodes if e.split == split]
     for ep in ordered:
