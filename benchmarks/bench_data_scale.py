@@ -209,7 +209,11 @@ def main() -> None:
     ap.add_argument("--ray-scenes", type=int, default=300)
     ap.add_argument("--writer-episodes", type=int, default=300)
     ap.add_argument("--keep", default=None, help="folder for the builds (default: a temporary one)")
+    ap.add_argument("--render", default=None, help="only write the section again, from a run's results.json")
     args = ap.parse_args()
+    if args.render:
+        render(**json.loads(Path(args.render).read_text()))
+        return
     tmp = Path(args.keep or tempfile.mkdtemp(prefix="bench_data_scale_"))
     builds = []
     for scenes in map(int, args.scenes.split(",")):
@@ -230,6 +234,14 @@ def main() -> None:
     print(json.dumps(writer), flush=True)
     train = training_side(Path(builds[-1]["root"]))
     print(json.dumps(train), flush=True)
+    results = {"builds": builds, "ray": ray, "writer": writer, "train": train, "options": vars(args)}
+    (tmp / "results.json").write_text(json.dumps(results, indent=1))
+    render(**results)
+
+
+def render(builds: list[dict], ray: dict, writer: dict, train: dict, options: dict) -> None:
+    """The section, from the measurements."""
+    args = argparse.Namespace(**options)
 
     def rewrite_row(b: dict) -> str:
         r = b["rewrite"]
@@ -257,7 +269,15 @@ LeRobot statistics included (taken in the worker). Writing: the driver's CPU tim
 {chr(10).join(row(f"local, {args.workers} workers", b) for b in builds)}
 {row(f"two-node Ray cluster ({args.workers} CPUs on the worker node)", ray)}
 
-Driver peak memory, largest build / smallest: {peaks[-1] / peaks[0]:.2f} (episodes {builds[-1]["episodes"] / builds[0]["episodes"]:.1f}x).
+Driver peak memory, each build / the one before: {", ".join(f"{b / a:.2f}" for a, b in zip(peaks, peaks[1:], strict=False))}
+(episodes {", ".join(f"{b['episodes'] / a['episodes']:.1f}x" for a, b in zip(builds, builds[1:], strict=False))}).
+
+The same datasets written again from their saved shards (`--overwrite`: nothing to plan, the writer alone on one
+core, its statistics as the workers took them):
+
+| episodes | writing (CPU) | writer episodes/s | wall | driver peak RSS |
+|---|---|---|---|---|
+{chr(10).join(rewrite_row(b) for b in builds)}
 
 The writers alone, on the same {writer["episodes"]} episodes of the first build (one process, one core):
 

@@ -17,6 +17,7 @@ BENCHMARKS = [
     "bench_foundation.py",
     "bench_collision_model.py",
     "bench_data.py",
+    "bench_data_scale.py",
     "bench_goal.py",
     "bench_timing.py",
     "bench_clouds.py",
