@@ -218,12 +218,7 @@ class DatasetStream:
 
         datasets.disable_progress_bars()
         self.meta = LeRobotDatasetMetadata.create(
-            repo_id,
-            fps=fps,
-            features=features(max_cuboids, max_cylinders),
-            root=folder,
-            robot_type=ROBOT_TYPE,
-            use_videos=False,
+            **_create_args(folder, repo_id, fps, max_cuboids, max_cylinders),
             data_files_size_in_mb=data_files_size_in_mb,
         )
         self.root = Path(folder)
@@ -376,12 +371,7 @@ class DatasetStream:
         self._flush()
         self._data.close()
         self._episodes.close()
-        splits, start = {}, 0
-        for split in SPLITS:
-            n = self.split_counts[split]
-            if n:
-                splits[split] = f"{start}:{start + n}"
-            start += n
+        splits = _split_ranges(self.split_counts)
         info = self.meta.info
         info.total_episodes, info.total_frames = self.episodes_written, self.frames_written
         info.total_tasks = len(self.meta.tasks)
@@ -390,6 +380,29 @@ class DatasetStream:
         write_stats(self.stats, self.root)
         self.splits = splits
         return splits
+
+
+def _create_args(folder: Path, repo_id: str, fps: int, max_cuboids: int, max_cylinders: int) -> dict:
+    """What LeRobot's `create` (of a dataset or of its metadata) is given for a dataset of the contract."""
+    features_ = features(max_cuboids, max_cylinders)
+    return {
+        "repo_id": repo_id,
+        "fps": fps,
+        "features": features_,
+        "root": folder,
+        "robot_type": ROBOT_TYPE,
+        "use_videos": False,
+    }
+
+
+def _split_ranges(counts: dict[str, int]) -> dict[str, str]:
+    """LeRobot's `splits`: each non-empty split's episode range, the splits in `SPLITS` order."""
+    splits, start = {}, 0
+    for split in SPLITS:
+        if counts.get(split):
+            splits[split] = f"{start}:{start + counts[split]}"
+        start += counts.get(split, 0)
+    return splits
 
 
 def _arrow_column(values: np.ndarray, arrow_type, n: int):
@@ -465,13 +478,7 @@ def write_by_add_frame(
 
     datasets.disable_progress_bars()  # one "Map" bar per saved episode otherwise
     ds = LeRobotDataset.create(
-        repo_id,
-        fps=fps,
-        features=features(max_cuboids, max_cylinders),
-        root=folder,
-        robot_type=ROBOT_TYPE,
-        use_videos=False,
-        data_files_size_in_mb=DATA_FILE_MB,
+        **_create_args(folder, repo_id, fps, max_cuboids, max_cylinders), data_files_size_in_mb=DATA_FILE_MB
     )
     ordered = [e for split in SPLITS for e in episodes if e.split == split]
     for ep in ordered:
@@ -480,12 +487,7 @@ def write_by_add_frame(
             ds.add_frame({**{k: np.array(frames[k][t]) for k in features(max_cuboids, max_cylinders)}, "task": ep.task})
         ds.save_episode()
     ds.finalize()
-    splits, start = {}, 0
-    for split in SPLITS:
-        n = sum(1 for e in ordered if e.split == split)
-        if n:
-            splits[split] = f"{start}:{start + n}"
-        start += n
+    splits = _split_ranges({split: sum(1 for e in ordered if e.split == split) for split in SPLITS})
     ds.meta.info.splits = splits
     write_info(ds.meta.info, ds.root)
     return splits
