@@ -7,7 +7,7 @@ cluster: the shard's file comes back to the driver through Ray's object store), 
 statistics (LeRobot's `compute_episode_stats`), and is saved atomically by the driver as
 `<root>.shards/shard_XXXXX.npz`. The build streams: as soon as a shard and every shard before it are saved, the
 driver writes its episodes into the dataset (`stream.DatasetStream`), so writing overlaps planning, the driver
-holds one shard at a time, and the end of a build is only metadata.
+holds at most `WRITE_BATCH` episodes at a time, and the end of a build is only metadata.
 
 Scene i always draws from the generator seeded with (seed, i), so the result does not depend on the number of
 workers or on interruptions: a killed run (even `kill -9`) rerun with the same arguments skips finished shards
@@ -272,7 +272,7 @@ def read_shard(cfg: GenerationConfig, path: Path, fps: int) -> tuple[EpisodeBatc
     records (every problem, solved or not)."""
     with np.load(path) as data:
         records = json.loads(str(data["records"]))
-        stats = unstack_stats(data) if "stats" in data.files else None  # None: taken here
+        stats = unstack_stats(data) if "stats" in data.files else None  # absent: no problem of it was solved
         return prepare(_episodes(cfg, records, data), fps, cfg.max_cuboids, cfg.max_cylinders, stats), records
 
 
