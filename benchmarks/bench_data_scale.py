@@ -91,13 +91,15 @@ def _ray_cluster_build(root: Path, scenes: int, workers: int) -> dict:
 def writer_rates(shard_dir: Path, limit: int) -> dict:
     """The former writer (LeRobot's `add_frame` path) and the stream on the same `limit` episodes of a build's
     shards, statistics included for both (the stream's taken here, as the converter and DAgger take them)."""
+    import numpy as np
+
     from lerobot_avoid_everything.data.generation import SHARDS, GenerationConfig, _episodes
     from lerobot_avoid_everything.data.stream import DatasetStream, prepare, write_by_add_frame
 
     cfg = GenerationConfig(**json.loads((shard_dir / "generation.json").read_text()))
     episodes = []
     for path in sorted(shard_dir.glob(SHARDS)):
-        with np_load(path) as data:
+        with np.load(path) as data:
             episodes += [_own(e) for e in _episodes(cfg, json.loads(str(data["records"])), data)]
         if len(episodes) >= limit:
             break
@@ -118,12 +120,6 @@ def writer_rates(shard_dir: Path, limit: int) -> dict:
         stream.close()
         out["stream_placing"] = len(episodes) / (time.perf_counter() - t)
     return out
-
-
-def np_load(path):
-    import numpy as np
-
-    return np.load(path)
 
 
 def _own(e):

@@ -222,9 +222,7 @@ class DatasetStream:
             data_files_size_in_mb=data_files_size_in_mb,
         )
         self.root = Path(folder)
-        self.fps = fps
-        self._hf_features = get_hf_features_from_features(self.meta.features)
-        self.schema = self._hf_features.arrow_schema
+        self.schema = get_hf_features_from_features(self.meta.features).arrow_schema
         self.stats: dict | None = None
         self._pending_stats: list[dict] = []  # folded into `stats` FLUSH_EPISODES at a time
         self._pending_rows: list[dict] = []  # episode-table rows, written FLUSH_EPISODES at a time
@@ -328,13 +326,12 @@ class DatasetStream:
         placed columns' values."""
         import pyarrow as pa
 
+        total = int(batch.lengths.sum())
         placed = {
-            "index": batch.frames["index"]
-            + np.repeat(self.frames_written + np.concatenate([[0], np.cumsum(batch.lengths)[:-1]]), batch.lengths),
+            "index": np.arange(self.frames_written, self.frames_written + total, dtype=np.int64),
             "episode_index": np.repeat(np.arange(first_episode, first_episode + len(batch.lengths)), batch.lengths),
             "task_index": np.repeat(np.asarray(task_index, dtype=np.int64), batch.lengths),
         }
-        total = int(batch.lengths.sum())
         columns = [_arrow_column(placed.get(f.name, batch.frames[f.name]), f.type, total) for f in self.schema]
         return pa.Table.from_arrays(columns, schema=self.schema), placed
 
