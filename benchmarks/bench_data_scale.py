@@ -48,6 +48,7 @@ def _one_build(root: str, scenes: int, workers: int, ray_address: str | None, ov
         use_ray=ray_address is not None,
         ray_address=ray_address,
         progress=False,
+        overwrite=overwrite,
         timing=timing,
     )
     timing["solved"] = summary["statistics"]["solved"]

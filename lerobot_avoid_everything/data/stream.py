@@ -10,7 +10,8 @@ the same files from whole arrays (tests/dataset_builders/test_stream.py compares
   in the planning worker for generate, beside the planning), except for the three columns that depend on the
   episode's place in the dataset (`index`, `episode_index`, `task_index`), whose statistics the stream takes
   (with the same function) when it writes the episode. (Shifting statistics taken at 0 would not do: LeRobot's
-  quantiles come from a histogram whose bins do not shift with the values.)
+  quantiles come from a histogram whose bins do not shift with the values.) Those of `task_index` depend only on
+  the task and the episode's length, so each pair's are taken once;
 - the episode table's rows are written, and their statistics folded into the dataset's by LeRobot's
   `aggregate_stats`, `FLUSH_EPISODES` at a time; tasks are registered by LeRobot's `save_episode_tasks`;
   `info.json` and `stats.json` are written once, by LeRobot's `write_info` and `write_stats`, when the stream
@@ -38,6 +39,7 @@ SPLITS = ("train", "val", "test")
 ROBOT_TYPE = "franka_panda"
 # The columns whose values depend on where an episode lands in the dataset: the stream takes their statistics.
 PLACED = ("index", "episode_index", "task_index")
+UNIQUE_PLACED = ("index", "episode_index")  # each episode's own values; a task's are shared (`_task_stats`)
 FLUSH_EPISODES = 256  # episode-table rows (and their statistics) buffered before they are written (folded)
 # LeRobot's size of a data file, here 10 MB, not its 100: a parquet writer holds the metadata of every row group of
 # its open file (~10 kB each, one per episode), which at 100 MB (~25,000 episodes) is ~250 MB of the driver's
@@ -227,6 +229,7 @@ class DatasetStream:
         self._pending_stats: list[dict] = []  # folded into `stats` FLUSH_EPISODES at a time
         self._pending_rows: list[dict] = []  # episode-table rows, written FLUSH_EPISODES at a time
         self._task_index: dict[str, int] = {}
+        self._task_stats_cache: dict[tuple[int, int], dict] = {}
         self.finite = True
         self.split_counts = dict.fromkeys(SPLITS, 0)
         self.scene_index = array("q")  # each episode's scene: 8 bytes an episode, not a Python int's 36
@@ -277,7 +280,8 @@ class DatasetStream:
             rel = slice(start - first_frame, start - first_frame + length)
             stats = {
                 **batch.stats[e],
-                **compute_episode_stats({k: v[rel] for k, v in placed_columns.items()}, self.meta.features),
+                **compute_episode_stats({k: placed_columns[k][rel] for k in UNIQUE_PLACED}, self.meta.features),
+                "task_index": self._task_stats(task_index[e], length),
             }
             placed = {k: stats[k] for k in self.meta.features if k in stats}  # LeRobot's order: the features'
 
@@ -292,8 +296,6 @@ class DatasetStream:
                 "dataset_from_index": start,
                 "dataset_to_index": start + length,
             }
-            # The columns LeRobot's `flatten_dict({"stats": ...})` names.
-            row.update({f"stats/{k}/{s}": v for k, by_stat in placed.items() for s, v in by_stat.items()})
             self._pending_rows.append(row)
             self._pending_stats.append(placed)
         self.finite &= all(np.isfinite(v).all() for v in batch.frames.values() if v.dtype.kind == "f")
@@ -310,8 +312,8 @@ class DatasetStream:
 
         if not self._pending_rows:
             return
-        self._write_episode_rows(self._pending_rows)
         pending = self._pending_stats
+        self._write_episode_rows(self._pending_rows, pending)
         self.stats = aggregate_stats(pending if self.stats is None else [self.stats, *pending])
         self._pending_rows, self._pending_stats = [], []
 
@@ -335,27 +337,34 @@ class DatasetStream:
         columns = [_arrow_column(placed.get(f.name, batch.frames[f.name]), f.type, total) for f in self.schema]
         return pa.Table.from_arrays(columns, schema=self.schema), placed
 
-    def _write_episode_rows(self, rows: list[dict]) -> None:
-        """The rows as LeRobot's metadata writer stores them (`pa.Table.from_pydict` of Python values: lists of
+    def _task_stats(self, task_index: int, length: int) -> dict:
+        """LeRobot's statistics of an episode's `task_index` column: a function of its value and length only, so
+        taken once per pair (a dataset has a few tasks and lengths), not once per episode."""
+        from lerobot.datasets.compute_stats import compute_episode_stats
+
+        key = (task_index, length)
+        if key not in self._task_stats_cache:
+            column = {"task_index": np.full(length, task_index, dtype=np.int64)}
+            self._task_stats_cache[key] = compute_episode_stats(column, self.meta.features)["task_index"]
+        return self._task_stats_cache[key]
+
+    def _write_episode_rows(self, rows: list[dict], stats: list[dict]) -> None:
+        """The rows, each with its episode's statistics (the columns LeRobot's `flatten_dict({"stats": ...})`
+        names), as LeRobot's metadata writer stores them (`pa.Table.from_pydict` of Python values: lists of
         doubles, of int64 for counts), built column by column."""
         import pyarrow as pa
 
         # Each row names the episodes file it lands in, as LeRobot's metadata writer records it.
         chunk, file = self._episodes.place(len(rows))
-        columns = {}
-        for key in [*rows[0], "meta/episodes/chunk_index", "meta/episodes/file_index"]:
-            if key == "meta/episodes/chunk_index":
-                columns[key] = pa.array([chunk] * len(rows), pa.int64())
-            elif key == "meta/episodes/file_index":
-                columns[key] = pa.array([file] * len(rows), pa.int64())
-            elif key.startswith("stats/"):
-                values = np.stack([np.ravel(r[key]) for r in rows])
-                kind = pa.int64() if values.dtype.kind in "iu" else pa.float64()
-                flat = pa.array(values.ravel().astype(np.int64 if kind == pa.int64() else np.float64), kind)
+        columns = {key: pa.array([r[key] for r in rows]) for key in rows[0]}
+        for key, by_stat in stats[0].items():
+            for stat in by_stat:
+                values = np.stack([np.ravel(e[key][stat]) for e in stats])
+                flat = values.ravel().astype(np.int64 if values.dtype.kind in "iu" else np.float64)
                 offsets = pa.array(np.arange(0, values.size + 1, values.shape[1], dtype=np.int32))
-                columns[key] = pa.ListArray.from_arrays(offsets, flat)
-            else:
-                columns[key] = pa.array([r[key] for r in rows])
+                columns[f"stats/{key}/{stat}"] = pa.ListArray.from_arrays(offsets, pa.array(flat))
+        columns["meta/episodes/chunk_index"] = pa.array([chunk] * len(rows), pa.int64())
+        columns["meta/episodes/file_index"] = pa.array([file] * len(rows), pa.int64())
         table = pa.table(columns)
         self._episodes.write(table, table.schema)
 
