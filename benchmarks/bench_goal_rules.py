@@ -6,9 +6,12 @@ policy's success when the env hands it that rule's goal.
 
 Rules (every candidate is an IK solution of the target on the 31-value q7 grid inside 95 % of the range, clear
 of what is observed by 5 mm and free of self-collision, as `task.choose_goal` requires):
-- `nearest`: the candidate nearest the start in joint space (today's rule);
-- `straight`: the nearest whose straight joint-space path from the start is clear (checked every 0.02 rad),
+- `nearest`: the candidate nearest the start in joint space (the project's former rule);
+- `straight`: the nearest whose straight joint-space path from the start is clear (`task.blocked_share`),
   falling back to `nearest`;
+- `least_blocked`: `task.choose_goal`, the project's rule: the one whose straight joint-space path from the start
+  has the smallest share of states in collision (the nearest among equals), that is `straight` where a clear path
+  exists, the least blocked path otherwise;
 - `roomy`: the nearest clear by 2 cm (the conservative expert's margin), falling back to `nearest`.
 """
 
@@ -27,11 +30,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _results import machine, write_section  # noqa: E402
 
-from lerobot_avoid_everything.task import GOAL_MARGIN_M, NoAdmissibleGoalError, goal_candidates  # noqa: E402
+from lerobot_avoid_everything.task import (  # noqa: E402
+    GOAL_MARGIN_M,
+    NoAdmissibleGoalError,
+    blocked_share,
+    choose_goal,
+    goal_candidates,
+)
 
-RULES = ("nearest", "straight", "roomy")
+RULES = ("nearest", "straight", "least_blocked", "roomy")
 ROOMY_M = 0.02
-STRAIGHT_STEP_RAD = 0.02
+METHODS = ("policy", "policy_guarded")
 
 
 def _checker(cuboids=None, cylinders=None, cloud=None, margin: float = GOAL_MARGIN_M):
@@ -46,6 +55,8 @@ def _checker(cuboids=None, cylinders=None, cloud=None, margin: float = GOAL_MARG
 
 def rule_goal(rule: str, target_pose, start, observed: dict) -> np.ndarray:
     """The goal of `rule` from what is observed (`observed`: `cuboids`/`cylinders` or `cloud`)."""
+    if rule == "least_blocked":  # the project's rule
+        return choose_goal(target_pose, start, _checker(**observed))
     candidates = goal_candidates(np.asarray(target_pose, dtype=np.float64))
     clear = candidates[np.asarray(_checker(**observed).valid_batch(candidates), dtype=bool)] if len(candidates) else []
     if len(clear) == 0:
@@ -57,11 +68,7 @@ def rule_goal(rule: str, target_pose, start, observed: dict) -> np.ndarray:
         return clear[int(np.argmax(roomy))] if roomy.any() else clear[0]
     if rule == "straight":
         checker = _checker(**observed)
-        for goal in clear:
-            n = max(2, int(np.ceil(np.abs(goal - start).max() / STRAIGHT_STEP_RAD)) + 1)
-            if np.asarray(checker.valid_batch(np.linspace(start, goal, n)), dtype=bool).all():
-                return goal
-        return clear[0]
+        return next((goal for goal in clear if blocked_share(checker, start, goal[None])[0] == 0.0), clear[0])
     return clear[0]
 
 
@@ -89,13 +96,15 @@ def planning_rows(scenes: int, seed: int) -> list[dict]:
                     r = solve(checker, p.start, goal[None], cfg, np.random.default_rng([seed, i, k]))
                     row[rule] = bool(r.success)
                     row[f"{rule}_goal"] = goal
+                    if rule == "straight":
+                        row["straight_clear"] = blocked_share(checker, p.start, goal[None])[0] == 0.0
                 rows.append(row)
     return rows
 
 
-def policy_rows(rule: str, family: str, n: int, seed: int, out: Path) -> list[dict]:
-    """The shipped checkpoint alone on `n` fresh problems of `family`, fully observed, the env handing it the
-    goal of `rule`."""
+def policy_rows(rule: str, family: str, n: int, seed: int, out: Path) -> dict[str, list[dict]]:
+    """The shipped checkpoint on `n` fresh problems of `family`, fully observed, the env handing it the goal of
+    `rule`: each method's episodes, the network alone (`policy`) and through the run-time guard."""
     import lerobot_avoid_everything.sim.env as env_module
     from lerobot_avoid_everything.checkpoints import cpu_checkpoint
     from lerobot_avoid_everything.evaluation.runner import EvalSettings, evaluate
@@ -117,7 +126,7 @@ def policy_rows(rule: str, family: str, n: int, seed: int, out: Path) -> list[di
     env_module.AvoidEverythingEnv._choose_goal = choose_goal_method
     try:
         s = EvalSettings(
-            methods=("policy",),
+            methods=METHODS,
             policy_path=str(cpu_checkpoint()),
             family=family,
             num_problems=n,
@@ -125,7 +134,8 @@ def policy_rows(rule: str, family: str, n: int, seed: int, out: Path) -> list[di
             render_episodes=0,
             output_dir=str(out / f"{rule}_{family}"),
         )
-        return evaluate(s, progress=lambda m: None)["methods"]["policy"]["episodes"]
+        methods = evaluate(s, progress=lambda m: None)["methods"]
+        return {m: methods[m]["episodes"] for m in METHODS}
     finally:
         env_module.choose_goal = original
         env_module.AvoidEverythingEnv._choose_goal = reset
@@ -157,8 +167,9 @@ def main() -> None:
         return f"{100 * k / n:.1f} [{lo:.0f}, {hi:.0f}]" if n else "–"
 
     head = "| family | type | problems | " + " | ".join(f"expert solves, `{r}` % [95 %]" for r in RULES)
-    head += " | `straight` differs from `nearest` | `roomy` differs |"
-    table = [head, "|---" * (5 + len(RULES)) + "|"]
+    others = [r for r in RULES if r != "nearest"]
+    head += "".join(f" | `{r}` differs from `nearest`" for r in others) + " | a clear straight path exists |"
+    table = [head, "|---" * (4 + 2 * len(RULES)) + "|"]
     for family in FAMILIES:
         for t in (*PROBLEM_TYPES, "all"):
             g = groups.get((family, t), [])
@@ -174,35 +185,40 @@ def main() -> None:
             table.append(
                 f"| {family} | {t} | {len(g)} | "
                 + " | ".join(cells)
-                + f" | {differs('straight')} | {differs('roomy')} |"
+                + "".join(f" | {differs(r)}" for r in others)
+                + f" | {100 * sum(r.get('straight_clear', False) for r in g) / len(g):.0f} % |"
             )
     out = Path("outputs/bench_goal_rules")
     ptable = [
-        "| rule | family | n | "
+        "| rule | family | method | n | "
         + " | ".join(f"{t} success %" for t in PROBLEM_TYPES)
         + " | all success % | collision % |",
-        "|---" * (5 + len(PROBLEM_TYPES)) + "|",
+        "|---" * (6 + len(PROBLEM_TYPES)) + "|",
     ]
     for family in ("cubby", "tabletop"):
         for rule in RULES:
-            eps = policy_rows(rule, family, args.policy_problems, args.policy_seed, out)
-            by = [[e for e in eps if e["problem_type"] == t] for t in PROBLEM_TYPES]
-            cells = [rate(sum(e["success"] for e in b), len(b)) for b in by]
-            cells += [
-                rate(sum(e["success"] for e in eps), len(eps)),
-                rate(sum(e["sphere_collision"] for e in eps), len(eps)),
-            ]
-            ptable.append(f"| `{rule}` | {family} | {len(eps)} | " + " | ".join(cells) + " |")
+            for method, eps in policy_rows(rule, family, args.policy_problems, args.policy_seed, out).items():
+                by = [[e for e in eps if e["problem_type"] == t] for t in PROBLEM_TYPES]
+                cells = [rate(sum(e["success"] for e in b), len(b)) for b in by]
+                cells += [
+                    rate(sum(e["success"] for e in eps), len(eps)),
+                    rate(sum(e["sphere_collision"] for e in eps), len(eps)),
+                ]
+                ptable.append(f"| `{rule}` | {family} | {method} | {len(eps)} | " + " | ".join(cells) + " |")
     md = f"""## Goal rules for tight spaces: the expert's single-goal solve rate and the policy's success
 
 Machine: {machine()}. Command: `python benchmarks/bench_goal_rules.py --scenes {args.scenes} --policy-problems
 {args.policy_problems}`. Each rule picks one goal per problem from what is observed (here the primitives), among the
-target's IK solutions clear by {GOAL_MARGIN_M * 1000:g} mm (see the script's docstring): `nearest` (today's
+target's IK solutions clear by {GOAL_MARGIN_M * 1000:g} mm (see the script's docstring): `nearest` (the former
 `task.choose_goal`), `straight` (the nearest whose straight joint path from the start is clear, else `nearest`),
-`roomy` (the nearest clear by {ROOMY_M * 100:g} cm, else `nearest`). Expert: the data expert (BIT*, 10,000 checks,
+`least_blocked` (`task.choose_goal` now: the one whose straight path has the smallest share of states in
+collision), `roomy` (the nearest
+clear by {ROOMY_M * 100:g} cm, else `nearest`). "A clear straight path exists": the share of problems where
+`straight` found one (at the expert's 5 mm margin), which a straight line to that goal would solve. Expert: the data expert (BIT*, 10,000 checks,
 5 mm) on bench_goal's problems (seed {args.seed}, {args.scenes} scenes x 4 problems per family), {plan_s / 60:.1f}
-min. Policy: the shipped checkpoint alone (trained on `nearest` goals), fully observed, on the guard benchmark's
-test problems (seed {args.policy_seed}), the env handing it the rule's goal. Brackets: 95 % Wilson intervals.
+min. Policy: the shipped checkpoint (trained on `nearest` goals), the network alone (`policy`) and through the run-time
+guard (`policy_guarded`), fully observed, on the guard benchmark's test problems (seed {args.policy_seed}), the env
+handing it the rule's goal. Brackets: 95 % Wilson intervals.
 
 ### The expert, given the rule's one goal
 

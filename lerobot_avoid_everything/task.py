@@ -65,10 +65,17 @@ GOAL_MARGIN_M = 0.005  # a goal must clear the observed obstacles by the data ex
 # q7 values solved for: 31 evenly spaced over its range include the 16 that problem sampling checks targets
 # with (`scenes.base.valid_ik`), so a target accepted there always has a candidate here.
 GOAL_Q7_SAMPLES = 31
+# A candidate's straight joint-space path from the start is checked at states this far apart (rad, max over joints).
+GOAL_PATH_STEP_RAD = 0.02
+_PATHS_PER_CHECK = 8  # candidates' paths checked per call, nearest first
+# Least blocked, not nearest: on the same fresh problems the shipped network alone, handed these goals instead of
+# the nearest, succeeds in 47 % of cubby problems, not 26 %, and 97 % of tabletop ones, not 78 %; the expert solves
+# about as many (benchmarks/RESULTS.md "goal_rules").
 GOAL_RULE = (
-    "the IK solution of the target (q7 on a 31-value grid, inside 95 % of the joint range) nearest the start "
-    f"configuration in joint space (Euclidean, rad) among those clear of the observed obstacles by {GOAL_MARGIN_M * 1000:g} mm "
-    "and free of self-collision; chosen once per problem"
+    "among the IK solutions of the target (q7 on a 31-value grid, inside 95 % of the joint range) clear of the "
+    f"observed obstacles by {GOAL_MARGIN_M * 1000:g} mm and free of self-collision, the one whose straight "
+    f"joint-space path from the start has the smallest share of states (every {GOAL_PATH_STEP_RAD:g} rad) that are not,"
+    " the nearest the start (Euclidean, rad) among equals; chosen once per problem"
 )
 
 
@@ -96,7 +103,8 @@ def goal_candidates(target_pose: np.ndarray) -> np.ndarray:
 
 
 def choose_goal(target_pose: np.ndarray, start: np.ndarray, checker) -> np.ndarray:
-    """The goal configuration `(7,)` of a problem: `GOAL_RULE`. `checker` decides what "clear" means and must
+    """The goal configuration `(7,)` of a problem: `GOAL_RULE` (the nearest solution whose straight path from the
+    start is clear where there is one; the least blocked path's otherwise). `checker` decides what "clear" means and must
     hold only what the caller observes, at `GOAL_MARGIN_M`: `collision.fast.PlannerCollisionChecker` of the
     scene's primitives, or `collision.occupancy.OccupancyChecker` of an obstacle cloud (`observed_checker`
     builds either). Deterministic: the same inputs give the same goal. `NoAdmissibleGoalError` names the target
@@ -115,7 +123,27 @@ def choose_goal(target_pose: np.ndarray, start: np.ndarray, checker) -> np.ndarr
             f"{where}: all {len(candidates)} IK solutions collide with the observed obstacles"
             f" (within {GOAL_MARGIN_M * 1000:g} mm) or with the robot itself"
         )
-    return clear[int(np.argmin(np.linalg.norm(clear - start, axis=1)))]
+    clear = clear[np.argsort(np.linalg.norm(clear - start, axis=1), kind="stable")]  # nearest first
+    blocked = []
+    # A few candidates at a time, nearest first: the first with a clear path is the rule's, and the rest need no
+    # checking (a cloud's checker takes its states one by one).
+    for first in range(0, len(clear), _PATHS_PER_CHECK):
+        share = blocked_share(checker, start, clear[first : first + _PATHS_PER_CHECK])
+        if (share == 0.0).any():
+            return clear[first + int(np.argmax(share == 0.0))]
+        blocked.append(share)
+    return clear[int(np.argmin(np.concatenate(blocked)))]
+
+
+def blocked_share(checker, start: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """For each goal `(G, 7)`, the share of the states of its straight joint-space path from `start` (every
+    `GOAL_PATH_STEP_RAD`, the start excluded, the goal included) that `checker` rejects: `(G,)`."""
+    steps = np.maximum(1, np.ceil(np.abs(goals - start).max(axis=1) / GOAL_PATH_STEP_RAD).astype(int))
+    states = np.concatenate(
+        [start + (g - start) * (np.arange(1, n + 1) / n)[:, None] for g, n in zip(goals, steps, strict=True)]
+    )
+    valid = np.asarray(checker.valid_batch(states), dtype=np.float64)
+    return 1.0 - np.add.reduceat(valid, np.concatenate([[0], np.cumsum(steps)[:-1]])) / steps
 
 
 def observed_checker(cuboids=None, cylinders=None, cloud=None):

@@ -9,7 +9,9 @@ from lerobot_avoid_everything.robot import constants as C
 from lerobot_avoid_everything.scenes import sample_scene_and_problems
 from lerobot_avoid_everything.task import (
     GOAL_MARGIN_M,
+    GOAL_PATH_STEP_RAD,
     NoAdmissibleGoalError,
+    blocked_share,
     choose_goal,
     goal_candidates,
     observed_checker,
@@ -23,8 +25,23 @@ def _problems(family: str, seed: int, n: int = 4):
     return cub, cyl, problems
 
 
+def _rule_by_brute_force(target_pose, start, checker) -> np.ndarray:
+    """The rule, spelled out one state at a time: among the admissible solutions, the one whose straight path from
+    the start (states every 0.02 rad, the start excluded) has the smallest share of states the checker rejects,
+    the nearest the start among equals."""
+    candidates = goal_candidates(target_pose)
+    clear = [g for g in candidates if checker.is_valid(g)]
+    best = None
+    for g in sorted(clear, key=lambda g: np.linalg.norm(g - start)):
+        n = max(1, int(np.ceil(np.abs(g - start).max() / GOAL_PATH_STEP_RAD)))
+        share = np.mean([not checker.is_valid(start + (g - start) * k / n) for k in range(1, n + 1)])
+        if best is None or share < best[0]:
+            best = (share, g)
+    return best[1]
+
+
 @pytest.mark.parametrize("family", ["tabletop", "cubby"])
-def test_the_rule_picks_the_nearest_admissible_solution_and_always_the_same(family):
+def test_the_rule_picks_the_least_blocked_admissible_solution_and_always_the_same(family):
     cub, cyl, problems = _problems(family, 3)
     assert problems
     lo, hi = C.joint_range(C.PLANNING_RANGE_FRACTION)
@@ -41,11 +58,30 @@ def test_the_rule_picks_the_nearest_admissible_solution_and_always_the_same(fami
         assert pos[0] < 1e-4 and ori[0] < 0.1
         assert ((goal >= lo) & (goal <= hi)).all()
         assert checker.is_valid(goal) and checker.margin == GOAL_MARGIN_M
-        # The nearest to the start among every admissible candidate (brute force).
-        candidates = goal_candidates(p.target_pose)
-        clear = candidates[checker.valid_batch(candidates)]
-        nearest = np.linalg.norm(clear - p.start, axis=1).min()
-        assert np.linalg.norm(goal - p.start) == pytest.approx(nearest, abs=1e-12)
+        np.testing.assert_allclose(goal, _rule_by_brute_force(p.target_pose, p.start, checker), atol=1e-12)
+
+
+def test_a_less_blocked_path_wins_over_a_nearer_more_blocked_one():
+    """In cubbies the nearest solution is often behind a board seen from the start: the rule takes a farther one
+    whose straight path from the start crosses less of the scene, and the nearest where they tie."""
+    farther = problems_seen = 0
+    for seed in range(6):
+        cub, cyl, problems = _problems("cubby", seed)
+        checker = observed_checker(cub, cyl)
+        for p in problems:
+            clear = goal_candidates(p.target_pose)
+            clear = clear[checker.valid_batch(clear)]
+            nearest = clear[np.argmin(np.linalg.norm(clear - p.start, axis=1))]
+            goal = choose_goal(p.target_pose, p.start, checker)
+            share = blocked_share(checker, p.start, np.stack([goal, nearest]))
+            problems_seen += 1
+            if share[0] == share[1]:
+                np.testing.assert_array_equal(goal, nearest)
+            else:
+                assert share[0] < share[1]
+                assert np.linalg.norm(goal - p.start) > np.linalg.norm(nearest - p.start)
+                farther += 1
+    assert farther >= problems_seen / 2, "the seeded cubby problems should mostly have nearest goals behind a board"
 
 
 def test_the_start_decides_between_solutions():
@@ -89,8 +125,9 @@ def test_the_cloud_checker_sees_only_the_cloud():
     empty = observed_checker(cloud=np.zeros((0, 3)))
     candidates = goal_candidates(p.target_pose)
     free = candidates[empty.valid_batch(candidates)]  # self-collision only
-    np.testing.assert_array_equal(
-        choose_goal(p.target_pose, p.start, empty), free[np.argmin(np.linalg.norm(free - p.start, axis=1))]
+    assert len(free)
+    np.testing.assert_allclose(
+        choose_goal(p.target_pose, p.start, empty), _rule_by_brute_force(p.target_pose, p.start, empty), atol=1e-12
     )
 
 
