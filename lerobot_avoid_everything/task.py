@@ -74,8 +74,8 @@ _PATHS_PER_CHECK = 8  # candidates' paths checked per call, nearest first
 GOAL_RULE = (
     "among the IK solutions of the target (q7 on a 31-value grid, inside 95 % of the joint range) clear of the "
     f"observed obstacles by {GOAL_MARGIN_M * 1000:g} mm and free of self-collision, the one whose straight "
-    f"joint-space path from the start has the smallest share of states (every {GOAL_PATH_STEP_RAD:g} rad) that are not,"
-    " the nearest the start (Euclidean, rad) among equals; chosen once per problem"
+    f"joint-space path from the start has the smallest share of states (every {GOAL_PATH_STEP_RAD:g} rad) that are "
+    "not, the nearest the start (Euclidean, rad) among equals; chosen once per problem"
 )
 
 
@@ -104,8 +104,8 @@ def goal_candidates(target_pose: np.ndarray) -> np.ndarray:
 
 def choose_goal(target_pose: np.ndarray, start: np.ndarray, checker) -> np.ndarray:
     """The goal configuration `(7,)` of a problem: `GOAL_RULE` (the nearest solution whose straight path from the
-    start is clear where there is one; the least blocked path's otherwise). `checker` decides what "clear" means and must
-    hold only what the caller observes, at `GOAL_MARGIN_M`: `collision.fast.PlannerCollisionChecker` of the
+    start is clear where there is one; the least blocked path's otherwise). `checker` decides what "clear" means
+    and must hold only what the caller observes, at `GOAL_MARGIN_M`: `collision.fast.PlannerCollisionChecker` of the
     scene's primitives, or `collision.occupancy.OccupancyChecker` of an obstacle cloud (`observed_checker`
     builds either). Deterministic: the same inputs give the same goal. `NoAdmissibleGoalError` names the target
     when no solution qualifies."""

@@ -173,14 +173,17 @@ def stack_stats(stats: list[dict]) -> dict[str, np.ndarray]:
 
 def unstack_stats(arrays) -> list[dict]:
     layout, rows = json.loads(str(arrays["stats_layout"])), np.asarray(arrays["stats"])
-    out: list[dict] = [{} for _ in range(len(rows))]
+    by_key: dict[str, dict[str, np.ndarray]] = {}  # key -> statistic -> (episodes, *shape)
     col = 0
     for key, stat, shape, dtype in layout:
         size = int(np.prod(shape))
-        values = rows[:, col : col + size].astype(dtype).reshape(len(rows), *shape)
+        by_key.setdefault(key, {})[stat] = rows[:, col : col + size].astype(dtype).reshape(len(rows), *shape)
         col += size
-        for e, value in zip(out, values, strict=True):
-            e.setdefault(key, {})[stat] = value
+    out: list[dict] = [{} for _ in range(len(rows))]
+    for key, by_stat in by_key.items():
+        names = list(by_stat)
+        for episode, values in zip(out, zip(*by_stat.values(), strict=True), strict=True):
+            episode[key] = dict(zip(names, values, strict=True))
     return out
 
 
@@ -359,7 +362,7 @@ class DatasetStream:
         columns = {key: pa.array([r[key] for r in rows]) for key in rows[0]}
         for key, by_stat in stats[0].items():
             for stat in by_stat:
-                values = np.stack([np.ravel(e[key][stat]) for e in stats])
+                values = np.stack([e[key][stat] for e in stats]).reshape(len(stats), -1)
                 flat = values.ravel().astype(np.int64 if values.dtype.kind in "iu" else np.float64)
                 offsets = pa.array(np.arange(0, values.size + 1, values.shape[1], dtype=np.int32))
                 columns[f"stats/{key}/{stat}"] = pa.ListArray.from_arrays(offsets, pa.array(flat))
