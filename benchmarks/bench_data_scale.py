@@ -12,6 +12,9 @@ Rewrites the `data_scale` section of benchmarks/RESULTS.md with:
 - the training side on the largest build: LeRobotDataset + DataLoader samples/s (as `lerobot-train` reads it,
   0 and 2 workers), and the NaN check at start-up (`frames.check_all_finite`), trusting the writer's file table
   and reading every file.
+
+`--writer-only SHARD_FOLDER` instead rewrites `data_scale_writer`: the stream against its former version on one
+build's saved shards, in one process.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _results import machine, write_section  # noqa: E402
+from _results import former_module, machine, write_section  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER_EPISODES = 3_270_000
@@ -123,6 +126,60 @@ def writer_rates(shard_dir: Path, limit: int) -> dict:
     return out
 
 
+FORMER_STREAM = "1b25d99"  # the stream before the task statistics were shared and the statistics reshaped
+
+
+def writer_against_former(shard_dir: Path, repeats: int = 3) -> None:
+    """The stream against the former one (`FORMER_STREAM`, imported from git) on the same saved shards, in one
+    process, alternating: each one's shard statistics unstacked and its batches written, on one core. Rewrites
+    RESULTS.md "data_scale_writer"."""
+    import numpy as np
+
+    from lerobot_avoid_everything.data import stream as current
+    from lerobot_avoid_everything.data.generation import SHARDS, GenerationConfig, _episodes
+
+    former = former_module("lerobot_avoid_everything/data/stream.py", FORMER_STREAM, "former_stream")
+    cfg = GenerationConfig(**json.loads((shard_dir / "generation.json").read_text()))
+    shards = []
+    for path in sorted(shard_dir.glob(SHARDS)):
+        with np.load(path) as data:
+            arrays = {k: data[k] for k in data.files}
+        shards.append((arrays, _episodes(cfg, json.loads(str(arrays["records"])), arrays)))
+    episodes = sum(len(e) for _, e in shards)
+    times = {"current": [], "former": []}
+    for _ in range(repeats):
+        for name, module in (("current", current), ("former", former)):
+            with tempfile.TemporaryDirectory() as tmp:
+                t = time.process_time()
+                batches = [
+                    module.prepare(eps, 18, cfg.max_cuboids, cfg.max_cylinders, module.unstack_stats(arrays))
+                    for arrays, eps in shards
+                ]
+                for b in batches:
+                    b.splits = ["train"] * len(b.lengths)
+                stream = module.DatasetStream(Path(tmp) / "d", "local/w", 18, cfg.max_cuboids, cfg.max_cylinders)
+                for k in range(0, len(batches), 32):  # about the build's 256 episodes a write
+                    stream.append(module.concat(batches[k : k + 32]))
+                stream.close()
+                times[name].append(time.process_time() - t)
+    best = {k: min(v) for k, v in times.items()}
+    md = f"""Machine: {machine()}. `python benchmarks/bench_data_scale.py --writer-only {shard_dir.name}` (the saved
+shards of a build of {episodes:,} episodes, families tabletop and cubby). In one process, alternating, {repeats}
+times each, best of each: the shards' statistics unstacked, their episodes prepared and written by the stream, as
+the build's driver does after reading a shard, in CPU time on one core. Former: the stream at commit
+{FORMER_STREAM}, imported from git.
+
+| stream | CPU s | episodes/s |
+|---|---|---|
+| former ({FORMER_STREAM}) | {best["former"]:.2f} | {episodes / best["former"]:,.0f} |
+| current | {best["current"]:.2f} | {episodes / best["current"]:,.0f} |
+
+Current / former episodes/s: {best["former"] / best["current"]:.2f}x.
+"""
+    write_section("data_scale_writer", md)
+    print(md)
+
+
 def _own(e):
     """An episode whose arrays are copies (not views of a closed shard file)."""
     import numpy as np
@@ -207,7 +264,11 @@ def main() -> None:
     ap.add_argument("--writer-episodes", type=int, default=300)
     ap.add_argument("--keep", default=None, help="folder for the builds (default: a temporary one)")
     ap.add_argument("--render", default=None, help="only write the section again, from a run's results.json")
+    ap.add_argument("--writer-only", default=None, help="a build's shard folder: the stream against the former one")
     args = ap.parse_args()
+    if args.writer_only:
+        writer_against_former(Path(args.writer_only))
+        return
     if args.render:
         render(**json.loads(Path(args.render).read_text()))
         return

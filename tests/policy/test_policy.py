@@ -308,8 +308,8 @@ def test_the_last_layer_computes_only_the_action_token(tiny_overrides, scene_pol
 
 def test_inference_copy_follows_the_weights(cubby_dataset, tiny_overrides, scene_policy):
     """select_action runs a frozen folded copy; it must give the model's own eval output and be rebuilt when the
-    weights change (an optimiser step, a load)."""
-    policy = scene_policy(**tiny_overrides, deterministic=True).eval()
+    weights change (an optimiser step, a load). The guard is off: it may move a command of this untrained network."""
+    policy = scene_policy(**tiny_overrides, deterministic=True, guard=False).eval()
     batch = _batch(cubby_dataset)
     with torch.enable_grad():  # the model itself, not the copy
         direct = policy.predict_action_chunk.__wrapped__(policy, batch)
