@@ -93,6 +93,17 @@ def cuboid_mask(cuboids: torch.Tensor) -> torch.Tensor:
     return (cuboids != 0).any(dim=-1)
 
 
+def used_rows(rows: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """`rows (B, K, D)` with each scene's used rows first (their order kept) and only as many columns as the
+    fullest scene uses: for reductions over a scene's primitives (a minimum distance, a first hit), which padding
+    rows must not enter and which need not run over the columns where every scene but one is padding."""
+    used = int(mask.sum(dim=1).max()) if mask.numel() else 0
+    if used == rows.shape[1]:
+        return rows
+    order = torch.argsort((~mask).to(torch.int8), dim=1, stable=True)[:, :used]
+    return rows.gather(1, order[..., None].expand(-1, -1, rows.shape[-1]))
+
+
 def cylinder_mask(cylinders: torch.Tensor) -> torch.Tensor:
     """`(..., M, 9)` -> `(..., M)` bool, True for real (non-padding) rows."""
     return (cylinders != 0).any(dim=-1)

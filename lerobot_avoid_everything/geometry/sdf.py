@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from lerobot_avoid_everything._validation import check_tensor
-from lerobot_avoid_everything.geometry.scene import check_scene, cuboid_mask, cylinder_mask
+from lerobot_avoid_everything.geometry.scene import check_scene, cuboid_mask, cylinder_mask, used_rows
 from lerobot_avoid_everything.geometry.transforms import quaternion_to_matrix
 
 _TINY = 1e-20
@@ -62,12 +62,6 @@ def cylinder_sdf(points: torch.Tensor, cylinders: torch.Tensor) -> torch.Tensor:
     return d.masked_fill(~cylinder_mask(cylinders)[:, None, :], float("inf"))
 
 
-def _used_rows(rows: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """`rows (B, K, D)` without the columns that are padding in every scene of the batch."""
-    used = mask.any(dim=0)
-    return rows if bool(used.all()) else rows[:, used]
-
-
 def _check_points(points: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tensor) -> None:
     check_tensor("points", points, (None, None, 3))
     check_scene(cuboids, cylinders, batch=points.shape[0])
@@ -83,8 +77,8 @@ def scene_sdf(points: torch.Tensor, cuboids: torch.Tensor, cylinders: torch.Tens
     _check_points(points, cuboids, cylinders)
     # Padding is +inf and never the minimum: only the rows some scene of the batch uses are measured (datasets
     # pad every scene to the largest family's counts; a cubby uses ~9 of 40 cuboids and none of 16 cylinders).
-    cuboids = _used_rows(cuboids, cuboid_mask(cuboids))
-    cylinders = _used_rows(cylinders, cylinder_mask(cylinders))
+    cuboids = used_rows(cuboids, cuboid_mask(cuboids))
+    cylinders = used_rows(cylinders, cylinder_mask(cylinders))
     compiled = points.device.type == "cpu" and points.dtype in (torch.float32, torch.float64)
     if compiled and not (cuboids.requires_grad or cylinders.requires_grad):
         return _CompiledSceneSDF.apply(points, cuboids, cylinders)

@@ -23,6 +23,7 @@ NETWORK_FIELDS = (
     "goal_token",
     "delta_scale",
     "collision_loss_weight",
+    "camera_cloud_share",
     "inference_precision",
 )
 

@@ -36,6 +36,12 @@ class AvoidEverythingConfig(PreTrainedConfig):
     num_obstacle_points: int = 4096
     num_target_points: int = 128
     point_feature_dim: int = 4  # learned class embedding (+ per-robot-point embedding)
+    # Share of training samples (drawn per sample) whose obstacle cloud is what the env's randomised depth
+    # camera would see of the scene's primitives (`geometry.camera.sample_camera_view`: field of view, facing
+    # surfaces, occlusion, pixel density) instead of their whole surface. The paper trains on whole surfaces
+    # (0.0); a camera shows about a fifth of a cubby, and a network that has only seen whole scenes has no prior
+    # for what a partial cloud hides. The collision loss still reads the whole scene. Inference never changes.
+    camera_cloud_share: float = 0.0
 
     # -- PointNet++ encoder (FACTS §3)
     sa_ratio: float = 0.25
@@ -127,6 +133,8 @@ class AvoidEverythingConfig(PreTrainedConfig):
         for name in ("num_obstacle_points", "num_target_points", "point_feature_dim", "sa_max_neighbors"):
             if getattr(self, name) < 1:
                 raise ValueError(f"`{name}` must be >= 1, got {getattr(self, name)}")
+        if not 0.0 <= self.camera_cloud_share <= 1.0:
+            raise ValueError(f"`camera_cloud_share` must be in [0, 1], got {self.camera_cloud_share}")
         if self.num_target_points > 128:
             raise ValueError(f"`num_target_points` must be <= 128 (the gripper sample), got {self.num_target_points}")
         if not 0.0 < self.sa_ratio <= 1.0:

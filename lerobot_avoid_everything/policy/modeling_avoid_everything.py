@@ -2,7 +2,8 @@
 
 The policy builds its own point cloud on the batch's device from the data contract (see the configuration's
 docstring for the keys): robot points by forward kinematics of `observation.state`, the open gripper placed at
-`observation.target`, and obstacle points sampled from `observation.scene.*` or taken from
+`observation.target`, and obstacle points sampled from `observation.scene.*` (in training, a
+`camera_cloud_share` of them as a randomised depth camera would see the scene) or taken from
 `observation.environment_state`. Each point carries a learned class embedding (robot 0, obstacle 1, target 2)
 plus, for robot points, a learned per-point vector. The network predicts a normalised joint step Δq; the
 policy returns the next absolute configuration `unnormalize(clamp(q_n + Δq, -1, 1))`.
@@ -14,6 +15,7 @@ and the expert next configuration (mean squared L2 + mean L1), plus `collision_l
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
@@ -21,6 +23,7 @@ from torch import Tensor, nn
 
 from lerobot_avoid_everything._validation import check_tensor
 from lerobot_avoid_everything.contract import OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
+from lerobot_avoid_everything.geometry.camera import random_camera_poses, sample_camera_view
 from lerobot_avoid_everything.geometry.sampling import sample_scene_surface
 from lerobot_avoid_everything.geometry.sdf import scene_sdf
 from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
@@ -214,7 +217,33 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
         generator = None
         if self.config.deterministic:
             generator = torch.Generator(device=cub.device).manual_seed(self.config.obstacle_sampling_seed)
-        return sample_scene_surface(cub, cyl, n, generator, batch_invariant=generator is not None)
+        points = sample_scene_surface(cub, cyl, n, generator, batch_invariant=generator is not None)
+        if self.training and self.config.camera_cloud_share > 0:
+            points = self._camera_views(points, cub, cyl, generator)
+        return points
+
+    def _camera_views(self, points: Tensor, cub: Tensor, cyl: Tensor, generator: torch.Generator | None) -> Tensor:
+        """`points` with a `camera_cloud_share` of the rows replaced by a randomised camera's view of their scene.
+
+        A view has twice the points and is farthest-point downsampled, as a depth cloud (4,096 points) is on its way
+        in (`_obstacle_points`): the network sees a camera's spacing, not its pixel density, either way."""
+        B, n = points.shape[:2]
+        u = torch.rand(B, generator=generator, device=points.device)
+        rows = torch.nonzero(u < self.config.camera_cloud_share)[:, 0]
+        if rows.numel() == 0:
+            return points
+        seed = int(torch.randint(0, 2**62, (1,), generator=generator, device=points.device))
+        positions, rotations = random_camera_poses(rows.numel(), np.random.default_rng(seed))
+        views = sample_camera_view(
+            cub[rows],
+            cyl[rows],
+            2 * n,
+            torch.as_tensor(positions, dtype=points.dtype, device=points.device),
+            torch.as_tensor(rotations, dtype=points.dtype, device=points.device),
+            generator,
+        )
+        views = gather_points(views, farthest_point_sample(views, n).to(views.device))  # as at inference
+        return points.index_copy(0, rows, views)
 
     def _point_cloud(
         self, T_base_links: Tensor, T_base_target: Tensor, batch: dict[str, Tensor]

@@ -2,51 +2,29 @@
 
 The camera starts at a predefined pose facing the robot and the obstacles; each episode rotates it by up to
 30° about the world z axis and 10° about its own x axis, around a pivot 1 m in front of it, and translates it
-by up to 25 cm along the world y and z axes. Depth is rendered offscreen, the robot and the background are
+by up to 25 cm along the world y and z axes (`geometry.camera`, which also models what it sees, for training). Depth is rendered offscreen, the robot and the background are
 removed by MuJoCo's segmentation, and the remaining pixels are back-projected to the base frame and
 downsampled to the policy's `observation.environment_state` (4,096 points by default).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from lerobot_avoid_everything.geometry.camera import CameraRandomization, randomized_camera_pose
 from lerobot_avoid_everything.sim.model import DEPTH_CAMERA
 
-
-@dataclass(frozen=True)
-class CameraRandomization:
-    max_yaw_deg: float = 30.0
-    max_tilt_deg: float = 10.0
-    max_shift_m: float = 0.25
-    pivot_distance_m: float = 1.0
-
-
-def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    axis = axis / np.linalg.norm(axis)
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+__all__ = ["CameraRandomization", "DepthCamera", "downsample", "randomize_camera"]
 
 
 def randomize_camera(model, rng: np.random.Generator, spec: CameraRandomization | None = None) -> None:
-    """Perturb the depth camera of `model` in place (see the module docstring)."""
+    """Perturb the depth camera of `model` in place (`geometry.camera.randomized_camera_pose`)."""
     import mujoco
 
-    spec = spec or CameraRandomization()
     cam = model.camera(DEPTH_CAMERA)
     R0 = np.zeros(9)
     mujoco.mju_quat2Mat(R0, cam.quat)
-    R0 = R0.reshape(3, 3)
-    forward = -R0[:, 2]
-    pivot = cam.pos + spec.pivot_distance_m * forward
-    yaw = np.deg2rad(rng.uniform(-spec.max_yaw_deg, spec.max_yaw_deg))
-    tilt = np.deg2rad(rng.uniform(-spec.max_tilt_deg, spec.max_tilt_deg))
-    Rz = _rotation(np.array([0.0, 0.0, 1.0]), yaw)
-    R = Rz @ R0 @ _rotation(np.array([1.0, 0.0, 0.0]), tilt)
-    pos = pivot + Rz @ (cam.pos - pivot)
-    pos[1:] += rng.uniform(-spec.max_shift_m, spec.max_shift_m, 2)
+    pos, R = randomized_camera_pose(cam.pos.copy(), R0.reshape(3, 3), rng, spec)
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, R.reshape(-1))
     cam.pos[:], cam.quat[:] = pos, quat

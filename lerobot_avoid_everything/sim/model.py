@@ -9,6 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from lerobot_avoid_everything.geometry.camera import (
+    DEPTH_CAMERA_FOVY_DEG,
+    DEPTH_CAMERA_POSITION,
+    DEPTH_CAMERA_TARGET,
+    look_at_rotation,
+)
 from lerobot_avoid_everything.robot.mujoco_model import OBSTACLE_GROUP, add_obstacles, panda_spec
 
 DEPTH_CAMERA = "depth_camera"
@@ -37,12 +43,12 @@ def scene_model(cuboids: np.ndarray, cylinders: np.ndarray, visual: bool = True,
             rgba=[0.1, 0.8, 0.2, 0.9],
         )
     names = add_obstacles(spec, cuboids, cylinders)
-    spec.worldbody.add_camera(name=DEPTH_CAMERA, pos=[2.0, 0.0, 0.8], fovy=58.0)
+    spec.worldbody.add_camera(name=DEPTH_CAMERA, pos=list(DEPTH_CAMERA_POSITION), fovy=DEPTH_CAMERA_FOVY_DEG)
     spec.worldbody.add_camera(name=VIEW_CAMERA, pos=[-0.4, -1.7, 1.4], fovy=50.0)  # behind and beside the robot
     spec.worldbody.add_light(pos=[0.5, 0.0, 3.0], dir=[0, 0, -1], diffuse=[0.8, 0.8, 0.8])
     model = spec.compile()
     for cam in (DEPTH_CAMERA, VIEW_CAMERA):  # aim both at the workspace in front of the robot
-        look_at(model, cam, np.array([0.5, 0.0, 0.35]))
+        look_at(model, cam, np.array(DEPTH_CAMERA_TARGET))
     obstacle_ids = np.array([model.geom(n).id for n in names], dtype=np.int64)
     assert all(model.geom_group[i] == OBSTACLE_GROUP for i in obstacle_ids)
     return model, obstacle_ids
@@ -53,12 +59,7 @@ def look_at(model, camera: str, target: np.ndarray) -> None:
     import mujoco
 
     cam = model.camera(camera)
-    forward = target - cam.pos
-    forward /= np.linalg.norm(forward)
-    right = np.cross(forward, np.array([0.0, 0.0, 1.0]))
-    right /= np.linalg.norm(right)
-    true_up = np.cross(right, forward)
-    R = np.stack([right, true_up, -forward], axis=1)  # columns: camera x, y, z in the world
+    R = look_at_rotation(cam.pos, target)
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, R.reshape(-1))
     cam.quat[:] = quat

@@ -346,7 +346,10 @@ def test_lerobot_train_checkpoints_resume_and_reload(cubby_dataset, tiny_train_a
     root, repo_id = cubby_dataset
     out = tmp_path / "run"
     common = [*tiny_train_args, "--log_freq=1"]
-    r = lerobot_cli("lerobot-train", [*common, "--steps=4", "--policy.guard=false", f"--output_dir={out}"])
+    r = lerobot_cli(
+        "lerobot-train",
+        [*common, "--steps=4", "--policy.guard=false", "--policy.camera_cloud_share=0.5", f"--output_dir={out}"],
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     ckpts = out / "checkpoints"
     assert (ckpts / "000002" / "pretrained_model" / "model.safetensors").exists()
@@ -380,6 +383,52 @@ def test_lerobot_train_checkpoints_resume_and_reload(cubby_dataset, tiny_train_a
     assert json.loads((path / "config.json").read_text())["guard"] is False
     assert cfg.guard is False and again.config.guard is False and again.guard_results is None
     assert AvoidEverythingConfig().guard is True
+    assert json.loads((path / "config.json").read_text())["camera_cloud_share"] == 0.5
+    assert again.config.camera_cloud_share == 0.5 and AvoidEverythingConfig().camera_cloud_share == 0.0
+
+
+def test_camera_clouds_replace_whole_surfaces_in_training_only(cubby_dataset, tiny_overrides, scene_policy):
+    """`camera_cloud_share`: in training, that share of the obstacle clouds is a randomised camera's view (on the
+    surfaces, covering less of them); at inference the cloud is the one the paper's sampler gives."""
+    from lerobot_avoid_everything.geometry import scene_sdf
+
+    batch = _batch(cubby_dataset, 4)
+    cub, cyl = batch["observation.scene.cuboids"], batch["observation.scene.cylinders"]
+    whole = scene_policy(**tiny_overrides, camera_cloud_share=0.0).train()
+    camera = scene_policy(**tiny_overrides, camera_cloud_share=1.0).train()
+    n = camera.config.num_obstacle_points
+    torch.manual_seed(0)
+    full = whole._obstacle_points(batch, 4, torch.float32)
+    torch.manual_seed(0)
+    views = camera._obstacle_points(batch, 4, torch.float32)
+    assert views.shape == full.shape == (4, n, 3)
+    assert scene_sdf(views, cub, cyl).abs().max() < 1e-4  # on the primitives
+    # The camera faces the robot from x ≈ 2 m: surfaces facing −x (the cubby's back, toward the robot) are never
+    # in its view, and the whole-surface sample puts points on them.
+
+    def facing_away(cloud):
+        e = 1e-4 * torch.eye(3)
+        normal_x = (scene_sdf(cloud + e[0], cub, cyl) - scene_sdf(cloud - e[0], cub, cyl)) / 2e-4
+        return (normal_x < -0.9).float().mean().item()
+
+    assert facing_away(views) < 0.01 and facing_away(full) > 0.05, (facing_away(views), facing_away(full))
+    # Inference never changes: the same deterministic cloud with or without the share.
+    for p in (whole, camera):
+        p.eval()
+        p.config.deterministic = True
+    torch.testing.assert_close(
+        camera._obstacle_points(batch, 4, torch.float32),
+        whole._obstacle_points(batch, 4, torch.float32),
+        rtol=0,
+        atol=0,
+    )
+    # Half and half trains: a finite loss and gradients.
+    half = scene_policy(**tiny_overrides, camera_cloud_share=0.5).train()
+    loss, _ = half(batch)
+    loss.backward()
+    assert torch.isfinite(loss) and all(torch.isfinite(q.grad).all() for q in half.parameters() if q.grad is not None)
+    with pytest.raises(ValueError, match="camera_cloud_share"):
+        AvoidEverythingConfig(camera_cloud_share=1.5)
 
 
 def test_select_action_guards_the_network_and_predict_action_chunk_is_the_network_alone(

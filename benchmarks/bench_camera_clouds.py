@@ -1,0 +1,156 @@
+"""Priors for what the camera misses (issue "The network itself collides less", item 4): fine-tuning the shipped
+checkpoint on camera-like partial clouds, against the same fine-tuning on whole surfaces.
+
+`python benchmarks/bench_camera_clouds.py` generates expert data (tabletop and cubby, seed 0: the shipped run's
+own recipe, fewer scenes), fine-tunes two copies of the shipped checkpoint with `lerobot-train --policy.path`
+(behaviour cloning and the collision loss, the learning rate held), one with `--policy.camera_cloud_share` at
+each of `--shares` (0 is the control: the same data, steps and rate on whole surfaces), and evaluates them and
+the shipped one, the network alone, on the guard benchmark's test problems (seed 33000): from the depth camera
+and fully observed. Everything lands under `outputs/bench_camera_clouds/` (a rerun reuses what is finished) and
+in RESULTS.md, section "camera_clouds".
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from _results import machine, write_section  # noqa: E402
+from bench_finetune import held_lr  # noqa: E402
+from bench_finetune_goal import GUARD_RESULTS  # noqa: E402
+from bench_guard import SEED as TEST_SEED  # noqa: E402
+from bench_guard import TYPES, _rate  # noqa: E402
+from bench_guard import evaluate as run_eval  # noqa: E402
+
+from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT  # noqa: E402
+
+FAMILIES = ("cubby", "tabletop")
+
+
+def shipped_evals(family: str, obs: str) -> list[Path]:
+    return [GUARD_RESULTS / f"{family}_{obs}", FINETUNE_WORK / "eval" / f"shipped_{family}_{obs}"]
+
+
+DATA_SEED = 0  # the shipped run's data seed
+FINETUNE_WORK = Path("outputs/bench_finetune_goal").resolve()  # bench_finetune_goal's default work folder
+
+
+def data(work: Path, scenes: int) -> tuple[Path, str]:
+    from lerobot_avoid_everything.data.generation import GenerationConfig, build
+
+    root, repo_id = work / "data", "local/bench_camera_clouds"
+    if not (root / "meta" / "info.json").exists():
+        cfg = GenerationConfig(family="tabletop,cubby", num_scenes=scenes, problems_per_scene=4, seed=DATA_SEED)
+        build(cfg, root, repo_id, progress=False)
+    return root, repo_id
+
+
+def train(share: float, dataset: tuple[Path, str], out: Path, steps: int, lr: str) -> tuple[Path, float]:
+    """`lerobot-train` from the shipped checkpoint with the given share; the checkpoint and the wall seconds."""
+    done = out / "bench_done.json"
+    if not done.exists():
+        root, repo_id = dataset
+        train_split = json.loads((root / "meta" / "info.json").read_text())["splits"]["train"]
+        lo, hi = (int(x) for x in train_split.split(":"))
+        cmd = [
+            "lerobot-train",
+            f"--policy.path={CPU_CHECKPOINT}",
+            f"--policy.camera_cloud_share={share}",
+            "--policy.push_to_hub=false",
+            "--policy.device=cpu",
+            *held_lr(lr),
+            f"--dataset.repo_id={repo_id}",
+            f"--dataset.root={root}",
+            f"--dataset.episodes=[{','.join(str(i) for i in range(lo, hi))}]",
+            f"--steps={steps}",
+            "--batch_size=64",
+            f"--save_freq={steps}",
+            "--log_freq=100",
+            "--num_workers=0",
+            "--wandb.enable=false",
+            f"--output_dir={out}",
+        ]
+        env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "MUJOCO_GL": "egl"}
+        t0 = time.perf_counter()
+        r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        if r.returncode:
+            raise RuntimeError(f"lerobot-train failed ({r.returncode}):\n{r.stderr[-4000:]}")
+        done.write_text(json.dumps({"wall_s": time.perf_counter() - t0}))
+    return out / "checkpoints" / "last" / "pretrained_model", json.loads(done.read_text())["wall_s"]
+
+
+def row(label: str, minutes: str, episodes: list[dict], depth: bool) -> str:
+    by_type = [_rate([e for e in episodes if e["problem_type"] == t], "success") for t in TYPES]
+    cells = [label, str(len(episodes)), *by_type, _rate(episodes, "success"), _rate(episodes, "reached")]
+    cells += [_rate(episodes, "sphere_collision")]
+    if depth:
+        cells += [_rate(episodes, "seen_collision"), _rate(episodes, "unseen_collision_only")]
+    return "| " + " | ".join([*cells, minutes]) + " |"
+
+
+def head(depth: bool) -> str:
+    cols = ["checkpoint", "n", *(f"{t} success %" for t in TYPES), "all success %", "reached %", "collision %"]
+    if depth:
+        cols += ["with seen geometry %", "with unseen geometry only %"]
+    cols.append("fine-tune minutes (2 cores)")
+    return "| " + " | ".join(cols) + " |\n" + "|---" * len(cols) + "|"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--shares", type=float, nargs="+", default=[0.0, 0.5])
+    ap.add_argument("--scenes", type=int, default=600)
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--lr", default="1e-4")
+    ap.add_argument("--problems", type=int, default=100, help="test problems per family and observation")
+    ap.add_argument("--work", type=Path, default=Path("outputs/bench_camera_clouds"))
+    args = ap.parse_args()
+    work = args.work.resolve()
+    dataset = data(work, args.scenes)
+    checkpoints = [("pretrained (shipped)", CPU_CHECKPOINT, 0.0, "shipped")]
+    for share in args.shares:
+        ckpt, seconds = train(share, dataset, work / f"share_{share:g}", args.steps, args.lr)
+        checkpoints.append((f"fine-tuned, camera_cloud_share = {share:g}", ckpt, seconds / 60, f"share_{share:g}"))
+    sections = []
+    for obs in ("depth", "scene"):
+        for family in FAMILIES:
+            rows = []
+            for label, ckpt, minutes, name in checkpoints:
+                out = work / "eval" / f"{name}_{family}_{obs}"
+                if name == "shipped":  # the same evaluation as the guard's and finetune_goal's, where one exists
+                    kept = [d for d in shipped_evals(family, obs) if (d / "results.json").exists()]
+                    out = kept[0] if kept else out
+                r = run_eval(str(ckpt), family, obs, args.problems, ("policy",), out)
+                rows.append(row(label, f"{minutes:.0f}", r["methods"]["policy"]["episodes"], obs == "depth"))
+            title = "from the depth camera" if obs == "depth" else "fully observed (the scene's primitives)"
+            sections.append(f"### {family}, {title}\n\n{head(obs == 'depth')}\n" + "\n".join(rows))
+    root = dataset[0]
+    episodes = json.loads((root / "meta" / "info.json").read_text())["total_episodes"]
+    md = f"""## Priors for what the camera misses: fine-tuning on camera-like clouds (issue "The network itself collides less")
+
+Machine: {machine()}. Command: `python benchmarks/bench_camera_clouds.py --shares {" ".join(f"{s:g}" for s in args.shares)}
+--scenes {args.scenes} --steps {args.steps} --lr {args.lr} --problems {args.problems}`. Data: {episodes:,} expert episodes on
+{args.scenes} tabletop and cubby scenes (seed {DATA_SEED}, the shipped run's; its train split). Each fine-tune:
+`lerobot-train --policy.path=<shipped> --policy.camera_cloud_share=S --steps={args.steps} --batch_size=64`, the
+learning rate held at {args.lr}; S = 0 is the control (the same data, steps and rate, whole surfaces only). With S > 0
+that share of the training clouds is what the env's randomised camera would see of the scene
+(`geometry.camera`, checked against the rendered camera in "clouds"); the collision loss reads the whole scene.
+Test: the guard benchmark's problems (seed {TEST_SEED}, {args.problems} per family), the network alone, the 70-step
+protocol; from the depth camera, a collision is with seen geometry when a colliding sphere lies within 1 cm of a
+cloud point. Brackets: 95 % Wilson intervals.
+
+{(chr(10) * 2).join(sections)}
+"""
+    write_section("camera_clouds", md)
+    print(md)
+
+
+if __name__ == "__main__":
+    main()
