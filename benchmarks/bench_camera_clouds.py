@@ -60,7 +60,7 @@ def train(share: float, dataset: tuple[Path, str], out: Path, steps: int, lr: st
         train_split = json.loads((root / "meta" / "info.json").read_text())["splits"]["train"]
         lo, hi = (int(x) for x in train_split.split(":"))
         cmd = [
-            "lerobot-train",
+            str(Path(sys.executable).with_name("lerobot-train")),  # the interpreter's own environment
             f"--policy.path={CPU_CHECKPOINT}",
             f"--policy.camera_cloud_share={share}",
             "--policy.push_to_hub=false",
