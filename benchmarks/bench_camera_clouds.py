@@ -14,16 +14,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _results import machine, write_section  # noqa: E402
-from bench_finetune import held_lr  # noqa: E402
+from bench_finetune import held_lr, run_once  # noqa: E402
 from bench_finetune_goal import GUARD_RESULTS  # noqa: E402
 from bench_guard import SEED as TEST_SEED  # noqa: E402
 from bench_guard import TYPES, _rate  # noqa: E402
@@ -54,36 +51,28 @@ def data(work: Path, scenes: int) -> tuple[Path, str]:
 
 def train(share: float, dataset: tuple[Path, str], out: Path, steps: int, lr: str) -> tuple[Path, float]:
     """`lerobot-train` from the shipped checkpoint with the given share; the checkpoint and the wall seconds."""
-    done = out / "bench_done.json"
-    if not done.exists():
-        root, repo_id = dataset
-        train_split = json.loads((root / "meta" / "info.json").read_text())["splits"]["train"]
-        lo, hi = (int(x) for x in train_split.split(":"))
-        cmd = [
-            str(Path(sys.executable).with_name("lerobot-train")),  # the interpreter's own environment
-            f"--policy.path={CPU_CHECKPOINT}",
-            f"--policy.camera_cloud_share={share}",
-            "--policy.push_to_hub=false",
-            "--policy.device=cpu",
-            *held_lr(lr),
-            f"--dataset.repo_id={repo_id}",
-            f"--dataset.root={root}",
-            f"--dataset.episodes=[{','.join(str(i) for i in range(lo, hi))}]",
-            f"--steps={steps}",
-            "--batch_size=64",
-            f"--save_freq={steps}",
-            "--log_freq=100",
-            "--num_workers=0",
-            "--wandb.enable=false",
-            f"--output_dir={out}",
-        ]
-        env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "MUJOCO_GL": "egl"}
-        t0 = time.perf_counter()
-        r = subprocess.run(cmd, env=env, capture_output=True, text=True)
-        if r.returncode:
-            raise RuntimeError(f"lerobot-train failed ({r.returncode}):\n{r.stderr[-4000:]}")
-        done.write_text(json.dumps({"wall_s": time.perf_counter() - t0}))
-    return out / "checkpoints" / "last" / "pretrained_model", json.loads(done.read_text())["wall_s"]
+    root, repo_id = dataset
+    lo, hi = (int(x) for x in json.loads((root / "meta" / "info.json").read_text())["splits"]["train"].split(":"))
+    cmd = [
+        str(Path(sys.executable).with_name("lerobot-train")),  # the interpreter's own environment
+        f"--policy.path={CPU_CHECKPOINT}",
+        f"--policy.camera_cloud_share={share}",
+        "--policy.push_to_hub=false",
+        "--policy.device=cpu",
+        *held_lr(lr),
+        f"--dataset.repo_id={repo_id}",
+        f"--dataset.root={root}",
+        f"--dataset.episodes=[{','.join(str(i) for i in range(lo, hi))}]",
+        f"--steps={steps}",
+        "--batch_size=64",
+        f"--save_freq={steps}",
+        "--log_freq=100",
+        "--num_workers=0",
+        "--wandb.enable=false",
+        f"--output_dir={out}",
+    ]
+    seconds = run_once(cmd, out / "bench_done.json", "lerobot-train")
+    return out / "checkpoints" / "last" / "pretrained_model", seconds
 
 
 def row(label: str, minutes: str, episodes: list[dict], depth: bool) -> str:

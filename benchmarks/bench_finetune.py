@@ -47,42 +47,45 @@ def held_lr(lr: str) -> list[str]:
 LOW_LR = held_lr("1e-5")
 
 
+def run_once(cmd: list[str], done: Path, what: str) -> float:
+    """Run `cmd` offline (no Hub, MuJoCo on EGL) unless `done` records a finished run; its wall seconds."""
+    if not done.exists():
+        env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "MUJOCO_GL": "egl"}
+        t0 = time.perf_counter()
+        r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        if r.returncode:
+            raise RuntimeError(f"{what} failed ({r.returncode}):\n{r.stderr[-3000:]}")
+        done.write_text(json.dumps({"seconds": time.perf_counter() - t0}))
+    return json.loads(done.read_text())["seconds"]
+
+
 def finetune(
     pretrained: Path, data: tuple[Path, str], out: Path, args: list[str], resume: bool = False
 ) -> tuple[Path, float, float]:
     """Fine-tune a copy; returns the checkpoint, the wall seconds and the expert's share of the DAgger wall time
     (0 without DAgger). A finished run in `out` is reused. With `resume`, `pretrained` is a checkpoint of the run in
     `out`, which goes on from it (LeRobot's `--resume`: its optimizer, schedule and step count)."""
-    state_file = out / "finetune_state.json"
-    done = out / "bench_done.json"
-    if not done.exists():
-        root, repo_id = data
-        start = (
-            [f"--config_path={pretrained / 'train_config.json'}", "--resume=true"]
-            if resume
-            else [f"--policy.path={pretrained}"]
-        )
-        cmd = [
-            sys.executable,
-            "-m",
-            "lerobot_avoid_everything.finetune",
-            *start,
-            f"--dataset.repo_id={repo_id}",
-            f"--dataset.root={root}",
-            f"--output_dir={out}",
-            "--policy.device=cpu",
-            "--wandb.enable=false",
-            "--policy.push_to_hub=false",
-            *args,
-        ]
-        env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "MUJOCO_GL": "egl"}
-        t0 = time.perf_counter()
-        r = subprocess.run(cmd, env=env, capture_output=True, text=True)
-        if r.returncode:
-            raise RuntimeError(f"fine-tuning failed ({' '.join(args)}):\n{r.stderr[-3000:]}")
-        done.write_text(json.dumps({"seconds": time.perf_counter() - t0}))
-    state = json.loads(state_file.read_text())
-    seconds = json.loads(done.read_text())["seconds"]
+    root, repo_id = data
+    start = (
+        [f"--config_path={pretrained / 'train_config.json'}", "--resume=true"]
+        if resume
+        else [f"--policy.path={pretrained}"]
+    )
+    cmd = [
+        sys.executable,
+        "-m",
+        "lerobot_avoid_everything.finetune",
+        *start,
+        f"--dataset.repo_id={repo_id}",
+        f"--dataset.root={root}",
+        f"--output_dir={out}",
+        "--policy.device=cpu",
+        "--wandb.enable=false",
+        "--policy.push_to_hub=false",
+        *args,
+    ]
+    seconds = run_once(cmd, out / "bench_done.json", f"fine-tuning ({' '.join(args)})")
+    state = json.loads((out / "finetune_state.json").read_text())
     return out / "checkpoints" / "last" / "pretrained_model", seconds, float(state.get("expert_time_share", 0.0))
 
 
