@@ -104,7 +104,7 @@ def _safe(d: torch.Tensor) -> torch.Tensor:
 
 
 def _box_entry(o: torch.Tensor, d: torch.Tensor, half: torch.Tensor) -> torch.Tensor:
-    """Segment parameter at which `o + t d` enters each box (inf where it misses), all in the box's frame."""
+    """Ray parameter t >= 0 at which `o + t d` enters each box (0 from inside, inf where it misses), box frame."""
     t1, t2 = (-half - o) / _safe(d), (half - o) / _safe(d)
     near = torch.minimum(t1, t2).amax(-1)
     far = torch.maximum(t1, t2).amin(-1)
@@ -113,7 +113,7 @@ def _box_entry(o: torch.Tensor, d: torch.Tensor, half: torch.Tensor) -> torch.Te
 
 
 def _cylinder_entry(o: torch.Tensor, d: torch.Tensor, r: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
-    """Segment parameter at which `o + t d` enters each z-axis cylinder (inf where it misses), its own frame."""
+    """Ray parameter t >= 0 at which `o + t d` enters each z-axis cylinder (inf where it misses), its own frame."""
     a = (d[..., :2] ** 2).sum(-1).clamp_min(1e-18)
     b = 2.0 * (o[..., :2] * d[..., :2]).sum(-1)
     c = (o[..., :2] ** 2).sum(-1) - r**2
