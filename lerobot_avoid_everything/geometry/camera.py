@@ -31,6 +31,7 @@ DEPTH_CAMERA_POSITION = (2.0, 0.0, 0.8)  # m, base frame: in front of the robot,
 DEPTH_CAMERA_TARGET = (0.5, 0.0, 0.35)  # m: the workspace in front of the robot
 DEPTH_CAMERA_FOVY_DEG = 58.0
 DEPTH_IMAGE_SHAPE = (480, 640)  # height, width
+DEPTH_CLOUD_POINTS = 4096  # the env's cloud: a uniform subset of the obstacle pixels
 _RAYS_PER_CHUNK = 4096  # bounds the (B, chunk, primitives, 3) ray-test tensors
 # Rays cast per point asked for: most miss every primitive (the background beyond the 2 x 2 m floor): about half
 # of a cubby camera's and 70 % of a tabletop one's (benchmarks/RESULTS.md, "clouds").

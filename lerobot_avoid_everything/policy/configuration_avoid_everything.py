@@ -37,8 +37,8 @@ class AvoidEverythingConfig(PreTrainedConfig):
     num_target_points: int = 128
     point_feature_dim: int = 4  # learned class embedding (+ per-robot-point embedding)
     # Share of training samples (drawn per sample) whose obstacle cloud is what the env's randomised depth
-    # camera would see of the scene's primitives (`geometry.camera.sample_camera_view`: field of view, facing
-    # surfaces, occlusion, pixel density) instead of their whole surface. The paper trains on whole surfaces
+    # camera would see of the scene's primitives (`geometry.camera.sample_camera_view`: rays through random
+    # pixels, each stopped at the first primitive it meets) instead of their whole surface. The paper trains on whole surfaces
     # (0.0); a camera shows about a fifth of a cubby, and a network that has only seen whole scenes has no prior
     # for what a partial cloud hides. The collision loss still reads the whole scene. Inference never changes.
     camera_cloud_share: float = 0.0

@@ -23,7 +23,7 @@ from torch import Tensor, nn
 
 from lerobot_avoid_everything._validation import check_tensor
 from lerobot_avoid_everything.contract import OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
-from lerobot_avoid_everything.geometry.camera import random_camera_poses, sample_camera_view
+from lerobot_avoid_everything.geometry.camera import DEPTH_CLOUD_POINTS, random_camera_poses, sample_camera_view
 from lerobot_avoid_everything.geometry.sampling import sample_scene_surface
 from lerobot_avoid_everything.geometry.sdf import scene_sdf
 from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
@@ -225,8 +225,9 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
     def _camera_views(self, points: Tensor, cub: Tensor, cyl: Tensor, generator: torch.Generator | None) -> Tensor:
         """`points` with a `camera_cloud_share` of the rows replaced by a randomised camera's view of their scene.
 
-        A view has twice the points and is farthest-point downsampled, as a depth cloud (4,096 points) is on its way
-        in (`_obstacle_points`): the network sees a camera's spacing, not its pixel density, either way."""
+        As a depth cloud (`DEPTH_CLOUD_POINTS`) comes in: taken as it is when the network reads as many points, else
+        farthest-point downsampled (`_obstacle_points`). A view of twice the points stands in for the camera's
+        4,096 there, downsampled the same way: the spacing it leaves is the camera's, at a fraction of the cost."""
         B, n = points.shape[:2]
         u = torch.rand(B, generator=generator, device=points.device)
         rows = torch.nonzero(u < self.config.camera_cloud_share)[:, 0]
@@ -234,15 +235,17 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
             return points
         seed = int(torch.randint(0, 2**62, (1,), generator=generator, device=points.device))
         positions, rotations = random_camera_poses(rows.numel(), np.random.default_rng(seed))
+        downsample = n < DEPTH_CLOUD_POINTS
         views = sample_camera_view(
             cub[rows],
             cyl[rows],
-            2 * n,
+            2 * n if downsample else n,
             torch.as_tensor(positions, dtype=points.dtype, device=points.device),
             torch.as_tensor(rotations, dtype=points.dtype, device=points.device),
             generator,
         )
-        views = gather_points(views, farthest_point_sample(views, n).to(views.device))  # as at inference
+        if downsample:
+            views = gather_points(views, farthest_point_sample(views, n).to(views.device))  # as at inference
         return points.index_copy(0, rows, views)
 
     def _point_cloud(

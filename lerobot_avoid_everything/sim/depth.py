@@ -2,9 +2,10 @@
 
 The camera starts at a predefined pose facing the robot and the obstacles; each episode rotates it by up to
 30° about the world z axis and 10° about its own x axis, around a pivot 1 m in front of it, and translates it
-by up to 25 cm along the world y and z axes (`geometry.camera`, which also models what it sees, for training). Depth is rendered offscreen, the robot and the background are
-removed by MuJoCo's segmentation, and the remaining pixels are back-projected to the base frame and
-downsampled to the policy's `observation.environment_state` (4,096 points by default).
+by up to 25 cm along the world y and z axes (`geometry.camera`, which also models what it sees, for training).
+Depth is rendered offscreen, the robot and the background are removed by MuJoCo's segmentation, and the
+remaining pixels are back-projected to the base frame and downsampled to the policy's
+`observation.environment_state` (4,096 points by default).
 """
 
 from __future__ import annotations

@@ -35,6 +35,7 @@ from lerobot_avoid_everything.contract import (
     MAX_CUBOIDS,
     MAX_CYLINDERS,
 )
+from lerobot_avoid_everything.geometry.camera import DEPTH_CLOUD_POINTS, DEPTH_IMAGE_SHAPE
 from lerobot_avoid_everything.geometry.scene import CUBOID_DIM, CYLINDER_DIM
 from lerobot_avoid_everything.robot import constants as C
 from lerobot_avoid_everything.task import (
@@ -79,9 +80,9 @@ class AvoidEverythingEnv(gym.Env):
         obs_type: str = "scene",
         episode_length: int = EPISODE_LENGTH,
         fps: int = DEFAULT_FPS,
-        num_cloud_points: int = 4096,
+        num_cloud_points: int = DEPTH_CLOUD_POINTS,
         render_mode: str | None = "rgb_array",
-        camera_size: tuple[int, int] = (480, 640),
+        camera_size: tuple[int, int] = DEPTH_IMAGE_SHAPE,
         render_size: tuple[int, int] = (240, 320),
     ):
         from lerobot_avoid_everything.scenes import FAMILIES

@@ -23,6 +23,7 @@ from lerobot_avoid_everything.contract import (
     MAX_CUBOIDS,
     MAX_CYLINDERS,
 )
+from lerobot_avoid_everything.geometry.camera import DEPTH_CLOUD_POINTS
 from lerobot_avoid_everything.geometry.scene import CUBOID_DIM, CYLINDER_DIM
 from lerobot_avoid_everything.task import DEFAULT_FPS, EPISODE_LENGTH
 
@@ -34,7 +35,7 @@ class AvoidEverythingEnvConfig(EnvConfig):
     fps: int = DEFAULT_FPS
     episode_length: int = EPISODE_LENGTH
     obs_type: str = "scene"  # "scene": the true primitives; "depth": a randomised depth camera's cloud
-    num_cloud_points: int = 4096
+    num_cloud_points: int = DEPTH_CLOUD_POINTS
     render_mode: str = "rgb_array"
     features: dict[str, PolicyFeature] = field(
         default_factory=lambda: {
