@@ -97,16 +97,18 @@ def main() -> None:
     ap.add_argument("--shares", type=float, nargs="+", default=[0.0, 0.5])
     ap.add_argument("--scenes", type=int, default=600)
     ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--lr", default="1e-4")
+    ap.add_argument("--lrs", nargs="+", default=["1e-4", "1e-5"], help="each held for the whole run")
     ap.add_argument("--problems", type=int, default=100, help="test problems per family and observation")
     ap.add_argument("--work", type=Path, default=Path("outputs/bench_camera_clouds"))
     args = ap.parse_args()
     work = args.work.resolve()
     dataset = data(work, args.scenes)
     checkpoints = [("pretrained (shipped)", CPU_CHECKPOINT, 0.0, "shipped")]
-    for share in args.shares:
-        ckpt, seconds = train(share, dataset, work / f"share_{share:g}", args.steps, args.lr)
-        checkpoints.append((f"fine-tuned, camera_cloud_share = {share:g}", ckpt, seconds / 60, f"share_{share:g}"))
+    for lr in args.lrs:
+        for share in args.shares:
+            name = f"share_{share:g}_lr_{lr}"
+            ckpt, seconds = train(share, dataset, work / name, args.steps, lr)
+            checkpoints.append((f"lr {lr}, camera_cloud_share = {share:g}", ckpt, seconds / 60, name))
     sections = []
     for obs in ("depth", "scene"):
         for family in FAMILIES:
@@ -125,10 +127,11 @@ def main() -> None:
     md = f"""## Priors for what the camera misses: fine-tuning on camera-like clouds (issue "The network itself collides less")
 
 Machine: {machine()}. Command: `python benchmarks/bench_camera_clouds.py --shares {" ".join(f"{s:g}" for s in args.shares)}
---scenes {args.scenes} --steps {args.steps} --lr {args.lr} --problems {args.problems}`. Data: {episodes:,} expert episodes on
+--scenes {args.scenes} --steps {args.steps} --lrs {" ".join(args.lrs)} --problems {args.problems}`. Data: {episodes:,} expert episodes on
 {args.scenes} tabletop and cubby scenes (seed {DATA_SEED}, the shipped run's; its train split). Each fine-tune:
 `lerobot-train --policy.path=<shipped> --policy.camera_cloud_share=S --steps={args.steps} --batch_size=64`, the
-learning rate held at {args.lr}; S = 0 is the control (the same data, steps and rate, whole surfaces only). With S > 0
+learning rate held (the shipped run ended at 1e-5); S = 0 is the control (the same data, steps and rate, whole
+surfaces only). With S > 0
 that share of the training clouds is what the env's randomised camera would see of the scene
 (`geometry.camera`, checked against the rendered camera in "clouds"); the collision loss reads the whole scene.
 Test: the guard benchmark's problems (seed {TEST_SEED}, {args.problems} per family), the network alone, the 70-step
