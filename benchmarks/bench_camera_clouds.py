@@ -2,9 +2,9 @@
 checkpoint on camera-like partial clouds, against the same fine-tuning on whole surfaces.
 
 `python benchmarks/bench_camera_clouds.py` generates expert data (tabletop and cubby, seed 0: the shipped run's
-own recipe, fewer scenes), fine-tunes two copies of the shipped checkpoint with `lerobot-train --policy.path`
-(behaviour cloning and the collision loss, the learning rate held), one with `--policy.camera_cloud_share` at
-each of `--shares` (0 is the control: the same data, steps and rate on whole surfaces), and evaluates them and
+own recipe, fewer scenes), fine-tunes a copy of the shipped checkpoint with `lerobot-train --policy.path`
+(behaviour cloning and the collision loss) for each of `--lrs` (held for the run) and each
+`--policy.camera_cloud_share` of `--shares` (0 is the control: the same data, steps and rate on whole surfaces), and evaluates them and
 the shipped one, the network alone, on the guard benchmark's test problems (seed 33000): from the depth camera
 and fully observed. Everything lands under `outputs/bench_camera_clouds/` (a rerun reuses what is finished) and
 in RESULTS.md, section "camera_clouds".
