@@ -137,14 +137,17 @@ def first_hits(
     cuboids, cylinders = cuboids.to(directions.dtype), cylinders.to(directions.dtype)
     # Only the columns some scene uses: batches pad every scene to the contract's 40 boxes and 16 cylinders.
     cuboids, cylinders = used_rows(cuboids, cuboid_mask(cuboids)), used_rows(cylinders, cylinder_mask(cylinders))
+    # Per primitive, once: its mask, rotation and the ray origin in its frame; then the rays, chunk by chunk.
+    frames = []
+    for box, rows, mask in ((True, cuboids, cuboid_mask(cuboids)), (False, cylinders, cylinder_mask(cylinders))):
+        if rows.shape[1]:
+            R = quaternion_to_matrix(rows[..., 3:7])  # (B, P, 3, 3)
+            o = ((origins[:, None] - rows[..., :3])[..., None, :] @ R)[..., 0, :]  # (B, P, 3), each row's frame
+            frames.append((box, rows, mask, R, o))
     hits = []
     for chunk in directions.split(_RAYS_PER_CHUNK, dim=1):
         nearest = torch.full(chunk.shape[:2], math.inf, dtype=chunk.dtype, device=chunk.device)
-        for box, rows, mask in ((True, cuboids, cuboid_mask(cuboids)), (False, cylinders, cylinder_mask(cylinders))):
-            if rows.shape[1] == 0:
-                continue
-            R = quaternion_to_matrix(rows[..., 3:7])  # (B, P, 3, 3)
-            o = ((origins[:, None] - rows[..., :3])[..., None, :] @ R)[..., 0, :]  # (B, P, 3), each row's frame
+        for box, rows, mask, R, o in frames:
             d = torch.einsum("bnj,bpjk->bnpk", chunk, R)  # (B, n, P, 3)
             if box:
                 t = _box_entry(o[:, None], d, 0.5 * rows[:, None, :, 7:10])
