@@ -44,6 +44,12 @@ STAGES = {
     "rope": ("ROPE r = 0.5", ["--method=rope", "--rope.ratio=0.5"]),
     "dagger": ("DAgger (2 cm expert)", ["--method=dagger", *DAGGER, "--dagger.rounds=2"]),
     "dagger_rope": ("DAgger (2 cm), then ROPE r = 0.5", ["--method=dagger_rope", *DAGGER, "--rope.ratio=0.5"]),
+    # Half the rollouts from a camera's view of their scene and half the training clouds camera views: the
+    # corrections are of the collisions the network makes from depth (`finetune.rope.rollout`).
+    "rope_camera": (
+        "ROPE r = 0.5, camera_cloud_share = 0.5",
+        ["--method=rope", "--rope.ratio=0.5", "--policy.camera_cloud_share=0.5"],
+    ),
 }
 
 
@@ -133,7 +139,7 @@ def test_tables(args, work: Path, stages: dict[str, tuple]) -> list[str]:
                     out = GUARD_RESULTS / f"{family}_{obs}"  # the same evaluation: the guard section's problems
                 r = run_eval(str(ckpt), family, obs, args.problems, ("policy",), out)
                 rows.append(row(label, f"{minutes:.0f}", r["methods"]["policy"]["episodes"]))
-            if obs == "depth":
+            if obs == "depth" and args.octomap_problems:
                 # OctoMap's 50 problems of the guard section (the first 50 of the same seed): ~8 s each here.
                 octomap = GUARD_RESULTS / f"{family}_octomap"
                 octomap = octomap if octomap.exists() else work / "eval" / f"octomap_{family}"
@@ -162,6 +168,7 @@ def main() -> None:
     ap.add_argument("--octomap-problems", type=int, default=50, help="per depth family")
     ap.add_argument("--validation-problems", type=int, default=100, help="per validation family")
     ap.add_argument("--work", type=Path, default=Path("outputs/bench_finetune_goal"))
+    ap.add_argument("--section", default="finetune_goal", help="RESULTS.md section to write")
     args = ap.parse_args()
     work = args.work.resolve()
     dataset = data(work, args.scenes, args.problems_per_scene)
@@ -183,10 +190,12 @@ def main() -> None:
             f"| {label} | {s} | {_rate(v['episodes'], 'success')} | {_rate(v['episodes'], 'sphere_collision')} |"
             f" {'**yes**' if chosen else ''} |"
         )
-    md = f"""## Fine-tuning the shipped checkpoint: each stage per family and type (issue "The network itself collides less")
+    labels = ", ".join(STAGES[k][0] for k in args.stages)
+    md = f"""## Fine-tuning the shipped checkpoint ({labels}) per family and type (issue "The network itself collides less")
 
 Machine: {machine()}. Command: `python benchmarks/bench_finetune_goal.py --stages {" ".join(args.stages)} --updates
-{args.updates} --every {args.every} --scenes {args.scenes} --problems {args.problems}`. Fine-tuning data:
+{args.updates} --every {args.every} --scenes {args.scenes} --problems {args.problems} --octomap-problems
+{args.octomap_problems} --section {args.section}`. Fine-tuning data:
 {args.scenes * args.problems_per_scene} expert problems on {args.scenes} tabletop and cubby scenes (seed {DATA_SEED}): ROPE's and
 DAgger's rollout starts and the imitation half of every batch. Each stage: `python -m lerobot_avoid_everything.finetune
 --policy.path=<shipped> --steps={args.updates} --batch_size=32 --save_freq={args.every}`, the learning rate held at 1e-4,
@@ -203,7 +212,7 @@ Wilson intervals. Minutes: the stage's wall time on this machine's 2 cores (roll
 
 {(chr(10) * 2).join(sections)}
 """
-    write_section("finetune_goal", md)
+    write_section(args.section, md)
     print(md)
 
 

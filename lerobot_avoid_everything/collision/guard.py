@@ -503,8 +503,14 @@ def _project(k: _Kinematics, q, action, obs: ObservedObstacles, target: float, r
     the rows are the surfaces it penetrates: the step keeps its motion along them and loses only what goes into
     them (linearised around `q`, every surface the step would meet counts, and in a corner the nearest clear
     configuration is `q` itself: a stall). `start` is the first point linearised around. The first iterate that
-    passes the checks, or None."""
-    x = np.clip(start, k.lower, k.upper)
+    passes the checks, or None.
+
+    Every iterate stays within the network's own step of `q` (no joint moves farther than the action's largest
+    joint move): the guard never commands a larger step than the network did, and an iterate that wandered off
+    would cost a chord of states, each with its rows, for every radian it went."""
+    reach = float(np.abs(action - q).max())
+    lower, upper = np.maximum(k.lower, q - reach), np.minimum(k.upper, q + reach)
+    x = np.clip(start, lower, upper)
     for _ in range(PROJECTION_ITERATIONS):
         G, h = _rows(k, x, obs, target, 1.0)
         blocks, bounds = [G], [h]
@@ -518,7 +524,7 @@ def _project(k: _Kinematics, q, action, obs: ObservedObstacles, target: float, r
         x_new = _nearest_feasible(action, np.concatenate(blocks), np.concatenate(bounds))
         if x_new is None:
             return None
-        x = np.clip(x_new, k.lower, k.upper)
+        x = np.clip(x_new, lower, upper)
         if _clear(k, x, obs, target - PROJECTION_OVERSHOOT_M) and _motion_clear(k, q, x, obs, resolution):
             return x
     return None

@@ -12,11 +12,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from lerobot.utils.constants import ACTION, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor
 
 from lerobot_avoid_everything.collision.batched import sphere_clearances
 from lerobot_avoid_everything.contract import OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
+from lerobot_avoid_everything.geometry.camera import DEPTH_CLOUD_POINTS, random_camera_views
 from lerobot_avoid_everything.robot import constants as C
 from lerobot_avoid_everything.task import is_reached, pose_errors_batched
 
@@ -93,7 +94,12 @@ def rollout(policy, batch: dict[str, Tensor], horizon: int) -> dict[str, Tensor]
     `steps (B,)` taken, and how it ended: `collided (B,)` (the last step's configuration collides, sphere
     model), `reached (B,)`. A rollout stops at its first collision or on reaching. The network alone
     (`predict_action_chunk`), whatever `policy.config.guard` says: ROPE and DAgger learn from its collisions,
-    which the run-time guard would hide."""
+    which the run-time guard would hide.
+
+    A `camera_cloud_share` of the rollouts (the policy's config, 0 by default) observe what the env's randomised
+    depth camera would see of their scene (`geometry.camera`, one view per rollout, as the env's camera is fixed
+    per episode) instead of its primitives: their collisions are those the network makes from depth, mostly with
+    geometry the view hides, and they are judged and corrected against the whole scene."""
     from lerobot_avoid_everything.collision.batched import scene_collision
 
     q = batch[OBS_STATE].float()
@@ -108,12 +114,21 @@ def rollout(policy, batch: dict[str, Tensor], horizon: int) -> dict[str, Tensor]
     policy.eval()
     problem = {k: batch[k].float() for k in PROBLEM_KEYS if k in batch}
     cub, cyl, tgt = problem[OBS_SCENE_CUBOIDS], problem[OBS_SCENE_CYLINDERS], problem[OBS_TARGET]
+    from_camera = torch.rand(B, device=q.device) < getattr(policy.config, "camera_cloud_share", 0.0)
+    clouds = {}
+    if bool(from_camera.any()):
+        clouds[OBS_ENV_STATE] = q.new_zeros(B, DEPTH_CLOUD_POINTS, 3)
+        clouds[OBS_ENV_STATE][from_camera] = random_camera_views(cub[from_camera], cyl[from_camera], DEPTH_CLOUD_POINTS)
     for j in range(1, horizon + 1):
         idx = active.nonzero()[:, 0]
         if len(idx) == 0:
             break
-        sub = {OBS_STATE: q[idx], **{k: v[idx] for k, v in problem.items()}}
-        nxt = policy.predict_action_chunk(sub)[:, 0].float()
+        nxt_all = q.clone()
+        for rows, seen in ((idx[from_camera[idx]], clouds), (idx[~from_camera[idx]], {})):
+            if len(rows):
+                sub = {OBS_STATE: q[rows], **{k: v[rows] for k, v in (problem | seen).items()}}
+                nxt_all[rows] = policy.predict_action_chunk(sub)[:, 0].float()  # a cloud is read before primitives
+        nxt = nxt_all[idx]
         states[idx, j] = nxt
         steps[idx] = j
         hit = scene_collision(nxt, cub[idx], cyl[idx])

@@ -210,3 +210,20 @@ def sample_camera_view(
         blind = (count[:, 0] == 0).nonzero()[:, 0]
         points[blind] = sample_scene_surface(cuboids[blind], cylinders[blind], num_points, generator)
     return points
+
+
+def random_camera_views(
+    cuboids: torch.Tensor, cylinders: torch.Tensor, num_points: int, generator: torch.Generator | None = None
+) -> torch.Tensor:
+    """`num_points` points of each scene as seen by its own draw of the env's randomised camera:
+    `(B, K, 10)`, `(B, M, 9)` -> `(B, num_points, 3)`, base frame (`random_camera_poses`, `sample_camera_view`)."""
+    seed = int(torch.randint(0, 2**62, (1,), generator=generator, device=cuboids.device))
+    positions, rotations = random_camera_poses(len(cuboids), np.random.default_rng(seed))
+    return sample_camera_view(
+        cuboids,
+        cylinders,
+        num_points,
+        torch.as_tensor(positions, dtype=cuboids.dtype, device=cuboids.device),
+        torch.as_tensor(rotations, dtype=cuboids.dtype, device=cuboids.device),
+        generator,
+    )

@@ -15,7 +15,6 @@ and the expert next configuration (mean squared L2 + mean L1), plus `collision_l
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
@@ -23,7 +22,7 @@ from torch import Tensor, nn
 
 from lerobot_avoid_everything._validation import check_tensor
 from lerobot_avoid_everything.contract import OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
-from lerobot_avoid_everything.geometry.camera import DEPTH_CLOUD_POINTS, random_camera_poses, sample_camera_view
+from lerobot_avoid_everything.geometry.camera import DEPTH_CLOUD_POINTS, random_camera_views
 from lerobot_avoid_everything.geometry.sampling import sample_scene_surface
 from lerobot_avoid_everything.geometry.sdf import scene_sdf
 from lerobot_avoid_everything.geometry.transforms import pose_to_matrix
@@ -233,17 +232,8 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
         rows = torch.nonzero(u < self.config.camera_cloud_share)[:, 0]
         if rows.numel() == 0:
             return points
-        seed = int(torch.randint(0, 2**62, (1,), generator=generator, device=points.device))
-        positions, rotations = random_camera_poses(rows.numel(), np.random.default_rng(seed))
         downsample = n < DEPTH_CLOUD_POINTS
-        views = sample_camera_view(
-            cub[rows],
-            cyl[rows],
-            2 * n if downsample else n,
-            torch.as_tensor(positions, dtype=points.dtype, device=points.device),
-            torch.as_tensor(rotations, dtype=points.dtype, device=points.device),
-            generator,
-        )
+        views = random_camera_views(cub[rows], cyl[rows], 2 * n if downsample else n, generator).to(points.dtype)
         if downsample:
             views = gather_points(views, farthest_point_sample(views, n).to(views.device))  # as at inference
         return points.index_copy(0, rows, views)

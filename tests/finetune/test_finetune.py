@@ -226,3 +226,37 @@ def test_rope_rollouts_are_the_network_alone_whatever_the_guard_setting(cubby_da
     assert guarded_config["collided"].all()
     for key in ("states", "steps", "collided", "reached"):
         assert torch.equal(guarded_config[key], network[key]), key
+
+
+@pytest.mark.parametrize("share", [0.0, 1.0])
+def test_camera_share_rollouts_read_only_what_the_camera_sees(cubby_dataset, tiny_overrides, scene_policy, share):
+    """With `camera_cloud_share` = 1 every rollout's network reads the randomised camera's view of its scene: a box
+    hidden behind a wall between it and the camera is absent from what the network reads, and is still what the
+    rollout is judged against. At 0 the network reads the primitives (every surface, the box included)."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.utils.constants import OBS_ENV_STATE
+
+    from lerobot_avoid_everything.finetune.rope import rollout
+    from lerobot_avoid_everything.geometry.sdf import scene_sdf
+
+    root, repo_id = cubby_dataset
+    batch = next(iter(torch.utils.data.DataLoader(LeRobotDataset(repo_id, root=root), batch_size=4)))
+    cub = torch.zeros(4, 40, 10)
+    cub[:, 0] = torch.tensor([0.6, 0.0, 0.3, 1, 0, 0, 0, 0.1, 0.1, 0.1])  # hidden box
+    cub[:, 1] = torch.tensor([1.2, 0.0, 0.4, 1, 0, 0, 0, 0.02, 1.2, 1.2])  # wall facing the camera (x = 2 m)
+    batch[OBS_SCENE_CUBOIDS], batch[OBS_SCENE_CYLINDERS] = cub, torch.zeros(4, 16, 9)
+    policy = scene_policy(**tiny_overrides, camera_cloud_share=share).eval()
+    read = []
+    predict = policy.predict_action_chunk
+    policy.predict_action_chunk = lambda b: read.append(b) or predict(b)
+    out = rollout(policy, batch, 2)
+    assert out["steps"].min() >= 1 and read
+    if share == 0:
+        assert all(OBS_ENV_STATE not in b for b in read)
+        return
+    assert all(OBS_ENV_STATE in b for b in read)
+    clouds = torch.cat([b[OBS_ENV_STATE] for b in read]).double()
+    no_cylinders = torch.zeros(len(clouds), 0, 9, dtype=torch.float64)
+    to_box = scene_sdf(clouds, cub[:1, :1].double().expand(len(clouds), -1, -1), no_cylinders)
+    to_wall = scene_sdf(clouds, cub[:1, 1:2].double().expand(len(clouds), -1, -1), no_cylinders)
+    assert bool((to_wall.abs() < 1e-4).all()) and bool((to_box.abs() > 0.05).all())
