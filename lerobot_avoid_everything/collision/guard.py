@@ -15,8 +15,8 @@ show is unknown to it: the guard stops the arm short of what is seen, the networ
 A clear action comes back unchanged. Otherwise the guard projects it: the configuration nearest the action
 that satisfies the clearances of its end state and of the states along its motion, linearised through the
 spheres' Jacobians around the action and then around each iterate (a least-distance problem, solved by NNLS),
-so the command slides along what it pressed into instead of stopping; failing that, a shorter step toward it;
-failing that, it holds. (A step toward the goal configuration where the network's step was blocked was
+so the command slides along what it pressed into instead of stopping, no joint moving farther than in the
+network's own step; failing that, a shorter step toward it; failing that, it holds. (A step toward the goal configuration where the network's step was blocked was
 measured and bought nothing: benchmarks/RESULTS.md, "guard_design".)
 
 Numba kernels beside the planner's checker (`collision.fast`): the same kinematics, sphere sets and
