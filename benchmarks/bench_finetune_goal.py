@@ -2,13 +2,14 @@
 
 `python benchmarks/bench_finetune_goal.py` generates fine-tuning data (tabletop and cubby scenes, seed 12),
 fine-tunes copies of the shipped checkpoint with `python -m lerobot_avoid_everything.finetune` (`--stages`: ROPE
-alone, conservative DAgger alone, DAgger then ROPE; the learning rate held at 1e-4), picks each stage's
+alone, conservative DAgger alone, DAgger then ROPE, ROPE from camera views; the learning rate held at 1e-4), picks each stage's
 checkpoint on validation problems of their own seed (34000: fewest sphere collisions, tabletop and cubby pooled,
 among the checkpoints at least as successful as the shipped one), and evaluates the shipped checkpoint and each
 stage's pick on the guard benchmark's test problems (seed 33000, 100 per family): fully observed on all four
 families, from the depth camera on tabletop and cubby, the network alone. OctoMap + RRTConnect (depth) and the
 expert (merged cubby, dresser) stand beside them. Everything lands under `outputs/bench_finetune_goal/` (a
-rerun reuses what is finished) and in RESULTS.md, section "finetune_goal".
+rerun reuses what is finished) and in RESULTS.md, section `--section` ("finetune_goal"; the camera stage's run:
+"finetune_camera").
 """
 
 from __future__ import annotations
@@ -51,6 +52,11 @@ STAGES = {
         ["--method=rope", "--rope.ratio=0.5", "--policy.camera_cloud_share=0.5"],
     ),
 }
+
+
+CAMERA_NOTE = """ With `camera_cloud_share = 0.5`, half of ROPE's rollouts observe what the env's
+randomised depth camera would see of their scene (`geometry.camera`, one view per rollout) and half the training
+clouds are such views; collisions are judged and corrected against the whole scene."""
 
 
 def data(work: Path, scenes: int, problems: int) -> tuple[Path, str]:
@@ -123,22 +129,36 @@ def run_stage(key: str, args, work: Path, dataset: tuple[Path, str]) -> tuple[tu
         for s, c in steps.items()
     }
     chosen = choose(validation)
-    return (f"{label}, {chosen} updates", steps[chosen], seconds / 60, chosen), validation
+    return (label, steps, seconds / 60, chosen), validation
+
+
+def _shown(key: str, label: str, steps: dict, chosen: int) -> list[tuple[int, str]]:
+    """`(updates, row label)` of a stage's rows: its pick, and its last checkpoint where the pick is another."""
+    if key == "shipped":
+        return [(0, label)]
+    last = max(steps)
+    shown = [(chosen, f"{label}, {chosen} updates")] if chosen else []  # 0: the shipped row already stands
+    if chosen != last:
+        why = "the shipped checkpoint kept" if chosen == 0 else "not chosen"
+        shown.append((last, f"{label}, {last} updates (last; {why})"))
+    return shown
 
 
 def test_tables(args, work: Path, stages: dict[str, tuple]) -> list[str]:
-    """One table per family and observation: every stage's pick on the test problems, with a baseline."""
+    """One table per family and observation: every stage's pick on the test problems, and its last checkpoint
+    where the pick is another (what the stage did, even where the rule keeps the shipped one), with a baseline."""
     sections = []
     for obs, families in (("scene", FAMILIES), ("depth", DEPTH_FAMILIES)):
         for family in families:
             rows = []
-            for key, (label, ckpt, minutes, step) in stages.items():
-                name = "shipped" if step == 0 else f"{key}_{step}"
-                out = work / "eval" / f"{name}_{family}_{obs}"
-                if step == 0 and (GUARD_RESULTS / f"{family}_{obs}").exists():
-                    out = GUARD_RESULTS / f"{family}_{obs}"  # the same evaluation: the guard section's problems
-                r = run_eval(str(ckpt), family, obs, args.problems, ("policy",), out)
-                rows.append(row(label, f"{minutes:.0f}", r["methods"]["policy"]["episodes"]))
+            for key, (label, steps, minutes, chosen) in stages.items():
+                for step, text in _shown(key, label, steps, chosen):
+                    name = "shipped" if step == 0 else f"{key}_{step}"
+                    out = work / "eval" / f"{name}_{family}_{obs}"
+                    if step == 0 and (GUARD_RESULTS / f"{family}_{obs}").exists():
+                        out = GUARD_RESULTS / f"{family}_{obs}"  # the same evaluation: the guard section's problems
+                    r = run_eval(str(steps[step]), family, obs, args.problems, ("policy",), out)
+                    rows.append(row(text, f"{minutes:.0f}" if step else "0", r["methods"]["policy"]["episodes"]))
             if obs == "depth" and args.octomap_problems:
                 # OctoMap's 50 problems of the guard section (the first 50 of the same seed): ~8 s each here.
                 octomap = GUARD_RESULTS / f"{family}_octomap"
@@ -172,12 +192,14 @@ def main() -> None:
     args = ap.parse_args()
     work = args.work.resolve()
     dataset = data(work, args.scenes, args.problems_per_scene)
-    stages = {"shipped": ("pretrained (shipped)", CPU_CHECKPOINT, 0.0, 0)}
+    stages = {"shipped": ("pretrained (shipped)", {0: CPU_CHECKPOINT}, 0.0, 0)}
     picks = []
     for key in args.stages:
         stages[key], validation = run_stage(key, args, work, dataset)
         picks += [(STAGES[key][0], s, v, s == stages[key][3]) for s, v in validation.items() if s]
-    (work / "picks.json").write_text(json.dumps({k: [str(v[1]), v[2], v[3]] for k, v in stages.items()}, indent=1))
+    (work / "picks.json").write_text(
+        json.dumps({k: [str(v[1][v[3]]), v[2], v[3]] for k, v in stages.items()}, indent=1)
+    )
 
     sections = test_tables(args, work, stages)
     choice = ["| stage | updates | success % [95 %] | collision % (spheres) [95 %] | chosen |", "|---|---|---|---|---|"]
@@ -200,9 +222,9 @@ Machine: {machine()}. Command: `python benchmarks/bench_finetune_goal.py --stage
 DAgger's rollout starts and the imitation half of every batch. Each stage: `python -m lerobot_avoid_everything.finetune
 --policy.path=<shipped> --steps={args.updates} --batch_size=32 --save_freq={args.every}`, the learning rate held at 1e-4,
 ROPE r = 0.5 from 128 rollouts at a time, DAgger with the conservative (2 cm) expert from 128 rollouts per round
-(every state before a collision relabelled). Each stage's checkpoint is chosen on validation problems
+(every state before a collision relabelled).{CAMERA_NOTE if "rope_camera" in args.stages else ""} Each stage's checkpoint is chosen on validation problems
 (seed {VALIDATION_SEED}, {args.validation_problems} tabletop and {args.validation_problems} cubby, fully observed): the fewest sphere collisions among
-those at least as successful as the shipped checkpoint. Test: the guard benchmark's problems (seed {TEST_SEED}, {args.problems}
+those at least as successful as the shipped checkpoint; where that is not the stage's last, the last is shown too. Test: the guard benchmark's problems (seed {TEST_SEED}, {args.problems}
 per family, so its guarded figures stand beside these), the network alone, the 70-step protocol. Brackets: 95 %
 Wilson intervals. Minutes: the stage's wall time on this machine's 2 cores (rollouts, corrections, expert and updates).
 
