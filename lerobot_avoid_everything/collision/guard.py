@@ -15,8 +15,8 @@ show is unknown to it: the guard stops the arm short of what is seen, the networ
 A clear action comes back unchanged. Otherwise the guard projects it: the configuration nearest the action
 that satisfies the clearances of its end state and of the states along its motion, linearised through the
 spheres' Jacobians around the action and then around each iterate (a least-distance problem, solved by NNLS),
-so the command slides along what it pressed into instead of stopping, no joint moving farther than in the
-network's own step; failing that, a shorter step toward it; failing that, it holds. (A step toward the goal configuration where the network's step was blocked was
+so the command slides along what it pressed into instead of stopping, no joint moving farther than twice as
+far as in the network's own step; failing that, a shorter step toward it; failing that, it holds. (A step toward the goal configuration where the network's step was blocked was
 measured and bought nothing: benchmarks/RESULTS.md, "guard_design".)
 
 Numba kernels beside the planner's checker (`collision.fast`): the same kinematics, sphere sets and
@@ -55,6 +55,10 @@ CLOUD_MARGIN_M = 0.010
 EDGE_RESOLUTION_RAD = 0.01  # the expert's edge resolution (expert.planner.ExpertConfig.edge_resolution)
 PROJECTION_OVERSHOOT_M = 0.001  # the projection aims this far past the margin: linearisation lands short
 PROJECTION_ITERATIONS = 8
+# How far the projection may move a joint, in units of the action's largest joint move: at 1 the dresser's
+# neutral-goal problems lost a tenth of their successes (sliding along a drawer needs more than the step that
+# pressed into it); at 2, as unbounded (benchmarks/RESULTS.md, "guard_design").
+PROJECTION_STEP_FACTOR = 2.0
 SELF_TARGET_M = 0.002  # the projection's target gap for self-collision pairs
 _TERM_REACH_M = 0.03  # rows within this of the target are linearised too (they become active after a step)
 _CLOUD_CELL_M = 0.05
@@ -505,10 +509,11 @@ def _project(k: _Kinematics, q, action, obs: ObservedObstacles, target: float, r
     configuration is `q` itself: a stall). `start` is the first point linearised around. The first iterate that
     passes the checks, or None.
 
-    Every iterate stays within the network's own step of `q` (no joint moves farther than the action's largest
-    joint move): the guard never commands a larger step than the network did, and an iterate that wandered off
-    would cost a chord of states, each with its rows, for every radian it went."""
-    reach = float(np.abs(action - q).max())
+    Every iterate stays within `PROJECTION_STEP_FACTOR` times the network's own step of `q` (no joint moves
+    farther than that times the action's largest joint move): an iterate that wandered off would cost a chord of
+    states, each with its rows, for every radian it went (the slowest changed step was 50 ms, its iterates 0.5 rad
+    out), and the guard commands no jump the network did not ask for."""
+    reach = PROJECTION_STEP_FACTOR * float(np.abs(action - q).max())
     lower, upper = np.maximum(k.lower, q - reach), np.minimum(k.upper, q + reach)
     x = np.clip(start, lower, upper)
     for _ in range(PROJECTION_ITERATIONS):

@@ -10,6 +10,7 @@ from lerobot_avoid_everything.collision.guard import (
     CLEAR,
     CLOUD_MARGIN_M,
     HELD,
+    PROJECTION_STEP_FACTOR,
     SCENE_MARGIN_M,
     STATUSES,
     clearances,
@@ -46,7 +47,7 @@ def _near_obstacle_states(problem, obstacles, checker, rng, n):
 def test_what_the_guard_returns_is_clear_or_the_current_configuration(family):
     """On random scenes, from configurations near the obstacles with steps into them: the command and the motion
     to it pass the planner's checker (sphere model, self-collision, 0.01 rad edges), or the arm is held; no joint
-    moves farther than the action's largest joint move (the guard never commands a larger step)."""
+    moves farther than `PROJECTION_STEP_FACTOR` times the action's largest joint move."""
     rng = np.random.default_rng(["cubby", "tabletop", "merged_cubby", "dresser"].index(family))
     changed = 0
     for _ in range(3):
@@ -60,7 +61,7 @@ def test_what_the_guard_returns_is_clear_or_the_current_configuration(family):
                 assert np.array_equal(r.q, q) and r.reason
                 continue
             assert ((r.q >= LO) & (r.q <= HI)).all()
-            assert np.abs(r.q - q).max() <= np.abs(action - q).max() + 1e-12, (r, q, action)
+            assert np.abs(r.q - q).max() <= PROJECTION_STEP_FACTOR * np.abs(action - q).max() + 1e-12, (r, q, action)
             assert checker.is_valid(r.q), (r, q, action)
             assert checker.motion_valid(q, r.q, 0.01), (r, q, action)
             assert clearances(r.q, obstacles)[0] >= min(SCENE_MARGIN_M, clearances(q, obstacles)[0]) - 1e-9
