@@ -15,9 +15,10 @@ show is unknown to it: the guard stops the arm short of what is seen, the networ
 A clear action comes back unchanged. Otherwise the guard projects it: the configuration nearest the action
 that satisfies the clearances of its end state and of the states along its motion, linearised through the
 spheres' Jacobians around the action and then around each iterate (a least-distance problem, solved by NNLS),
-so the command slides along what it pressed into instead of stopping, no joint moving farther than twice as
-far as in the network's own step; failing that, a shorter step toward it; failing that, it holds. (A step toward the goal configuration where the network's step was blocked was
-measured and bought nothing: benchmarks/RESULTS.md, "guard_design".)
+so the command slides along what it pressed into instead of stopping, no joint moving more than twice as far
+as in the network's own step; failing that, a shorter step toward it; failing that, it holds. (A step toward
+the goal configuration where the network's step was blocked was measured and bought nothing:
+benchmarks/RESULTS.md, "guard_design".)
 
 Numba kernels beside the planner's checker (`collision.fast`): the same kinematics, sphere sets and
 primitive SDFs, here returning clearances and their gradients in joint space instead of a verdict.
@@ -57,7 +58,7 @@ PROJECTION_OVERSHOOT_M = 0.001  # the projection aims this far past the margin: 
 PROJECTION_ITERATIONS = 8
 # How far the projection may move a joint, in units of the action's largest joint move: at 1 the dresser's
 # neutral-goal problems lost a tenth of their successes (sliding along a drawer needs more than the step that
-# pressed into it); at 2, as unbounded (benchmarks/RESULTS.md, "guard_design").
+# pressed into it); at 2 no family lost against unbounded iterates (benchmarks/RESULTS.md, "guard_design").
 PROJECTION_STEP_FACTOR = 2.0
 SELF_TARGET_M = 0.002  # the projection's target gap for self-collision pairs
 _TERM_REACH_M = 0.03  # rows within this of the target are linearised too (they become active after a step)

@@ -231,8 +231,8 @@ def test_rope_rollouts_are_the_network_alone_whatever_the_guard_setting(cubby_da
 @pytest.mark.parametrize("share", [0.0, 1.0])
 def test_camera_share_rollouts_read_only_what_the_camera_sees(cubby_dataset, tiny_overrides, scene_policy, share):
     """With `camera_cloud_share` = 1 every rollout's network reads the randomised camera's view of its scene: a box
-    hidden behind a wall between it and the camera is absent from what the network reads, and is still what the
-    rollout is judged against. At 0 the network reads the primitives (every surface, the box included)."""
+    hidden behind a wall between it and the camera is absent from what the network reads. At 0 the network reads
+    the primitives (every surface, the box included)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.utils.constants import OBS_ENV_STATE
 
