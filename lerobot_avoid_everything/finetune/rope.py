@@ -114,7 +114,10 @@ def rollout(policy, batch: dict[str, Tensor], horizon: int) -> dict[str, Tensor]
     policy.eval()
     problem = {k: batch[k].float() for k in PROBLEM_KEYS if k in batch}
     cub, cyl, tgt = problem[OBS_SCENE_CUBOIDS], problem[OBS_SCENE_CYLINDERS], problem[OBS_TARGET]
-    from_camera = torch.rand(B, device=q.device) < getattr(policy.config, "camera_cloud_share", 0.0)
+    share = getattr(policy.config, "camera_cloud_share", 0.0)
+    from_camera = torch.zeros_like(active)
+    if share > 0:  # no draw otherwise: a run without the share keeps the random stream it had before
+        from_camera = torch.rand(B, device=q.device) < share
     clouds = {}
     if bool(from_camera.any()):
         clouds[OBS_ENV_STATE] = q.new_zeros(B, DEPTH_CLOUD_POINTS, 3)

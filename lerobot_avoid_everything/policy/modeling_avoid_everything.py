@@ -233,7 +233,7 @@ class AvoidEverythingPolicy(PreTrainedPolicy):
         if rows.numel() == 0:
             return points
         downsample = n < DEPTH_CLOUD_POINTS
-        views = random_camera_views(cub[rows], cyl[rows], 2 * n if downsample else n, generator).to(points.dtype)
+        views = random_camera_views(cub[rows], cyl[rows], 2 * n if downsample else n, generator)
         if downsample:
             views = gather_points(views, farthest_point_sample(views, n).to(views.device))  # as at inference
         return points.index_copy(0, rows, views)
