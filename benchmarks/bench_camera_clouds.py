@@ -39,24 +39,26 @@ DATA_SEED = 0  # the shipped run's data seed
 FINETUNE_WORK = Path("outputs/bench_finetune_goal").resolve()  # bench_finetune_goal's default work folder
 
 
-def data(work: Path, scenes: int) -> tuple[Path, str]:
+def data(root: Path, scenes: int, family: str = "tabletop,cubby") -> tuple[Path, str]:
+    """Expert data of `family` on `scenes` scenes (seed 0, 4 problems each) at `root`, built once."""
     from lerobot_avoid_everything.data.generation import GenerationConfig, build
 
-    root, repo_id = work / "data", "local/bench_camera_clouds"
+    repo_id = f"local/{root.parent.name}_{root.name}"
     if not (root / "meta" / "info.json").exists():
-        cfg = GenerationConfig(family="tabletop,cubby", num_scenes=scenes, problems_per_scene=4, seed=DATA_SEED)
+        cfg = GenerationConfig(family=family, num_scenes=scenes, problems_per_scene=4, seed=DATA_SEED)
         build(cfg, root, repo_id, progress=False)
     return root, repo_id
 
 
-def train(share: float, dataset: tuple[Path, str], out: Path, steps: int, lr: str) -> tuple[Path, float]:
-    """`lerobot-train` from the shipped checkpoint with the given share; the checkpoint and the wall seconds."""
+def train(dataset: tuple[Path, str], out: Path, steps: int, lr: str, flags: list[str]) -> tuple[Path, float]:
+    """`lerobot-train` from the shipped checkpoint on the dataset's train split, the rate held at `lr`, with
+    `flags` added; the checkpoint and the wall seconds."""
     root, repo_id = dataset
     lo, hi = (int(x) for x in json.loads((root / "meta" / "info.json").read_text())["splits"]["train"].split(":"))
     cmd = [
         str(Path(sys.executable).with_name("lerobot-train")),  # the interpreter's own environment
         f"--policy.path={CPU_CHECKPOINT}",
-        f"--policy.camera_cloud_share={share}",
+        *flags,
         "--policy.push_to_hub=false",
         "--policy.device=cpu",
         *held_lr(lr),
@@ -102,12 +104,12 @@ def main() -> None:
     ap.add_argument("--work", type=Path, default=Path("outputs/bench_camera_clouds"))
     args = ap.parse_args()
     work = args.work.resolve()
-    dataset = data(work, args.scenes)
+    dataset = data(work / "data", args.scenes)
     checkpoints = [("pretrained (shipped)", CPU_CHECKPOINT, 0.0, "shipped")]
     for lr in args.lrs:
         for share in args.shares:
             name = f"share_{share:g}_lr_{lr}"
-            ckpt, seconds = train(share, dataset, work / name, args.steps, lr)
+            ckpt, seconds = train(dataset, work / name, args.steps, lr, [f"--policy.camera_cloud_share={share}"])
             checkpoints.append((f"lr {lr}, camera_cloud_share = {share:g}", ckpt, seconds / 60, name))
     sections = []
     for obs in ("depth", "scene"):

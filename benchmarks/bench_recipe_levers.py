@@ -1,0 +1,173 @@
+"""Where the recipe's time goes (issue "The network itself collides less", item 2): which lever of the imitation
+recipe buys the most, per hour of this machine, on the same test problems.
+
+`python benchmarks/bench_recipe_levers.py` continues the shipped checkpoint with `lerobot-train --policy.path`
+(behaviour cloning and the collision loss, the rate held, the same batch for every lever and the same steps but for
+the last) on fresh expert data (seed 0, the shipped run's, the same number of scenes for every data mix):
+- the shipped mix (tabletop and cubby): the control;
+- cubby alone: twice the cubby samples;
+- all four families: merged cubby and dresser scenes, which the shipped run never saw;
+- the shipped mix with a heavier collision loss (`--policy.collision_loss_weight`);
+- the shipped mix for 4x the steps: what the pretraining curve points to, more of the same.
+Each run and the shipped checkpoint are evaluated, the network alone, fully observed, on the guard benchmark's
+test problems (seed 33000, 100 per family, all four families), per type; the table gives each lever's change
+against the shipped checkpoint per hour of training on this machine's 2 cores. A wider CPU preset is not a
+lever here: it starts from scratch (the shipped run took hours), not from the shipped weights.
+Everything lands under `outputs/bench_recipe_levers/` (a rerun reuses what is finished) and in RESULTS.md,
+section "recipe_levers".
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from _results import machine, write_section  # noqa: E402
+from bench_camera_clouds import DATA_SEED, data, head, row, shipped_evals, train  # noqa: E402
+from bench_guard import FAMILIES  # noqa: E402
+from bench_guard import SEED as TEST_SEED  # noqa: E402
+from bench_guard import evaluate as run_eval  # noqa: E402
+
+from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT  # noqa: E402
+
+MIXES = {"shipped_mix": "tabletop,cubby", "cubby": "cubby", "four_families": ",".join(FAMILIES)}
+W20, W80 = (["--policy.collision_loss_weight=20"], ["--policy.collision_loss_weight=80"])
+# name: (label, data mix, extra lerobot-train flags, steps as a multiple of --steps)
+LEVERS = {
+    "control": ("shipped mix (tabletop, cubby)", "shipped_mix", [], 1),
+    "cubby": ("cubby alone", "cubby", [], 1),
+    "four_families": ("all four families", "four_families", [], 1),
+    "collision_w20": ("shipped mix, collision loss weight 20", "shipped_mix", W20, 1),
+    "collision_w80": ("shipped mix, collision loss weight 80", "shipped_mix", W80, 1),
+    # What the pretraining curve points to: more steps of the same.
+    "control_4x": ("shipped mix, 4x the steps", "shipped_mix", [], 4),
+}
+
+
+def loss_terms(ckpt: Path, dataset: tuple[Path, str], n: int = 512) -> dict[str, float]:
+    """The training loss's two terms for `ckpt` on `n` random frames of `dataset` (fixed seed, the model in
+    training mode as `lerobot-train` runs it): the behaviour-cloning term and the collision hinge before its
+    weight."""
+    import torch
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
+
+    root, repo_id = dataset
+    frames = LeRobotDataset(repo_id, root=root)
+    policy = AvoidEverythingPolicy.from_pretrained(ckpt)
+    pre, _ = make_pre_post_processors(policy.config, pretrained_path=ckpt)
+    torch.manual_seed(0)
+    idx = torch.randint(0, len(frames), (n,)).tolist()
+    policy.train()
+    with torch.no_grad():
+        _, info = policy.forward(pre(torch.utils.data.default_collate([frames[i] for i in idx])))
+    return {"bc": info["bc"], "collision": info["collision"], "weight": policy.config.collision_loss_weight}
+
+
+def loss_table(terms: dict[str, dict[str, float]]) -> str:
+    lines = [
+        "| checkpoint | collision loss weight | BC term | collision hinge | weight × hinge / loss |",
+        "|---|---|---|---|---|",
+    ]
+    for name, t in terms.items():
+        label = "pretrained (shipped)" if name == "shipped" else LEVERS[name][0]
+        share = t["weight"] * t["collision"] / (t["bc"] + t["weight"] * t["collision"])
+        lines.append(f"| {label} | {t['weight']:g} | {t['bc']:.4f} | {t['collision']:.2e} | {100 * share:.2f} % |")
+    return "\n".join(lines)
+
+
+def pooled_pct(results: dict[str, list[dict]], key: str) -> float:
+    eps = [e for family_eps in results.values() for e in family_eps]
+    return 100.0 * sum(e[key] for e in eps) / len(eps)
+
+
+def per_hour_table(evaluated: dict[str, dict[str, list[dict]]], minutes: dict[str, float]) -> str:
+    """Each lever against the shipped checkpoint, pooled over the four families: points of success and of sphere
+    collisions, and each per hour of training."""
+    base = evaluated["shipped"]
+    lines = [
+        "| lever | training minutes (2 cores) | success % (pooled) | Δ success, points | Δ collision, points |"
+        " Δ success per hour | Δ collision per hour |",
+        "|---" * 7 + "|",
+        f"| pretrained (shipped) | 0 | {pooled_pct(base, 'success'):.1f} | – | – | – | – |",
+    ]
+    for name, (label, *_) in LEVERS.items():
+        if name not in evaluated:
+            continue
+        ds = pooled_pct(evaluated[name], "success") - pooled_pct(base, "success")
+        dc = pooled_pct(evaluated[name], "sphere_collision") - pooled_pct(base, "sphere_collision")
+        hours = minutes[name] / 60
+        lines.append(
+            f"| {label} | {minutes[name]:.0f} | {pooled_pct(evaluated[name], 'success'):.1f} | {ds:+.1f} |"
+            f" {dc:+.1f} | {ds / hours:+.0f} | {dc / hours:+.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--levers", nargs="+", default=list(LEVERS), choices=list(LEVERS))
+    ap.add_argument("--scenes", type=int, default=400, help="scenes per data mix")
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--lr", default="1e-4", help="held for the whole run")
+    ap.add_argument("--problems", type=int, default=100, help="test problems per family")
+    ap.add_argument("--work", type=Path, default=Path("outputs/bench_recipe_levers"))
+    args = ap.parse_args()
+    work = args.work.resolve()
+    checkpoints, minutes, episodes = {"shipped": CPU_CHECKPOINT}, {}, {}
+    for name in args.levers:
+        _, mix, flags, factor = LEVERS[name]
+        dataset = data(work / "data" / mix, args.scenes, MIXES[mix])
+        episodes[mix] = json.loads((dataset[0] / "meta" / "info.json").read_text())["total_episodes"]
+        print(f"training: {name}", flush=True)
+        checkpoints[name], seconds = train(dataset, work / name, factor * args.steps, args.lr, flags)
+        minutes[name] = seconds / 60
+    evaluated: dict[str, dict[str, list[dict]]] = {}
+    sections = []
+    for family in FAMILIES:
+        rows = []
+        for name, ckpt in checkpoints.items():
+            out = work / "eval" / f"{name}_{family}"
+            if name == "shipped":  # the same evaluation as the guard's and finetune_goal's, where one exists
+                kept = [d for d in shipped_evals(family, "scene") if (d / "results.json").exists()]
+                out = kept[0] if kept else out
+            eps = run_eval(str(ckpt), family, "scene", args.problems, ("policy",), out)["methods"]["policy"]["episodes"]
+            evaluated.setdefault(name, {})[family] = eps
+            label = "pretrained (shipped)" if name == "shipped" else LEVERS[name][0]
+            rows.append(row(label, f"{minutes.get(name, 0):.0f}", eps, depth=False))
+        sections.append(f"### {family}, fully observed (the scene's primitives)\n\n{head(False)}\n" + "\n".join(rows))
+    control_data = data(work / "data" / "shipped_mix", args.scenes, MIXES["shipped_mix"])
+    terms = {name: loss_terms(ckpt, control_data) for name, ckpt in checkpoints.items()}
+    mixes = ", ".join(f"{MIXES[m]}: {n:,}" for m, n in episodes.items())
+    md = f"""## Where the recipe's time goes: data mix and collision loss weight per hour (issue "The network itself collides less")
+
+Machine: {machine()}. Command: `python benchmarks/bench_recipe_levers.py --levers {" ".join(args.levers)} --scenes
+{args.scenes} --steps {args.steps} --lr {args.lr} --problems {args.problems}`. Each lever: `lerobot-train
+--policy.path=<shipped> --steps={args.steps} --batch_size=64` (the last lever 4x the steps), the learning rate held
+at {args.lr}, on the train split of fresh expert data of its mix ({args.scenes} scenes, 4 problems each, seed
+{DATA_SEED}; episodes: {mixes}), so every other lever costs the same steps. Test: the guard benchmark's problems (seed {TEST_SEED}, {args.problems} per family),
+the network alone, fully observed, the 70-step protocol. Brackets: 95 % Wilson intervals. Per hour: the pooled
+change against the shipped checkpoint divided by the lever's training wall time on this machine's 2 cores.
+
+### Each lever against the shipped checkpoint, the four families pooled
+
+{per_hour_table(evaluated, minutes)}
+
+The loss's two terms on 512 frames of the shipped mix's data (its seed, the model in training mode):
+
+{loss_table(terms)}
+
+{(chr(10) * 2).join(sections)}
+"""
+    write_section("recipe_levers", md)
+    print(md)
+
+
+if __name__ == "__main__":
+    main()
