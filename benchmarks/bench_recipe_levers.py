@@ -49,9 +49,9 @@ LEVERS = {
 
 
 def loss_terms(ckpt: Path, dataset: tuple[Path, str], n: int = 512) -> dict[str, float]:
-    """The training loss's two terms for `ckpt` on `n` random frames of `dataset` (fixed seed, the model in
-    training mode as `lerobot-train` runs it): the behaviour-cloning term and the collision hinge before its
-    weight."""
+    """The training loss's two terms for `ckpt` on `n` random frames of `dataset`'s validation split (fixed seed,
+    the model in training mode as `lerobot-train` runs it): the behaviour-cloning term and the collision hinge
+    before its weight."""
     import torch
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.policies.factory import make_pre_post_processors
@@ -59,7 +59,9 @@ def loss_terms(ckpt: Path, dataset: tuple[Path, str], n: int = 512) -> dict[str,
     from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
 
     root, repo_id = dataset
-    frames = LeRobotDataset(repo_id, root=root)
+    info = json.loads((root / "meta" / "info.json").read_text())
+    lo, hi = (int(x) for x in info["splits"]["val"].split(":"))
+    frames = LeRobotDataset(repo_id, root=root, episodes=list(range(lo, hi)))
     policy = AvoidEverythingPolicy.from_pretrained(ckpt)
     pre, _ = make_pre_post_processors(policy.config, pretrained_path=ckpt)
     torch.manual_seed(0)
@@ -145,13 +147,14 @@ def main() -> None:
     control_data = data(work / "data" / "shipped_mix", args.scenes, MIXES["shipped_mix"])
     terms = {name: loss_terms(ckpt, control_data) for name, ckpt in checkpoints.items()}
     mixes = ", ".join(f"{MIXES[m]}: {n:,}" for m, n in episodes.items())
+    longer = "".join(f" (“{LEVERS[n][0]}”: {LEVERS[n][3] * args.steps} steps)" for n in args.levers if LEVERS[n][3] > 1)
     md = f"""## Where the recipe's time goes: data mix and collision loss weight per hour (issue "The network itself collides less")
 
 Machine: {machine()}. Command: `python benchmarks/bench_recipe_levers.py --levers {" ".join(args.levers)} --scenes
 {args.scenes} --steps {args.steps} --lr {args.lr} --problems {args.problems}`. Each lever: `lerobot-train
---policy.path=<shipped> --steps={args.steps} --batch_size=64` (the last lever 4x the steps), the learning rate held
-at {args.lr}, on the train split of fresh expert data of its mix ({args.scenes} scenes, 4 problems each, seed
-{DATA_SEED}; episodes: {mixes}), so every other lever costs the same steps. Test: the guard benchmark's problems (seed {TEST_SEED}, {args.problems} per family),
+--policy.path=<shipped> --steps={args.steps} --batch_size=64`{longer}, the learning rate held at {args.lr}, on the
+train split of fresh expert data of its mix ({args.scenes} scenes, 4 problems each, seed {DATA_SEED}; episodes:
+{mixes}), so the levers of {args.steps} steps cost the same. Test: the guard benchmark's problems (seed {TEST_SEED}, {args.problems} per family),
 the network alone, fully observed, the 70-step protocol. Brackets: 95 % Wilson intervals. Per hour: the pooled
 change against the shipped checkpoint divided by the lever's training wall time on this machine's 2 cores.
 
@@ -159,7 +162,7 @@ change against the shipped checkpoint divided by the lever's training wall time 
 
 {per_hour_table(evaluated, minutes)}
 
-The loss's two terms on 512 frames of the shipped mix's data (its seed, the model in training mode):
+The loss's two terms on 512 frames of the shipped mix's validation episodes (the model in training mode):
 
 {loss_table(terms)}
 
