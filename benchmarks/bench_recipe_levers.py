@@ -12,7 +12,8 @@ the last) on fresh expert data (seed 0, the shipped run's, the same number of sc
 Each run and the shipped checkpoint are evaluated, the network alone, fully observed, on the guard benchmark's
 test problems (seed 33000, 100 per family, all four families), per type; the table gives each lever's change
 against the shipped checkpoint per hour of training on this machine's 2 cores. A wider CPU preset is not a
-lever here: it starts from scratch (the shipped run took hours), not from the shipped weights.
+lever here: it starts from scratch (the shipped recipe, ~1 h 45 min on 2 cores with its data), not from the
+shipped weights.
 Everything lands under `outputs/bench_recipe_levers/` (a rerun reuses what is finished) and in RESULTS.md,
 section "recipe_levers".
 """
