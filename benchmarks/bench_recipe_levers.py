@@ -46,7 +46,28 @@ LEVERS = {
     "collision_w80": ("shipped mix, collision loss weight 80", "shipped_mix", W80, 1),
     # What the pretraining curve points to: more steps of the same.
     "control_4x": ("shipped mix, 4x the steps", "shipped_mix", [], 4),
+    # Beside them, the fine-tuning that trains on the network's own states: "finetune_goal"'s ROPE stage (its data,
+    # batch 32, rate 1e-4), --rope-updates updates.
+    "rope": ("ROPE r = 0.5 (finetune_goal's stage)", "rope", [], 0),
 }
+
+
+ROPE_NOTE = """ The ROPE lever: `python -m lerobot_avoid_everything.finetune --policy.path=<shipped>
+--method=rope --rope.ratio=0.5 --steps={updates} --batch_size=32`, the rate held at 1e-4, on "finetune_goal"'s data
+(640 problems on 160 tabletop and cubby scenes, seed 12): rollouts, corrections and updates in its minutes."""
+
+
+def train_rope(work: Path, updates: int) -> tuple[Path, float, int]:
+    """ "finetune_goal"'s ROPE stage from the shipped checkpoint on its own data: the checkpoint, the wall seconds
+    and the data's episodes."""
+    from bench_finetune import finetune
+    from bench_finetune_goal import COMMON, STAGES
+    from bench_finetune_goal import data as rope_data
+
+    dataset = rope_data(work / "rope_data", 160, 4)
+    flags = [*COMMON, *STAGES["rope"][1], f"--steps={updates}", f"--save_freq={updates}"]
+    ckpt, seconds, _ = finetune(CPU_CHECKPOINT, dataset, work / "rope", flags)
+    return ckpt, seconds, json.loads((dataset[0] / "meta" / "info.json").read_text())["total_episodes"]
 
 
 def loss_terms(ckpt: Path, dataset: tuple[Path, str], n: int = 512) -> dict[str, float]:
@@ -119,6 +140,7 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, default=400, help="scenes per data mix")
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--lr", default="1e-4", help="held for the whole run")
+    ap.add_argument("--rope-updates", type=int, default=75, help="the ROPE lever's policy updates")
     ap.add_argument("--problems", type=int, default=100, help="test problems per family")
     ap.add_argument("--work", type=Path, default=Path("outputs/bench_recipe_levers"))
     args = ap.parse_args()
@@ -126,6 +148,11 @@ def main() -> None:
     checkpoints, minutes, episodes = {"shipped": CPU_CHECKPOINT}, {}, {}
     for name in args.levers:
         _, mix, flags, factor = LEVERS[name]
+        if name == "rope":
+            print("fine-tuning: rope", flush=True)
+            checkpoints[name], seconds, episodes["rope"] = train_rope(work, args.rope_updates)
+            minutes[name] = seconds / 60
+            continue
         dataset = data(work / "data" / mix, args.scenes, MIXES[mix])
         episodes[mix] = json.loads((dataset[0] / "meta" / "info.json").read_text())["total_episodes"]
         print(f"training: {name}", flush=True)
@@ -147,7 +174,7 @@ def main() -> None:
         sections.append(f"### {family}, fully observed (the scene's primitives)\n\n{head(False)}\n" + "\n".join(rows))
     control_data = data(work / "data" / "shipped_mix", args.scenes, MIXES["shipped_mix"])
     terms = {name: loss_terms(ckpt, control_data) for name, ckpt in checkpoints.items()}
-    mixes = ", ".join(f"{MIXES[m]}: {n:,}" for m, n in episodes.items())
+    mixes = ", ".join(f"{MIXES[m]}: {n:,}" for m, n in episodes.items() if m in MIXES)
     longer = "".join(f" (“{LEVERS[n][0]}”: {LEVERS[n][3] * args.steps} steps)" for n in args.levers if LEVERS[n][3] > 1)
     md = f"""## Where the recipe's time goes: data mix and collision loss weight per hour (issue "The network itself collides less")
 
@@ -155,7 +182,7 @@ Machine: {machine()}. Command: `python benchmarks/bench_recipe_levers.py --lever
 {args.scenes} --steps {args.steps} --lr {args.lr} --problems {args.problems}`. Each lever: `lerobot-train
 --policy.path=<shipped> --steps={args.steps} --batch_size=64`{longer}, the learning rate held at {args.lr}, on the
 train split of fresh expert data of its mix ({args.scenes} scenes, 4 problems each, seed {DATA_SEED}; episodes:
-{mixes}), so the levers of {args.steps} steps cost the same. Test: the guard benchmark's problems (seed {TEST_SEED}, {args.problems} per family),
+{mixes}), so the levers of {args.steps} steps cost the same.{ROPE_NOTE.format(updates=args.rope_updates) if "rope" in args.levers else ""} Test: the guard benchmark's problems (seed {TEST_SEED}, {args.problems} per family),
 the network alone, fully observed, the 70-step protocol. Brackets: 95 % Wilson intervals. Per hour: the pooled
 change against the shipped checkpoint divided by the lever's training wall time on this machine's 2 cores.
 
