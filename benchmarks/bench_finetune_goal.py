@@ -59,12 +59,12 @@ randomised depth camera would see of their scene (`geometry.camera`, one view pe
 clouds are such views; collisions are judged and corrected against the whole scene."""
 
 
-def data(work: Path, scenes: int, problems: int) -> tuple[Path, str]:
+def data(work: Path, scenes: int, problems: int, family: str = "tabletop,cubby") -> tuple[Path, str]:
     from lerobot_avoid_everything.data.generation import GenerationConfig, build
 
     root, repo_id = work / "data", "local/bench_finetune_goal"
     if not (root / "meta" / "info.json").exists():
-        cfg = GenerationConfig(family="tabletop,cubby", num_scenes=scenes, problems_per_scene=problems, seed=DATA_SEED)
+        cfg = GenerationConfig(family=family, num_scenes=scenes, problems_per_scene=problems, seed=DATA_SEED)
         build(cfg, root, repo_id, progress=False)
     return root, repo_id
 

@@ -49,24 +49,27 @@ LEVERS = {
     # Beside them, the fine-tuning that trains on the network's own states: "finetune_goal"'s ROPE stage (its data,
     # batch 32, rate 1e-4), --rope-updates updates.
     "rope": ("ROPE r = 0.5 (finetune_goal's stage)", "rope", [], 0),
+    "rope_four_families": ("ROPE r = 0.5 on all four families", "rope", [], 0),
 }
+ROPE_FAMILIES = {"rope": "tabletop,cubby", "rope_four_families": ",".join(FAMILIES)}
 
 
-ROPE_NOTE = """ The ROPE lever: `python -m lerobot_avoid_everything.finetune --policy.path=<shipped>
+ROPE_NOTE = """ The ROPE levers: `python -m lerobot_avoid_everything.finetune --policy.path=<shipped>
 --method=rope --rope.ratio=0.5 --steps={updates} --batch_size=32`, the rate held at 1e-4, on "finetune_goal"'s data
-(640 problems on 160 tabletop and cubby scenes, seed 12): rollouts, corrections and updates in its minutes."""
+(640 problems on 160 scenes, seed 12; tabletop and cubby, or all four families): rollouts, corrections and updates
+in its minutes."""
 
 
-def train_rope(work: Path, updates: int) -> tuple[Path, float, int]:
-    """ "finetune_goal"'s ROPE stage from the shipped checkpoint on its own data: the checkpoint, the wall seconds
-    and the data's episodes."""
+def train_rope(work: Path, name: str, updates: int) -> tuple[Path, float, int]:
+    """The ROPE stage of "finetune_goal" from the shipped checkpoint, on its data (seed 12, 160 scenes) of the
+    lever's families: the checkpoint, the wall seconds and the data's episodes."""
     from bench_finetune import finetune
     from bench_finetune_goal import COMMON, STAGES
     from bench_finetune_goal import data as rope_data
 
-    dataset = rope_data(work / "rope_data", 160, 4)
+    dataset = rope_data(work / f"{name}_data", 160, 4, ROPE_FAMILIES[name])
     flags = [*COMMON, *STAGES["rope"][1], f"--steps={updates}", f"--save_freq={updates}"]
-    ckpt, seconds, _ = finetune(CPU_CHECKPOINT, dataset, work / "rope", flags)
+    ckpt, seconds, _ = finetune(CPU_CHECKPOINT, dataset, work / name, flags)
     return ckpt, seconds, json.loads((dataset[0] / "meta" / "info.json").read_text())["total_episodes"]
 
 
@@ -148,9 +151,9 @@ def main() -> None:
     checkpoints, minutes, episodes = {"shipped": CPU_CHECKPOINT}, {}, {}
     for name in args.levers:
         _, mix, flags, factor = LEVERS[name]
-        if name == "rope":
-            print("fine-tuning: rope", flush=True)
-            checkpoints[name], seconds, episodes["rope"] = train_rope(work, args.rope_updates)
+        if mix == "rope":
+            print(f"fine-tuning: {name}", flush=True)
+            checkpoints[name], seconds, episodes[name] = train_rope(work, name, args.rope_updates)
             minutes[name] = seconds / 60
             continue
         dataset = data(work / "data" / mix, args.scenes, MIXES[mix])
@@ -182,7 +185,7 @@ Machine: {machine()}. Command: `python benchmarks/bench_recipe_levers.py --lever
 {args.scenes} --steps {args.steps} --lr {args.lr} --problems {args.problems}`. Each lever: `lerobot-train
 --policy.path=<shipped> --steps={args.steps} --batch_size=64`{longer}, the learning rate held at {args.lr}, on the
 train split of fresh expert data of its mix ({args.scenes} scenes, 4 problems each, seed {DATA_SEED}; episodes:
-{mixes}), so the levers of {args.steps} steps cost the same.{ROPE_NOTE.format(updates=args.rope_updates) if "rope" in args.levers else ""} Test: the guard benchmark's problems (seed {TEST_SEED}, {args.problems} per family),
+{mixes}), so the levers of {args.steps} steps cost the same.{ROPE_NOTE.format(updates=args.rope_updates) if any(LEVERS[n][1] == "rope" for n in args.levers) else ""} Test: the guard benchmark's problems (seed {TEST_SEED}, {args.problems} per family),
 the network alone, fully observed, the 70-step protocol. Brackets: 95 % Wilson intervals. Per hour: the pooled
 change against the shipped checkpoint divided by the lever's training wall time on this machine's 2 cores.
 
