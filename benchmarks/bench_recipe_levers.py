@@ -8,7 +8,9 @@ the last) on fresh expert data (seed 0, the shipped run's, the same number of sc
 - cubby alone: twice the cubby samples;
 - all four families: merged cubby and dresser scenes, which the shipped run never saw;
 - the shipped mix with a heavier collision loss (`--policy.collision_loss_weight`);
-- the shipped mix for 4x the steps: what the pretraining curve points to, more of the same.
+- the shipped mix for 4x the steps: what the pretraining curve points to, more of the same;
+- beside them, "finetune_goal"'s ROPE stage (`--rope-updates` updates, its own data: tabletop and cubby, or all
+  four families), which trains on the network's own states.
 Each run and the shipped checkpoint are evaluated, the network alone, fully observed, on the guard benchmark's
 test problems (seed 33000, 100 per family, all four families), per type; the table gives each lever's change
 against the shipped checkpoint per hour of training on this machine's 2 cores. A wider CPU preset is not a
@@ -179,7 +181,7 @@ def main() -> None:
     terms = {name: loss_terms(ckpt, control_data) for name, ckpt in checkpoints.items()}
     mixes = ", ".join(f"{MIXES[m]}: {n:,}" for m, n in episodes.items() if m in MIXES)
     longer = "".join(f" (“{LEVERS[n][0]}”: {LEVERS[n][3] * args.steps} steps)" for n in args.levers if LEVERS[n][3] > 1)
-    md = f"""## Where the recipe's time goes: data mix and collision loss weight per hour (issue "The network itself collides less")
+    md = f"""## Where the recipe's time goes: data mix, collision loss weight, steps and ROPE per hour (issue "The network itself collides less")
 
 Machine: {machine()}. Command: `python benchmarks/bench_recipe_levers.py --levers {" ".join(args.levers)} --scenes
 {args.scenes} --steps {args.steps} --lr {args.lr} --problems {args.problems}`. Each lever: `lerobot-train
