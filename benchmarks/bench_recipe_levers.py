@@ -62,9 +62,9 @@ ROPE_NOTE = """ The ROPE levers: `python -m lerobot_avoid_everything.finetune --
 in its minutes."""
 
 
-def train_rope(work: Path, name: str, updates: int) -> tuple[Path, float, int]:
+def train_rope(work: Path, name: str, updates: int) -> tuple[Path, float]:
     """The ROPE stage of "finetune_goal" from the shipped checkpoint, on its data (seed 12, 160 scenes) of the
-    lever's families: the checkpoint, the wall seconds and the data's episodes."""
+    lever's families: the checkpoint and the wall seconds."""
     from bench_finetune import finetune
     from bench_finetune_goal import COMMON, STAGES
     from bench_finetune_goal import data as rope_data
@@ -72,7 +72,7 @@ def train_rope(work: Path, name: str, updates: int) -> tuple[Path, float, int]:
     dataset = rope_data(work / f"{name}_data", 160, 4, ROPE_FAMILIES[name])
     flags = [*COMMON, *STAGES["rope"][1], f"--steps={updates}", f"--save_freq={updates}"]
     ckpt, seconds, _ = finetune(CPU_CHECKPOINT, dataset, work / name, flags)
-    return ckpt, seconds, json.loads((dataset[0] / "meta" / "info.json").read_text())["total_episodes"]
+    return ckpt, seconds
 
 
 def loss_terms(ckpt: Path, dataset: tuple[Path, str], n: int = 512) -> dict[str, float]:
@@ -155,7 +155,7 @@ def main() -> None:
         _, mix, flags, factor = LEVERS[name]
         if mix == "rope":
             print(f"fine-tuning: {name}", flush=True)
-            checkpoints[name], seconds, episodes[name] = train_rope(work, name, args.rope_updates)
+            checkpoints[name], seconds = train_rope(work, name, args.rope_updates)
             minutes[name] = seconds / 60
             continue
         dataset = data(work / "data" / mix, args.scenes, MIXES[mix])
@@ -179,7 +179,7 @@ def main() -> None:
         sections.append(f"### {family}, fully observed (the scene's primitives)\n\n{head(False)}\n" + "\n".join(rows))
     control_data = data(work / "data" / "shipped_mix", args.scenes, MIXES["shipped_mix"])
     terms = {name: loss_terms(ckpt, control_data) for name, ckpt in checkpoints.items()}
-    mixes = ", ".join(f"{MIXES[m]}: {n:,}" for m, n in episodes.items() if m in MIXES)
+    mixes = ", ".join(f"{MIXES[m]}: {n:,}" for m, n in episodes.items())
     longer = "".join(f" (“{LEVERS[n][0]}”: {LEVERS[n][3] * args.steps} steps)" for n in args.levers if LEVERS[n][3] > 1)
     md = f"""## Where the recipe's time goes: data mix, collision loss weight, steps and ROPE per hour (issue "The network itself collides less")
 
