@@ -31,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _results import machine, write_section  # noqa: E402
 from bench_camera_clouds import DATA_SEED, data, head, row, shipped_evals, train  # noqa: E402
+from bench_finetune_goal import DEPTH_FAMILIES  # noqa: E402
 from bench_guard import FAMILIES  # noqa: E402
 from bench_guard import SEED as TEST_SEED  # noqa: E402
 from bench_guard import evaluate as run_eval  # noqa: E402
@@ -139,6 +140,40 @@ def per_hour_table(evaluated: dict[str, dict[str, list[dict]]], minutes: dict[st
     return "\n".join(lines)
 
 
+def train_levers(args, work: Path) -> tuple[dict[str, Path], dict[str, float], dict[str, int]]:
+    """Each lever's checkpoint (the shipped one under "shipped"), its training minutes, and the episodes of each
+    imitation mix."""
+    checkpoints, minutes, episodes = {"shipped": CPU_CHECKPOINT}, {}, {}
+    for name in args.levers:
+        _, mix, flags, factor = LEVERS[name]
+        print(f"training: {name}", flush=True)
+        if mix == "rope":
+            checkpoints[name], seconds = train_rope(work, name, args.rope_updates)
+        else:
+            dataset = data(work / "data" / mix, args.scenes, MIXES[mix])
+            episodes[mix] = json.loads((dataset[0] / "meta" / "info.json").read_text())["total_episodes"]
+            checkpoints[name], seconds = train(dataset, work / name, factor * args.steps, args.lr, flags)
+        minutes[name] = seconds / 60
+    return checkpoints, minutes, episodes
+
+
+def family_section(
+    work: Path, checkpoints: dict[str, Path], minutes: dict[str, float], family: str, obs: str, n: int
+) -> tuple[str, dict[str, list[dict]]]:
+    """One family's table from one observation, a row per checkpoint, and each checkpoint's episodes."""
+    rows, episodes = [], {}
+    for name, ckpt in checkpoints.items():
+        out = work / "eval" / (f"{name}_{family}" if obs == "scene" else f"{name}_{family}_{obs}")
+        if name == "shipped":  # the same evaluation as the guard's and finetune_goal's, where one exists
+            kept = [d for d in shipped_evals(family, obs) if (d / "results.json").exists()]
+            out = kept[0] if kept else out
+        episodes[name] = run_eval(str(ckpt), family, obs, n, ("policy",), out)["methods"]["policy"]["episodes"]
+        label = "pretrained (shipped)" if name == "shipped" else LEVERS[name][0]
+        rows.append(row(label, f"{minutes.get(name, 0):.0f}", episodes[name], depth=obs == "depth"))
+    title = "fully observed (the scene's primitives)" if obs == "scene" else "from the depth camera"
+    return f"### {family}, {title}\n\n{head(obs == 'depth')}\n" + "\n".join(rows), episodes
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--levers", nargs="+", default=list(LEVERS), choices=list(LEVERS))
@@ -147,36 +182,23 @@ def main() -> None:
     ap.add_argument("--lr", default="1e-4", help="held for the whole run")
     ap.add_argument("--rope-updates", type=int, default=75, help="the ROPE lever's policy updates")
     ap.add_argument("--problems", type=int, default=100, help="test problems per family")
+    ap.add_argument("--depth-levers", nargs="*", default=["rope", "rope_four_families"], choices=list(LEVERS))
     ap.add_argument("--work", type=Path, default=Path("outputs/bench_recipe_levers"))
     args = ap.parse_args()
+    if not set(args.depth_levers) <= set(args.levers):
+        ap.error(f"--depth-levers {args.depth_levers} must be among --levers {args.levers}")
     work = args.work.resolve()
-    checkpoints, minutes, episodes = {"shipped": CPU_CHECKPOINT}, {}, {}
-    for name in args.levers:
-        _, mix, flags, factor = LEVERS[name]
-        if mix == "rope":
-            print(f"fine-tuning: {name}", flush=True)
-            checkpoints[name], seconds = train_rope(work, name, args.rope_updates)
-            minutes[name] = seconds / 60
-            continue
-        dataset = data(work / "data" / mix, args.scenes, MIXES[mix])
-        episodes[mix] = json.loads((dataset[0] / "meta" / "info.json").read_text())["total_episodes"]
-        print(f"training: {name}", flush=True)
-        checkpoints[name], seconds = train(dataset, work / name, factor * args.steps, args.lr, flags)
-        minutes[name] = seconds / 60
+    checkpoints, minutes, episodes = train_levers(args, work)
     evaluated: dict[str, dict[str, list[dict]]] = {}
     sections = []
     for family in FAMILIES:
-        rows = []
-        for name, ckpt in checkpoints.items():
-            out = work / "eval" / f"{name}_{family}"
-            if name == "shipped":  # the same evaluation as the guard's and finetune_goal's, where one exists
-                kept = [d for d in shipped_evals(family, "scene") if (d / "results.json").exists()]
-                out = kept[0] if kept else out
-            eps = run_eval(str(ckpt), family, "scene", args.problems, ("policy",), out)["methods"]["policy"]["episodes"]
+        section, by_name = family_section(work, checkpoints, minutes, family, "scene", args.problems)
+        sections.append(section)
+        for name, eps in by_name.items():
             evaluated.setdefault(name, {})[family] = eps
-            label = "pretrained (shipped)" if name == "shipped" else LEVERS[name][0]
-            rows.append(row(label, f"{minutes.get(name, 0):.0f}", eps, depth=False))
-        sections.append(f"### {family}, fully observed (the scene's primitives)\n\n{head(False)}\n" + "\n".join(rows))
+    if args.depth_levers:
+        depth = {name: checkpoints[name] for name in ["shipped", *args.depth_levers]}
+        sections += [family_section(work, depth, minutes, f, "depth", args.problems)[0] for f in DEPTH_FAMILIES]
     control_data = data(work / "data" / "shipped_mix", args.scenes, MIXES["shipped_mix"])
     terms = {name: loss_terms(ckpt, control_data) for name, ckpt in checkpoints.items()}
     mixes = ", ".join(f"{MIXES[m]}: {n:,}" for m, n in episodes.items())
@@ -188,7 +210,7 @@ Machine: {machine()}. Command: `python benchmarks/bench_recipe_levers.py --lever
 --policy.path=<shipped> --steps={args.steps} --batch_size=64`{longer}, the learning rate held at {args.lr}, on the
 train split of fresh expert data of its mix ({args.scenes} scenes, 4 problems each, seed {DATA_SEED}; episodes:
 {mixes}), so the levers of {args.steps} steps cost the same.{ROPE_NOTE.format(updates=args.rope_updates) if any(LEVERS[n][1] == "rope" for n in args.levers) else ""} Test: the guard benchmark's problems (seed {TEST_SEED}, {args.problems} per family),
-the network alone, fully observed, the 70-step protocol. Brackets: 95 % Wilson intervals. Per hour: the pooled
+the network alone, fully observed (and from the depth camera for {", ".join(args.depth_levers) or "none"}), the 70-step protocol. Brackets: 95 % Wilson intervals. Per hour: the pooled
 change against the shipped checkpoint divided by the lever's training wall time on this machine's 2 cores.
 
 ### Each lever against the shipped checkpoint, the four families pooled
