@@ -2,8 +2,8 @@
 recipe buys the most, per hour of this machine, on the same test problems.
 
 `python benchmarks/bench_recipe_levers.py` continues the shipped checkpoint with `lerobot-train --policy.path`
-(behaviour cloning and the collision loss, the rate held, the same batch for every lever and the same steps but for
-the last) on fresh expert data (seed 0, the shipped run's, the same number of scenes for every data mix):
+(behaviour cloning and the collision loss, the rate held, the same batch and steps for every imitation lever but
+the 4x one) on fresh expert data (seed 0, the shipped run's, the same number of scenes for every data mix):
 - the shipped mix (tabletop and cubby): the control;
 - cubby alone: twice the cubby samples;
 - all four families: merged cubby and dresser scenes, which the shipped run never saw;
@@ -11,8 +11,9 @@ the last) on fresh expert data (seed 0, the shipped run's, the same number of sc
 - the shipped mix for 4x the steps: what the pretraining curve points to, more of the same;
 - beside them, "finetune_goal"'s ROPE stage (`--rope-updates` updates, its own data: tabletop and cubby, or all
   four families), which trains on the network's own states.
-Each run and the shipped checkpoint are evaluated, the network alone, fully observed, on the guard benchmark's
-test problems (seed 33000, 100 per family, all four families), per type; the table gives each lever's change
+Each run and the shipped checkpoint are evaluated, the network alone, fully observed (and the `--depth-levers`
+from the depth camera, tabletop and cubby), on the guard benchmark's test problems (seed 33000, 100 per family,
+all four families), per type; the table gives each lever's change
 against the shipped checkpoint per hour of training on this machine's 2 cores. A wider CPU preset is not a
 lever here: it starts from scratch (the shipped recipe, ~1 h 45 min on 2 cores with its data), not from the
 shipped weights.
@@ -206,7 +207,8 @@ def main() -> None:
     md = f"""## Where the recipe's time goes: data mix, collision loss weight, steps and ROPE per hour (issue "The network itself collides less")
 
 Machine: {machine()}. Command: `python benchmarks/bench_recipe_levers.py --levers {" ".join(args.levers)} --scenes
-{args.scenes} --steps {args.steps} --lr {args.lr} --problems {args.problems}`. Each lever: `lerobot-train
+{args.scenes} --steps {args.steps} --lr {args.lr} --rope-updates {args.rope_updates} --problems {args.problems}
+--depth-levers {" ".join(args.depth_levers)}`. Each lever: `lerobot-train
 --policy.path=<shipped> --steps={args.steps} --batch_size=64`{longer}, the learning rate held at {args.lr}, on the
 train split of fresh expert data of its mix ({args.scenes} scenes, 4 problems each, seed {DATA_SEED}; episodes:
 {mixes}), so the levers of {args.steps} steps cost the same.{ROPE_NOTE.format(updates=args.rope_updates) if any(LEVERS[n][1] == "rope" for n in args.levers) else ""} Test: the guard benchmark's problems (seed {TEST_SEED}, {args.problems} per family),
