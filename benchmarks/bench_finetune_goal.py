@@ -1,9 +1,10 @@
 """Fine-tuning the shipped checkpoint (issue "The network itself collides less"): each stage, per family and type.
 
-`python benchmarks/bench_finetune_goal.py` generates fine-tuning data (tabletop and cubby scenes, seed 12),
-fine-tunes copies of the shipped checkpoint with `python -m lerobot_avoid_everything.finetune` (`--stages`: ROPE
-alone, conservative DAgger alone, DAgger then ROPE, ROPE from camera views; the learning rate held at 1e-4), picks each stage's
-checkpoint on validation problems of their own seed (34000: fewest sphere collisions, tabletop and cubby pooled,
+`python benchmarks/bench_finetune_goal.py` generates fine-tuning data (seed 12: tabletop and cubby scenes, or all four
+families for the stages that say so), fine-tunes copies of the shipped checkpoint with `python -m
+lerobot_avoid_everything.finetune` (`--stages`: ROPE alone, conservative DAgger alone, DAgger then ROPE, ROPE from
+camera views, ROPE at r = 0.5 or 0.2 on all four families; the learning rate held at 1e-4), picks each stage's
+checkpoint on validation problems of their own seed (34000, the stage's families: fewest sphere collisions, pooled,
 among the checkpoints at least as successful as the shipped one), and evaluates the shipped checkpoint and each
 stage's pick on the guard benchmark's test problems (seed 33000, 100 per family): fully observed on all four
 families, from the depth camera on tabletop and cubby, the network alone. OctoMap + RRTConnect (depth) and the
@@ -41,16 +42,23 @@ VALIDATION_FAMILIES = ("tabletop", "cubby")
 
 COMMON = ["--batch_size=32", "--rope.rollout_batch_size=128", *held_lr("1e-4")]
 DAGGER = ["--dagger.expert=conservative", "--dagger.workers=2", "--dagger.rollouts_per_round=128"]
-STAGES = {
-    "rope": ("ROPE r = 0.5", ["--method=rope", "--rope.ratio=0.5"]),
-    "dagger": ("DAgger (2 cm expert)", ["--method=dagger", *DAGGER, "--dagger.rounds=2"]),
-    "dagger_rope": ("DAgger (2 cm), then ROPE r = 0.5", ["--method=dagger_rope", *DAGGER, "--rope.ratio=0.5"]),
+TWO = ",".join(VALIDATION_FAMILIES)
+ALL = ",".join(FAMILIES)
+STAGES = {  # key: (label, flags, the families of its data and of its validation problems)
+    "rope": ("ROPE r = 0.5", ["--method=rope", "--rope.ratio=0.5"], TWO),
+    "dagger": ("DAgger (2 cm expert)", ["--method=dagger", *DAGGER, "--dagger.rounds=2"], TWO),
+    "dagger_rope": ("DAgger (2 cm), then ROPE r = 0.5", ["--method=dagger_rope", *DAGGER, "--rope.ratio=0.5"], TWO),
     # Half the rollouts from a camera's view of their scene and half the training clouds camera views: the
     # corrections are of the collisions the network makes from depth (`finetune.rope.rollout`).
     "rope_camera": (
         "ROPE r = 0.5, camera_cloud_share = 0.5",
         ["--method=rope", "--rope.ratio=0.5", "--policy.camera_cloud_share=0.5"],
+        TWO,
     ),
+    # "recipe_levers" found ROPE on all four families the best buy per hour; r = 0.2 is the paper's choice, which
+    # keeps the reach that r = 0.5 trades away (appendix H).
+    "rope_four": ("ROPE r = 0.5, four families", ["--method=rope", "--rope.ratio=0.5"], ALL),
+    "rope_four_r02": ("ROPE r = 0.2, four families", ["--method=rope", "--rope.ratio=0.2"], ALL),
 }
 
 
@@ -59,10 +67,11 @@ randomised depth camera would see of their scene (`geometry.camera`, one view pe
 clouds are such views; collisions are judged and corrected against the whole scene."""
 
 
-def data(work: Path, scenes: int, problems: int, family: str = "tabletop,cubby") -> tuple[Path, str]:
+def data(work: Path, scenes: int, problems: int, family: str = TWO) -> tuple[Path, str]:
     from lerobot_avoid_everything.data.generation import GenerationConfig, build
 
-    root, repo_id = work / "data", "local/bench_finetune_goal"
+    root = work / ("data" if family == TWO else "data_" + family.replace(",", "_"))
+    repo_id = "local/bench_finetune_goal"
     if not (root / "meta" / "info.json").exists():
         cfg = GenerationConfig(family=family, num_scenes=scenes, problems_per_scene=problems, seed=DATA_SEED)
         build(cfg, root, repo_id, progress=False)
@@ -79,11 +88,12 @@ def pooled(results: list[dict], method: str = "policy") -> dict:
     }
 
 
-def validate(ckpt: Path, out: Path, n: int) -> dict:
+def validate(ckpt: Path, out: Path, n: int, families: str = TWO) -> dict:
+    """The checkpoint on `n` validation problems per family of `families`, pooled."""
     return pooled(
         [
             run_eval(str(ckpt), f, "scene", n, ("policy",), out / f"{f}_validation", VALIDATION_SEED)
-            for f in VALIDATION_FAMILIES
+            for f in families.split(",")
         ]
     )
 
@@ -109,10 +119,11 @@ HEAD = (
 )
 
 
-def run_stage(key: str, args, work: Path, dataset: tuple[Path, str]) -> tuple[tuple, dict[int, dict]]:
-    """Fine-tune one stage (reused when finished), validate its checkpoints, pick one: `((label, checkpoint,
-    minutes, updates), validation by updates)`."""
-    label, flags = STAGES[key]
+def run_stage(key: str, args, work: Path) -> tuple[tuple, dict[int, dict]]:
+    """Fine-tune one stage on its families' data (both reused when finished), validate its checkpoints and the
+    shipped one on those families, pick one: `((label, checkpoint, minutes, updates), validation by updates)`."""
+    label, flags, families = STAGES[key]
+    dataset = data(work, args.scenes, args.problems_per_scene, families)
     out = work / key
     flags = [*COMMON, *flags, f"--steps={args.updates}", f"--save_freq={args.every}"]
     if key == "dagger":
@@ -125,7 +136,7 @@ def run_stage(key: str, args, work: Path, dataset: tuple[Path, str]) -> tuple[tu
     for s in range(args.every, args.updates + 1, args.every):
         steps[s] = get_step_checkpoint_dir(out, args.updates, s) / "pretrained_model"
     validation = {
-        s: validate(c, work / "eval" / ("shipped" if s == 0 else f"{key}_{s}"), args.validation_problems)
+        s: validate(c, work / "eval" / ("shipped" if s == 0 else f"{key}_{s}"), args.validation_problems, families)
         for s, c in steps.items()
     }
     chosen = choose(validation)
@@ -191,44 +202,46 @@ def main() -> None:
     ap.add_argument("--section", default="finetune_goal", help="RESULTS.md section to write")
     args = ap.parse_args()
     work = args.work.resolve()
-    dataset = data(work, args.scenes, args.problems_per_scene)
     stages = {"shipped": ("pretrained (shipped)", {0: CPU_CHECKPOINT}, 0.0, 0)}
-    picks = []
+    choice = [
+        "| stage | families | updates | success % [95 %] | collision % (spheres) [95 %] | chosen |",
+        "|---|---|---|---|---|---|",
+    ]
+    shown = set()
     for key in args.stages:
-        stages[key], validation = run_stage(key, args, work, dataset)
-        picks += [(STAGES[key][0], s, v, s == stages[key][3]) for s, v in validation.items() if s]
+        stages[key], validation = run_stage(key, args, work)
+        label, _, families = STAGES[key]
+        for s, v in validation.items():
+            if s == 0 and families in shown:
+                continue  # the shipped checkpoint on these families has its row already
+            shown.add(families)
+            mark = "**yes**" if s == stages[key][3] else ""
+            choice.append(
+                f"| {label if s else 'pretrained (shipped)'} | {families.replace(',', ', ')} | {s} |"
+                f" {_rate(v['episodes'], 'success')} | {_rate(v['episodes'], 'sphere_collision')} | {mark} |"
+            )
     (work / "picks.json").write_text(
         json.dumps({k: [str(v[1][v[3]]), v[2], v[3]] for k, v in stages.items()}, indent=1)
     )
 
     sections = test_tables(args, work, stages)
-    choice = ["| stage | updates | success % [95 %] | collision % (spheres) [95 %] | chosen |", "|---|---|---|---|---|"]
-    shipped_v = validate(CPU_CHECKPOINT, work / "eval" / "shipped", args.validation_problems)
-    choice.append(
-        f"| pretrained (shipped) | 0 | {_rate(shipped_v['episodes'], 'success')} | {_rate(shipped_v['episodes'], 'sphere_collision')} | |"
-    )
-    for label, s, v, chosen in picks:
-        choice.append(
-            f"| {label} | {s} | {_rate(v['episodes'], 'success')} | {_rate(v['episodes'], 'sphere_collision')} |"
-            f" {'**yes**' if chosen else ''} |"
-        )
     labels = ", ".join(STAGES[k][0] for k in args.stages)
     md = f"""## Fine-tuning the shipped checkpoint ({labels}) per family and type (issue "The network itself collides less")
 
 Machine: {machine()}. Command: `python benchmarks/bench_finetune_goal.py --stages {" ".join(args.stages)} --updates
 {args.updates} --every {args.every} --scenes {args.scenes} --problems {args.problems} --octomap-problems
 {args.octomap_problems} --section {args.section}`. Fine-tuning data:
-{args.scenes * args.problems_per_scene} expert problems on {args.scenes} tabletop and cubby scenes (seed {DATA_SEED}): ROPE's and
-DAgger's rollout starts and the imitation half of every batch. Each stage: `python -m lerobot_avoid_everything.finetune
+{args.scenes * args.problems_per_scene} expert problems on {args.scenes} scenes (seed {DATA_SEED}) of the stage's families (tabletop and cubby unless
+its label says four families): ROPE's and DAgger's rollout starts and the imitation part of every batch. Each stage: `python -m lerobot_avoid_everything.finetune
 --policy.path=<shipped> --steps={args.updates} --batch_size=32 --save_freq={args.every}`, the learning rate held at 1e-4,
-ROPE r = 0.5 from 128 rollouts at a time, DAgger with the conservative (2 cm) expert from 128 rollouts per round
+ROPE at the label's r from 128 rollouts at a time, DAgger with the conservative (2 cm) expert from 128 rollouts per round
 (every state before a collision relabelled).{CAMERA_NOTE if "rope_camera" in args.stages else ""} Each stage's checkpoint is chosen on validation problems
-(seed {VALIDATION_SEED}, {args.validation_problems} tabletop and {args.validation_problems} cubby, fully observed): the fewest sphere collisions among
+(seed {VALIDATION_SEED}, {args.validation_problems} per family of the stage's data, fully observed): the fewest sphere collisions among
 those at least as successful as the shipped checkpoint; where that is not the stage's last, the last is shown too. Test: the guard benchmark's problems (seed {TEST_SEED}, {args.problems}
 per family, so its guarded figures stand beside these), the network alone, the 70-step protocol. Brackets: 95 %
 Wilson intervals. Minutes: the stage's wall time on this machine's 2 cores (rollouts, corrections, expert and updates).
 
-### Choosing each stage's checkpoint (validation, tabletop and cubby pooled)
+### Choosing each stage's checkpoint (validation, the stage's families pooled)
 
 {chr(10).join(choice)}
 
