@@ -352,7 +352,7 @@ def evaluate(s: EvalSettings, progress=print) -> dict:
             problems = dataset_problems(s.dataset_root, s.split, s.num_problems)
         else:
             problems = fresh_problems(s.family, s.num_problems, s.seed)
-        problems, seeds, skipped = _admissible(s, problems)
+        problems, seeds, skipped = admissible_problems(s, problems)
         progress(
             f"evaluating {list(s.methods)} on {len(problems)} problems ({s.obs_type} observation)"
             + (f"; {len(skipped)} without an admissible goal left out (see skipped_problems)" if skipped else "")
@@ -388,7 +388,7 @@ def _judge(p: EpisodeProblem, r: dict) -> EpisodeMetrics:
     return judge_trajectory(p.cuboids, p.cylinders, p.target, r["qs"], p.family, p.problem_type, r["seconds_per_step"])
 
 
-def _admissible(s: EvalSettings, problems: list[EpisodeProblem]) -> tuple[list, list[int], list[dict]]:
+def admissible_problems(s: EvalSettings, problems: list[EpisodeProblem]) -> tuple[list, list[int], list[dict]]:
     """The problems whose env finds a goal configuration, the seed each keeps (`s.seed` + its index in the
     whole set, so leaving one out changes no other), and the ones left out, named."""
     from lerobot_avoid_everything.task import NoAdmissibleGoalError
