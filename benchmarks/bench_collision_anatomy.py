@@ -4,8 +4,8 @@ The shipped checkpoint (and any `--checkpoint LABEL=PATH` beside it) rolls out, 
 observed, on the guard benchmark's test problems (seed 33000, `--problems` per family, through the evaluation
 runner's own rollout). For each episode whose path collides (sphere model, as the metrics judge it) the first
 colliding step is located and described:
-- the phase: leaving the start (gripper within 10 cm of where it began), the approach (within 10 cm of the
-  target) or transit between them;
+- where: the gripper nearer where it began (on the way out) or nearer the target (on the way in), and how far
+  from that end;
 - the link of the deepest sphere (hand and fingers; links 5–7, the forearm and wrist; links 1–4);
 - how deep it goes (< 5 mm, 5–20 mm, > 20 mm), and whether it came after the target was reached or before a
   later reach.
@@ -29,7 +29,6 @@ from benchmarks._results import machine, write_section  # noqa: E402
 from benchmarks.bench_guard import FAMILIES, TYPES  # noqa: E402
 from benchmarks.bench_guard import SEED as TEST_SEED  # noqa: E402
 
-NEAR = 0.10  # m: the gripper this close to its start (target) is leaving (approaching)
 DEPTHS = (0.005, 0.020)  # m: graze / bump / plough
 LINK_GROUPS = {
     "hand & fingers": ("panda_hand", "panda_leftfinger", "panda_rightfinger"),
@@ -99,10 +98,9 @@ def anatomy(problem, qs: np.ndarray) -> dict:
     return out
 
 
-def phase(a: dict) -> str:
-    if a["to_target"] < NEAR:
-        return "approach"
-    return "leaving" if a["from_start"] < NEAR else "transit"
+def way_out(a: dict) -> bool:
+    """The first collision came nearer the gripper's start than its target."""
+    return a["from_start"] < a["to_target"]
 
 
 def _pct(k: int, n: int) -> str:
@@ -118,7 +116,9 @@ def row(label: str, family: str, items: list[dict]) -> str:
     cells.append(
         f"{np.median(steps):.0f} [{np.percentile(steps, 25):.0f}, {np.percentile(steps, 75):.0f}]" if hit else "–"
     )
-    cells += [_pct(sum(phase(a) == p for a in hit), n) for p in ("leaving", "transit", "approach")]
+    cells += [_pct(sum(way_out(a) for a in hit), n)]
+    near = [min(a["from_start"], a["to_target"]) for a in hit]
+    cells.append(f"{100 * np.median(near):.0f}" if hit else "–")
     cells += [_pct(sum(a["group"] == g for a in hit), n) for g in LINK_GROUPS]
     lo, hi = DEPTHS
     depths = [a["depth"] for a in hit]
@@ -130,10 +130,10 @@ def row(label: str, family: str, items: list[dict]) -> str:
 
 
 HEAD = (
-    "| checkpoint | family | n | colliding episodes | first collision step, median [IQR] | leaving % | transit % |"
-    " approach % | hand & fingers % | links 5–7 % | links 1–4 % | < 5 mm deep % | 5–20 mm % | > 20 mm % |"
+    "| checkpoint | family | n | colliding episodes | first collision step, median [IQR] | on the way out % |"
+    " gripper to the nearer end, cm (median) | hand & fingers % | links 5–7 % | links 1–4 % | < 5 mm deep % | 5–20 mm % | > 20 mm % |"
     " after reaching (a success) % | reached later (a failure) % | closest pass of the others, mm (median) |\n"
-    + "|---" * 17
+    + "|---" * 16
     + "|"
 )
 
@@ -148,7 +148,7 @@ def main() -> None:
     args = ap.parse_args()
     checkpoints = {"pretrained (shipped)": str(CPU_CHECKPOINT)}
     for spec in args.checkpoint:
-        label, sep, path = spec.partition("=")
+        label, sep, path = spec.rpartition("=")
         if not sep or not Path(path).is_dir():
             raise SystemExit(f"--checkpoint wants LABEL=PATH to a pretrained_model folder, got {spec!r}")
         checkpoints[label] = path
@@ -166,8 +166,8 @@ def main() -> None:
 Machine: {machine()}. Command: `python benchmarks/bench_collision_anatomy.py --problems {args.problems}{extra}`.
 The network alone, fully observed, on the guard benchmark's test problems (seed {TEST_SEED}, {args.problems} per
 family; the same episodes as "guard" and "finetune_goal"), the 70-step protocol. For every episode whose path
-collides (sphere model), its first colliding step: the phase (the gripper within {100 * NEAR:.0f} cm of where it
-began: leaving; within {100 * NEAR:.0f} cm of the target: approach; else transit), the link of the deepest sphere,
+collides (sphere model), its first colliding step: where (the gripper nearer where it began, on the way out, or
+nearer the target, on the way in; and its distance to that end), the link of the deepest sphere,
 how deep, and when against reaching: after the target was reached (the episode still counts as a success, as
 the metrics judge it) or before a later reach (a failure that reached).
 Last column: over the episodes that never collide, the median of their closest pass to an obstacle.

@@ -59,6 +59,13 @@ STAGES = {  # key: (label, flags, the families of its data and of its validation
     # keeps the reach that r = 0.5 trades away (appendix H).
     "rope_four": ("ROPE r = 0.5, four families", ["--method=rope", "--rope.ratio=0.5"], ALL),
     "rope_four_r02": ("ROPE r = 0.2, four families", ["--method=rope", "--rope.ratio=0.2"], ALL),
+    # "collision_anatomy": the network's collisions are the hand grazing an opening's edge by millimetres;
+    # corrections cleared by 1 cm (not 1 mm) teach it a margin there.
+    "rope_four_clear1cm": (
+        "ROPE r = 0.5, four families, corrections 1 cm clear",
+        ["--method=rope", "--rope.ratio=0.5", "--rope.clearance=0.01"],
+        ALL,
+    ),
 }
 
 
@@ -121,7 +128,8 @@ HEAD = (
 
 def run_stage(key: str, args, work: Path) -> tuple[tuple, dict[int, dict]]:
     """Fine-tune one stage on its families' data (both reused when finished), validate its checkpoints and the
-    shipped one on those families, pick one: `((label, checkpoint, minutes, updates), validation by updates)`."""
+    shipped one on those families, pick one: `((label, checkpoints, minutes, updates), validation by updates)`;
+    checkpoints and minutes (the run's wall time up to each) by updates."""
     label, flags, families = STAGES[key]
     dataset = data(work, args.scenes, args.problems_per_scene, families)
     out = work / key
@@ -135,12 +143,14 @@ def run_stage(key: str, args, work: Path) -> tuple[tuple, dict[int, dict]]:
     steps = {0: CPU_CHECKPOINT}
     for s in range(args.every, args.updates + 1, args.every):
         steps[s] = get_step_checkpoint_dir(out, args.updates, s) / "pretrained_model"
+    log = {e["step"]: e["elapsed_s"] / 60 for e in json.loads((out / "finetune_log.json").read_text())}
+    minutes = {s: log.get(s, seconds / 60) if s else 0.0 for s in steps}
     validation = {
         s: validate(c, work / "eval" / ("shipped" if s == 0 else f"{key}_{s}"), args.validation_problems, families)
         for s, c in steps.items()
     }
     chosen = choose(validation)
-    return (label, steps, seconds / 60, chosen), validation
+    return (label, steps, minutes, chosen), validation
 
 
 def _shown(key: str, label: str, steps: dict, chosen: int) -> list[tuple[int, str]]:
@@ -169,7 +179,7 @@ def test_tables(args, work: Path, stages: dict[str, tuple]) -> list[str]:
                     if step == 0 and (GUARD_RESULTS / f"{family}_{obs}").exists():
                         out = GUARD_RESULTS / f"{family}_{obs}"  # the same evaluation: the guard section's problems
                     r = run_eval(str(steps[step]), family, obs, args.problems, ("policy",), out)
-                    rows.append(row(text, f"{minutes:.0f}" if step else "0", r["methods"]["policy"]["episodes"]))
+                    rows.append(row(text, f"{minutes[step]:.0f}", r["methods"]["policy"]["episodes"]))
             if obs == "depth" and args.octomap_problems:
                 # OctoMap's 50 problems of the guard section (the first 50 of the same seed): ~8 s each here.
                 octomap = GUARD_RESULTS / f"{family}_octomap"
@@ -202,7 +212,7 @@ def main() -> None:
     ap.add_argument("--section", default="finetune_goal", help="RESULTS.md section to write")
     args = ap.parse_args()
     work = args.work.resolve()
-    stages = {"shipped": ("pretrained (shipped)", {0: CPU_CHECKPOINT}, 0.0, 0)}
+    stages = {"shipped": ("pretrained (shipped)", {0: CPU_CHECKPOINT}, {0: 0.0}, 0)}
     choice = [
         "| stage | families | updates | success % [95 %] | collision % (spheres) [95 %] | chosen |",
         "|---|---|---|---|---|---|",
@@ -221,7 +231,7 @@ def main() -> None:
                 f" {_rate(v['episodes'], 'success')} | {_rate(v['episodes'], 'sphere_collision')} | {mark} |"
             )
     (work / "picks.json").write_text(
-        json.dumps({k: [str(v[1][v[3]]), v[2], v[3]] for k, v in stages.items()}, indent=1)
+        json.dumps({k: [str(v[1][v[3]]), v[2][v[3]], v[3]] for k, v in stages.items()}, indent=1)
     )
 
     sections = test_tables(args, work, stages)
@@ -239,7 +249,8 @@ ROPE at the label's r from 128 rollouts at a time, DAgger with the conservative 
 (seed {VALIDATION_SEED}, {args.validation_problems} per family of the stage's data, fully observed): the fewest sphere collisions among
 those at least as successful as the shipped checkpoint; where that is not the stage's last, the last is shown too. Test: the guard benchmark's problems (seed {TEST_SEED}, {args.problems}
 per family, so its guarded figures stand beside these), the network alone, the 70-step protocol. Brackets: 95 %
-Wilson intervals. Minutes: the stage's wall time on this machine's 2 cores (rollouts, corrections, expert and updates).
+Wilson intervals. Minutes: the stage's wall time up to that checkpoint on this machine's 2 cores (rollouts,
+corrections, expert and updates).
 
 ### Choosing each stage's checkpoint (validation, the stage's families pooled)
 
