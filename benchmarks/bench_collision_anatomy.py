@@ -9,7 +9,9 @@ colliding step is located and described:
 - the link of the deepest sphere (hand and fingers; links 5–7, the forearm and wrist; links 1–4);
 - how deep it goes (< 5 mm, 5–20 mm, > 20 mm), and whether it came after the target was reached or before a
   later reach.
-Beside them, the closest pass of the episodes that do not collide. Written to RESULTS.md, section
+Beside them, the closest pass of the episodes that do not collide; and (`--obstacle-points`) the shipped
+checkpoint reading its cloud more densely at run time, on the same cubby and tabletop problems. Written to
+RESULTS.md, section
 "collision_anatomy"; the rollouts are cached under `outputs/bench_collision_anatomy/`.
 
 Run: `python benchmarks/bench_collision_anatomy.py [--problems 100] [--checkpoint LABEL=PATH ...]`
@@ -18,6 +20,7 @@ Run: `python benchmarks/bench_collision_anatomy.py [--problems 100] [--checkpoin
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -138,12 +141,45 @@ HEAD = (
 )
 
 
+def denser(n_points: int, family: str, n: int, work: Path) -> list[dict]:
+    """The shipped checkpoint with `num_obstacle_points = n_points` at run time (a copy of it whose config says
+    so): its episodes on the test problems of `family`."""
+    import shutil
+
+    from benchmarks.bench_guard import evaluate
+    from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT
+
+    ckpt = work / f"shipped_{n_points}_points"
+    if not ckpt.exists():
+        shutil.copytree(CPU_CHECKPOINT, ckpt)
+        cfg = json.loads((ckpt / "config.json").read_text())
+        (ckpt / "config.json").write_text(json.dumps({**cfg, "num_obstacle_points": n_points}, indent=2))
+    out = work / f"points_{n_points}_{family}"
+    return evaluate(str(ckpt), family, "scene", n, ("policy",), out)["methods"]["policy"]["episodes"]
+
+
+def points_table(counts: list[int], n: int, work: Path) -> str:
+    from benchmarks.bench_guard import _rate
+    from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT
+
+    trained = json.loads((CPU_CHECKPOINT / "config.json").read_text())["num_obstacle_points"]
+    rows = ["| obstacle points | family | n | success % | reached % | collision % (spheres) |", "|---" * 6 + "|"]
+    for count in [trained, *counts]:
+        for family in ("cubby", "tabletop"):
+            eps = denser(count, family, n, work)
+            cells = [f"{count}{' (trained)' if count == trained else ''}", family, str(len(eps))]
+            cells += [_rate(eps, k) for k in ("success", "reached", "sphere_collision")]
+            rows.append("| " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
 def main() -> None:
     from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--problems", type=int, default=100, help="test problems per family")
     ap.add_argument("--checkpoint", action="append", default=[], help="LABEL=PATH, beside the shipped one")
+    ap.add_argument("--obstacle-points", type=int, nargs="*", default=[1024, 2048], help="run-time cloud sizes")
     ap.add_argument("--work", type=Path, default=Path("outputs/bench_collision_anatomy"))
     args = ap.parse_args()
     checkpoints = {"pretrained (shipped)": str(CPU_CHECKPOINT)}
@@ -160,10 +196,12 @@ def main() -> None:
             rows.append(row(label, family, items))
             if family == "cubby":
                 by_type += [row(label, f"cubby {t}", [a for a in items if a["type"] == t]) for t in TYPES]
+    points = points_table(args.obstacle_points, args.problems, args.work) if args.obstacle_points else ""
     extra = "".join(f" --checkpoint '{k}=<path>'" for k in list(checkpoints)[1:])
     md = f"""## Where the network collides: the first collision of each episode (issue "The network itself collides less")
 
-Machine: {machine()}. Command: `python benchmarks/bench_collision_anatomy.py --problems {args.problems}{extra}`.
+Machine: {machine()}. Command: `python benchmarks/bench_collision_anatomy.py --problems {args.problems}
+--obstacle-points {" ".join(map(str, args.obstacle_points))}{extra}`.
 The network alone, fully observed, on the guard benchmark's test problems (seed {TEST_SEED}, {args.problems} per
 family; the same episodes as "guard" and "finetune_goal"), the 70-step protocol. For every episode whose path
 collides (sphere model), its first colliding step: where (the gripper nearer where it began, on the way out, or
@@ -179,6 +217,7 @@ Last column: over the episodes that never collide, the median of their closest p
 
 {HEAD}
 {chr(10).join(by_type)}
+{"" if not points else chr(10) + "### The shipped checkpoint reading a denser cloud at run time" + chr(10) * 2 + points}
 """
     write_section("collision_anatomy", md)
     print(md)

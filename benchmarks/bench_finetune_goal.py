@@ -235,12 +235,12 @@ def main() -> None:
     )
 
     sections = test_tables(args, work, stages)
-    labels = ", ".join(STAGES[k][0] for k in args.stages)
+    labels = "; ".join(STAGES[k][0] for k in args.stages)
     md = f"""## Fine-tuning the shipped checkpoint ({labels}) per family and type (issue "The network itself collides less")
 
 Machine: {machine()}. Command: `python benchmarks/bench_finetune_goal.py --stages {" ".join(args.stages)} --updates
 {args.updates} --every {args.every} --scenes {args.scenes} --problems {args.problems} --octomap-problems
-{args.octomap_problems} --section {args.section}`. Fine-tuning data:
+{args.octomap_problems} --validation-problems {args.validation_problems} --section {args.section}`. Fine-tuning data:
 {args.scenes * args.problems_per_scene} expert problems on {args.scenes} scenes (seed {DATA_SEED}) of the stage's families (tabletop and cubby unless
 its label says four families): ROPE's and DAgger's rollout starts and the imitation part of every batch. Each stage: `python -m lerobot_avoid_everything.finetune
 --policy.path=<shipped> --steps={args.updates} --batch_size=32 --save_freq={args.every}`, the learning rate held at 1e-4,
