@@ -11,16 +11,17 @@ colliding step is located and described:
   later reach.
 Beside them, the closest pass of the episodes that do not collide; and (`--obstacle-points`) the shipped
 checkpoint reading its cloud more densely at run time, on the same cubby and tabletop problems. Written to
-RESULTS.md, section
-"collision_anatomy"; the rollouts are cached under `outputs/bench_collision_anatomy/`.
+RESULTS.md, section "collision_anatomy"; the rollouts are cached under `outputs/bench_collision_anatomy/`.
 
-Run: `python benchmarks/bench_collision_anatomy.py [--problems 100] [--checkpoint LABEL=PATH ...]`
+Run: `python benchmarks/bench_collision_anatomy.py [--problems 100] [--obstacle-points 1024 2048]
+[--checkpoint LABEL=PATH ...]`
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -189,9 +190,10 @@ def main() -> None:
             raise SystemExit(f"--checkpoint wants LABEL=PATH to a pretrained_model folder, got {spec!r}")
         checkpoints[label] = path
     rows, by_type = [], []
-    for i, (label, path) in enumerate(checkpoints.items()):
+    for label, path in checkpoints.items():
+        slug = re.sub(r"[^a-z0-9]+", "_", label.lower()).strip("_")
         for family in FAMILIES:
-            runs = rollouts(path, family, args.problems, args.work / f"{i}_{family}.pkl")
+            runs = rollouts(path, family, args.problems, args.work / f"{slug}_{family}_{args.problems}.pkl")
             items = [anatomy(r["problem"], r["qs"]) for r in runs]
             rows.append(row(label, family, items))
             if family == "cubby":
