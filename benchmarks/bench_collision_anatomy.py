@@ -30,7 +30,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks._results import machine, write_section  # noqa: E402
-from benchmarks.bench_guard import FAMILIES, TYPES  # noqa: E402
+from benchmarks.bench_guard import FAMILIES, TYPES, _rate, evaluate  # noqa: E402
 from benchmarks.bench_guard import SEED as TEST_SEED  # noqa: E402
 
 DEPTHS = (0.005, 0.020)  # m: graze / bump / plough
@@ -147,7 +147,6 @@ def denser(n_points: int, family: str, n: int, work: Path) -> list[dict]:
     so): its episodes on the test problems of `family`."""
     import shutil
 
-    from benchmarks.bench_guard import evaluate
     from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT
 
     ckpt = work / f"shipped_{n_points}_points"
@@ -160,7 +159,6 @@ def denser(n_points: int, family: str, n: int, work: Path) -> list[dict]:
 
 
 def points_table(counts: list[int], n: int, work: Path) -> str:
-    from benchmarks.bench_guard import _rate
     from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT
 
     trained = json.loads((CPU_CHECKPOINT / "config.json").read_text())["num_obstacle_points"]
