@@ -142,16 +142,26 @@ def plan_shard(cfg: GenerationConfig, shard: int, scenes: list[int]) -> tuple[di
     """Plan the shard's `scenes` (`cfg.shard_scenes()[shard]`): `(stats, the shard file's bytes)`, the file
     holding the trajectories and each episode's LeRobot statistics. Writes nothing, so it runs wherever a worker
     is (a Ray node without access to the driver's disk) and the driver saves what comes back."""
-    import io
-
     import torch
+
+    # One planner per core. With `workers=1` the shard is planned in the caller's process, which gets its own
+    # thread count back (an evaluation or a training after the build would otherwise run on one thread).
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _plan_shard(cfg, shard, scenes)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _plan_shard(cfg: GenerationConfig, shard: int, scenes: list[int]) -> tuple[dict, bytes]:
+    import io
 
     from lerobot_avoid_everything.collision.fast import PlannerCollisionChecker
     from lerobot_avoid_everything.expert import ExpertConfig, ExpertResult, solve
     from lerobot_avoid_everything.scenes import sample_scene_and_problems
     from lerobot_avoid_everything.task import NoAdmissibleGoalError, choose_goal, observed_checker
 
-    torch.set_num_threads(1)
     expert_cfg = ExpertConfig(**cfg.expert)
     records: list[dict] = []
     scene_rows: dict[int, tuple[np.ndarray, np.ndarray]] = {}

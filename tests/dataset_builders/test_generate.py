@@ -193,6 +193,19 @@ def test_ray_on_two_local_cpus(tmp_path, killable):
     assert len(list((tmp_path / "ray.shards").glob(SHARDS))) == 2
 
 
+def test_planning_in_the_callers_process_gives_its_thread_count_back(tmp_path):
+    """The planner runs on one thread; with `workers=1` that is the caller's process, whose later torch work (an
+    evaluation, a training) must not stay on one thread."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        cfg = GenerationConfig(family="tabletop", num_scenes=1, problems_per_scene=1, expert=FAST_EXPERT)
+        build(cfg, tmp_path / "d", "local/threads", workers=1, progress=False)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_bad_generation_parameters_are_named(tmp_path):
     with pytest.raises(ValueError, match="family"):
         GenerationConfig(family="kitchen")
