@@ -39,13 +39,16 @@ DATA_SEED = 0  # the shipped run's data seed
 FINETUNE_WORK = Path("outputs/bench_finetune_goal").resolve()  # bench_finetune_goal's default work folder
 
 
-def data(root: Path, scenes: int, family: str = "tabletop,cubby") -> tuple[Path, str]:
-    """Expert data of `family` on `scenes` scenes (seed 0, 4 problems each) at `root`, built once."""
+def data(root: Path, scenes: int, family: str = "tabletop,cubby", expert: dict | None = None) -> tuple[Path, str]:
+    """Expert data of `family` on `scenes` scenes (seed 0, 4 problems each) at `root`, built once; `expert`:
+    `ExpertConfig` fields other than the default's."""
     from lerobot_avoid_everything.data.generation import GenerationConfig, build
 
     repo_id = f"local/{root.parent.name}_{root.name}"
     if not (root / "meta" / "info.json").exists():
-        cfg = GenerationConfig(family=family, num_scenes=scenes, problems_per_scene=4, seed=DATA_SEED)
+        cfg = GenerationConfig(
+            family=family, num_scenes=scenes, problems_per_scene=4, seed=DATA_SEED, expert=dict(expert or {})
+        )
         build(cfg, root, repo_id, progress=False)
     return root, repo_id
 

@@ -39,7 +39,16 @@ from bench_guard import evaluate as run_eval  # noqa: E402
 
 from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT  # noqa: E402
 
-MIXES = {"shipped_mix": "tabletop,cubby", "cubby": "cubby", "four_families": ",".join(FAMILIES)}
+# name: (families, the data expert's `ExpertConfig` fields other than the default's)
+MIXES = {
+    "shipped_mix": ("tabletop,cubby", {}),
+    "cubby": ("cubby", {}),
+    "four_families": (",".join(FAMILIES), {}),
+    # "collision_anatomy": the network's collisions are its hand grazing an opening by millimetres, where the
+    # default expert passes 5 mm from it; demonstrations that keep more teach the margin the network lacks.
+    "shipped_mix_1cm": ("tabletop,cubby", {"margin": 0.01}),
+    "shipped_mix_2cm": ("tabletop,cubby", {"margin": 0.02}),
+}
 W20, W80 = (["--policy.collision_loss_weight=20"], ["--policy.collision_loss_weight=80"])
 # name: (label, data mix, extra lerobot-train flags, steps as a multiple of --steps)
 LEVERS = {
@@ -54,6 +63,9 @@ LEVERS = {
     # batch 32, rate 1e-4), --rope-updates updates.
     "rope": ("ROPE r = 0.5 (finetune_goal's stage)", "rope", [], 0),
     "rope_four_families": ("ROPE r = 0.5 on all four families", "rope", [], 0),
+    # The data expert's margin: the conservative DAgger expert's 2 cm (appendix H), and half of it.
+    "margin_1cm": ("shipped mix, expert margin 1 cm", "shipped_mix_1cm", [], 1),
+    "margin_2cm": ("shipped mix, expert margin 2 cm", "shipped_mix_2cm", [], 1),
 }
 ROPE_FAMILIES = {"rope": "tabletop,cubby", "rope_four_families": ",".join(FAMILIES)}
 
@@ -113,6 +125,11 @@ def loss_table(terms: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
+def mix_label(mix: str) -> str:
+    families, expert = MIXES[mix]
+    return families + (f" (expert margin {100 * expert['margin']:g} cm)" if "margin" in expert else "")
+
+
 def pooled_pct(results: dict[str, list[dict]], key: str) -> float:
     eps = [e for family_eps in results.values() for e in family_eps]
     return 100.0 * sum(e[key] for e in eps) / len(eps)
@@ -151,7 +168,7 @@ def train_levers(args, work: Path) -> tuple[dict[str, Path], dict[str, float], d
         if mix == "rope":
             checkpoints[name], seconds = train_rope(work, name, args.rope_updates)
         else:
-            dataset = data(work / "data" / mix, args.scenes, MIXES[mix])
+            dataset = data(work / "data" / mix, args.scenes, *MIXES[mix])
             episodes[mix] = json.loads((dataset[0] / "meta" / "info.json").read_text())["total_episodes"]
             checkpoints[name], seconds = train(dataset, work / name, factor * args.steps, args.lr, flags)
         minutes[name] = seconds / 60
@@ -185,6 +202,7 @@ def main() -> None:
     ap.add_argument("--problems", type=int, default=100, help="test problems per family")
     ap.add_argument("--depth-levers", nargs="*", default=["rope", "rope_four_families"], choices=list(LEVERS))
     ap.add_argument("--work", type=Path, default=Path("outputs/bench_recipe_levers"))
+    ap.add_argument("--section", default="recipe_levers", help="RESULTS.md section to write")
     args = ap.parse_args()
     if not set(args.depth_levers) <= set(args.levers):
         ap.error(f"--depth-levers {args.depth_levers} must be among --levers {args.levers}")
@@ -200,15 +218,21 @@ def main() -> None:
     if args.depth_levers:
         depth = {name: checkpoints[name] for name in ["shipped", *args.depth_levers]}
         sections += [family_section(work, depth, minutes, f, "depth", args.problems)[0] for f in DEPTH_FAMILIES]
-    control_data = data(work / "data" / "shipped_mix", args.scenes, MIXES["shipped_mix"])
+    control_data = data(work / "data" / "shipped_mix", args.scenes, *MIXES["shipped_mix"])
     terms = {name: loss_terms(ckpt, control_data) for name, ckpt in checkpoints.items()}
-    mixes = ", ".join(f"{MIXES[m]}: {n:,}" for m, n in episodes.items())
+    mixes = ", ".join(f"{mix_label(m)}: {n:,}" for m, n in episodes.items())
     longer = "".join(f" (“{LEVERS[n][0]}”: {LEVERS[n][3] * args.steps} steps)" for n in args.levers if LEVERS[n][3] > 1)
-    md = f"""## Where the recipe's time goes: data mix, collision loss weight, steps and ROPE per hour (issue "The network itself collides less")
+    title = (
+        "Where the recipe's time goes: data mix, collision loss weight, steps and ROPE per hour"
+        if args.section == "recipe_levers"
+        else "Imitation levers: " + "; ".join(LEVERS[n][0] for n in args.levers)
+    )
+    section_flag = "" if args.section == "recipe_levers" else f" --section {args.section}"
+    md = f"""## {title} (issue "The network itself collides less")
 
 Machine: {machine()}. Command: `python benchmarks/bench_recipe_levers.py --levers {" ".join(args.levers)} --scenes
 {args.scenes} --steps {args.steps} --lr {args.lr} --rope-updates {args.rope_updates} --problems {args.problems}
---depth-levers {" ".join(args.depth_levers)}`. Each lever: `lerobot-train
+--depth-levers {" ".join(args.depth_levers)}{section_flag}`. Each lever: `lerobot-train
 --policy.path=<shipped> --steps={args.steps} --batch_size=64`{longer}, the learning rate held at {args.lr}, on the
 train split of fresh expert data of its mix ({args.scenes} scenes, 4 problems each, seed {DATA_SEED}; episodes:
 {mixes}), so the levers of {args.steps} steps cost the same.{ROPE_NOTE.format(updates=args.rope_updates) if any(LEVERS[n][1] == "rope" for n in args.levers) else ""} Test: the guard benchmark's problems (seed {TEST_SEED}, {args.problems} per family),
@@ -225,7 +249,7 @@ The loss's two terms on 512 frames of the shipped mix's validation episodes (the
 
 {(chr(10) * 2).join(sections)}
 """
-    write_section("recipe_levers", md)
+    write_section(args.section, md)
     print(md)
 
 
