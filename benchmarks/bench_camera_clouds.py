@@ -45,6 +45,12 @@ def data(root: Path, scenes: int, family: str = "tabletop,cubby", expert: dict |
     from lerobot_avoid_everything.data.generation import GenerationConfig, build
 
     repo_id = f"local/{root.parent.name}_{root.name}"
+    wanted = {"family": family, "num_scenes": scenes, "expert": dict(expert or {})}
+    made = root / "meta" / "avoid_everything.json"
+    if made.exists():  # a folder is reused, so it must hold what was asked for (another --scenes: another --work)
+        held = {k: json.loads(made.read_text())["generation"][k] for k in wanted}
+        if held != wanted:
+            raise SystemExit(f"{root} holds data of {held}, not {wanted}: pass another --work")
     if not (root / "meta" / "info.json").exists():
         cfg = GenerationConfig(
             family=family, num_scenes=scenes, problems_per_scene=4, seed=DATA_SEED, expert=dict(expert or {})

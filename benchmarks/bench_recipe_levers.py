@@ -28,6 +28,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _results import machine, write_section  # noqa: E402
@@ -48,6 +50,10 @@ MIXES = {
     # default expert passes 5 mm from it; demonstrations that keep more teach the margin the network lacks.
     "shipped_mix_1cm": ("tabletop,cubby", {"margin": 0.01}),
     "shipped_mix_2cm": ("tabletop,cubby", {"margin": 0.02}),
+    # The shipped run's data planned to the former goal rule (the nearest admissible solution); every fresh mix
+    # above plans to `task.choose_goal`'s least-blocked one, which the env hands the policy.
+    "shipped_mix_nearest": ("tabletop,cubby", {}),
+    "shipped_mix_nearest_2cm": ("tabletop,cubby", {"margin": 0.02}),
 }
 W20, W80 = (["--policy.collision_loss_weight=20"], ["--policy.collision_loss_weight=80"])
 # name: (label, data mix, extra lerobot-train flags, steps as a multiple of --steps)
@@ -66,6 +72,14 @@ LEVERS = {
     # The data expert's margin: the conservative DAgger expert's 2 cm (appendix H), and half of it.
     "margin_1cm": ("shipped mix, expert margin 1 cm", "shipped_mix_1cm", [], 1),
     "margin_2cm": ("shipped mix, expert margin 2 cm", "shipped_mix_2cm", [], 1),
+    # The goal rule of the data (the env still hands the policy `task.choose_goal`'s goal).
+    "nearest_goals": (
+        "shipped mix, planned to the nearest goal (the shipped run's rule)",
+        "shipped_mix_nearest",
+        [],
+        1,
+    ),
+    "nearest_2cm": ("shipped mix, nearest goal, expert margin 2 cm", "shipped_mix_nearest_2cm", [], 1),
 }
 ROPE_FAMILIES = {"rope": "tabletop,cubby", "rope_four_families": ",".join(FAMILIES)}
 
@@ -127,7 +141,42 @@ def loss_table(terms: dict[str, dict[str, float]]) -> str:
 
 def mix_label(mix: str) -> str:
     families, expert = MIXES[mix]
-    return families + (f" (expert margin {100 * expert['margin']:g} cm)" if "margin" in expert else "")
+    notes = (["nearest goals"] if mix.startswith(NEAREST_PREFIX) else []) + (
+        [f"expert margin {100 * expert['margin']:g} cm"] if "margin" in expert else []
+    )
+    return families + (f" ({', '.join(notes)})" if notes else "")
+
+
+NEAREST_PREFIX = "shipped_mix_nearest"  # the mixes planned to `nearest_goal`
+NEAREST_RULE = "the admissible IK solution nearest the start (the former rule; bench_recipe_levers.nearest_goal)"
+
+
+def nearest_goal(target_pose, start, checker):
+    """The former goal rule, the shipped run's: the admissible IK solution nearest the start in joint space."""
+    from lerobot_avoid_everything.task import NoAdmissibleGoalError, goal_candidates
+
+    candidates = goal_candidates(target_pose)
+    clear = candidates[np.asarray(checker.valid_batch(candidates), dtype=bool)] if len(candidates) else candidates
+    if len(clear) == 0:
+        raise NoAdmissibleGoalError(f"target {target_pose}: no admissible goal")
+    return clear[int(np.argmin(np.linalg.norm(clear - start, axis=1)))]
+
+
+def mix_data(work: Path, mix: str, scenes: int) -> tuple[Path, str]:
+    """The mix's expert data (built once). A nearest-goal mix is planned in this process (one worker) with
+    `task.choose_goal` replaced by `nearest_goal`, the rule the shipped run's data was made with."""
+    from unittest import mock
+
+    families, expert = MIXES[mix]
+    if not mix.startswith(NEAREST_PREFIX):
+        return data(work / "data" / mix, scenes, families, expert)
+    with mock.patch("lerobot_avoid_everything.task.choose_goal", nearest_goal):
+        root, repo_id = data(work / "data" / mix, scenes, families, expert)
+    meta = root / "meta" / "avoid_everything.json"  # the dataset records the rule it was made with
+    made = json.loads(meta.read_text())
+    made["generation"]["goal_rule"] = NEAREST_RULE
+    meta.write_text(json.dumps(made, indent=2))
+    return root, repo_id
 
 
 def pooled_pct(results: dict[str, list[dict]], key: str) -> float:
@@ -168,7 +217,7 @@ def train_levers(args, work: Path) -> tuple[dict[str, Path], dict[str, float], d
         if mix == "rope":
             checkpoints[name], seconds = train_rope(work, name, args.rope_updates)
         else:
-            dataset = data(work / "data" / mix, args.scenes, *MIXES[mix])
+            dataset = mix_data(work, mix, args.scenes)
             episodes[mix] = json.loads((dataset[0] / "meta" / "info.json").read_text())["total_episodes"]
             checkpoints[name], seconds = train(dataset, work / name, factor * args.steps, args.lr, flags)
         minutes[name] = seconds / 60
@@ -218,7 +267,7 @@ def main() -> None:
     if args.depth_levers:
         depth = {name: checkpoints[name] for name in ["shipped", *args.depth_levers]}
         sections += [family_section(work, depth, minutes, f, "depth", args.problems)[0] for f in DEPTH_FAMILIES]
-    control_data = data(work / "data" / "shipped_mix", args.scenes, *MIXES["shipped_mix"])
+    control_data = mix_data(work, "shipped_mix", args.scenes)
     terms = {name: loss_terms(ckpt, control_data) for name, ckpt in checkpoints.items()}
     mixes = ", ".join(f"{mix_label(m)}: {n:,}" for m, n in episodes.items())
     longer = "".join(f" (“{LEVERS[n][0]}”: {LEVERS[n][3] * args.steps} steps)" for n in args.levers if LEVERS[n][3] > 1)
@@ -228,6 +277,8 @@ def main() -> None:
         else "Imitation levers: " + "; ".join(LEVERS[n][0] for n in args.levers)
     )
     section_flag = "" if args.section == "recipe_levers" else f" --section {args.section}"
+    if args.work != Path("outputs/bench_recipe_levers"):
+        section_flag += f" --work {args.work}"
     md = f"""## {title} (issue "The network itself collides less")
 
 Machine: {machine()}. Command: `python benchmarks/bench_recipe_levers.py --levers {" ".join(args.levers)} --scenes
