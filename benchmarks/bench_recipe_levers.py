@@ -24,6 +24,7 @@ section "recipe_levers".
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -69,6 +70,8 @@ LEVERS = {
     # batch 32, rate 1e-4), --rope-updates updates.
     "rope": ("ROPE r = 0.5 (finetune_goal's stage)", "rope", [], 0),
     "rope_four_families": ("ROPE r = 0.5 on all four families", "rope", [], 0),
+    # ROPE's imitation half, rollout starts and goals from data planned to the nearest goal.
+    "rope_nearest": ("ROPE r = 0.5, its data planned to the nearest goal", "rope", [], 0),
     # The data expert's margin: the conservative DAgger expert's 2 cm (appendix H), and half of it.
     "margin_1cm": ("shipped mix, expert margin 1 cm", "shipped_mix_1cm", [], 1),
     "margin_2cm": ("shipped mix, expert margin 2 cm", "shipped_mix_2cm", [], 1),
@@ -81,7 +84,7 @@ LEVERS = {
     ),
     "nearest_2cm": ("shipped mix, nearest goal, expert margin 2 cm", "shipped_mix_nearest_2cm", [], 1),
 }
-ROPE_FAMILIES = {"rope": "tabletop,cubby", "rope_four_families": ",".join(FAMILIES)}
+ROPE_FAMILIES = {"rope": "tabletop,cubby", "rope_four_families": ",".join(FAMILIES), "rope_nearest": "tabletop,cubby"}
 
 
 ROPE_NOTE = """ The ROPE levers: `python -m lerobot_avoid_everything.finetune --policy.path=<shipped>
@@ -93,11 +96,15 @@ in its minutes."""
 def train_rope(work: Path, name: str, updates: int) -> tuple[Path, float]:
     """The ROPE stage of "finetune_goal" from the shipped checkpoint, on its data (seed 12, 160 scenes) of the
     lever's families: the checkpoint and the wall seconds."""
+    from unittest import mock
+
     from bench_finetune import finetune
     from bench_finetune_goal import COMMON, STAGES
     from bench_finetune_goal import data as rope_data
 
-    dataset = rope_data(work / f"{name}_data", 160, 4, ROPE_FAMILIES[name])
+    rule = nearest_goal if name == "rope_nearest" else None
+    with mock.patch("lerobot_avoid_everything.task.choose_goal", rule) if rule else contextlib.nullcontext():
+        dataset = rope_data(work / f"{name}_data", 160, 4, ROPE_FAMILIES[name])
     flags = [*COMMON, *STAGES["rope"][1], f"--steps={updates}", f"--save_freq={updates}"]
     ckpt, seconds, _ = finetune(CPU_CHECKPOINT, dataset, work / name, flags)
     return ckpt, seconds
@@ -125,6 +132,56 @@ def loss_terms(ckpt: Path, dataset: tuple[Path, str], n: int = 512) -> dict[str,
     with torch.no_grad():
         _, info = policy.forward(pre(torch.utils.data.default_collate([frames[i] for i in idx])))
     return {"bc": info["bc"], "collision": info["collision"], "weight": policy.config.collision_loss_weight}
+
+
+def path_stats(dataset: tuple[Path, str]) -> dict[str, list[tuple[float, float]]]:
+    """Per problem type ("family/type"), each episode's closest pass to the scene (m: the least sphere-model
+    clearance over its frames but the first and the last, as a start or a goal near a wall is the problem's, not
+    the path's) and its detour (joint-space path length over the straight distance from start to goal)."""
+    import torch
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_avoid_everything.collision.batched import sphere_clearances
+
+    root, repo_id = dataset
+    ds = LeRobotDataset(repo_id, root=root)
+    hf = ds.hf_dataset.with_format("numpy")
+    q, cub, cyl = (
+        torch.as_tensor(np.stack(hf[k]))
+        for k in ("observation.state", "observation.scene.cuboids", "observation.scene.cylinders")
+    )
+    with torch.no_grad():
+        least = torch.cat(
+            [
+                sphere_clearances(q[i : i + 4096], cub[i : i + 4096], cyl[i : i + 4096]).min(1).values
+                for i in range(0, len(q), 4096)
+            ]
+        ).numpy()
+    episode, tasks = np.asarray(hf["episode_index"]), list(ds.meta.tasks.index)
+    task = np.asarray(hf["task_index"])
+    out: dict[str, list[tuple[float, float]]] = {}
+    for e in np.unique(episode):
+        rows = np.nonzero(episode == e)[0]
+        inner = least[rows[1:-1]] if len(rows) > 2 else least[rows]
+        path = q[rows].double()
+        detour = float((path[1:] - path[:-1]).norm(dim=1).sum() / (path[-1] - path[0]).norm().clamp_min(1e-9))
+        out.setdefault(tasks[task[rows[0]]].split(":")[0].split(" ")[0], []).append((float(inner.min()), detour))
+    return out
+
+
+def data_table(stats: dict[str, dict[str, list[tuple[float, float]]]]) -> str:
+    """Each mix's data per problem type: episodes, median closest pass (mm) and median detour."""
+    keys = sorted({k for p in stats.values() for k in p})
+    lines = ["| data | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
+    for mix, p in stats.items():
+        cells = [
+            f"{len(p[k])}, {1000 * np.median([c for c, _ in p[k]]):.1f} mm, {np.median([d for _, d in p[k]]):.2f}x"
+            if k in p
+            else "–"
+            for k in keys
+        ]
+        lines.append(f"| {mix_label(mix)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def loss_table(terms: dict[str, dict[str, float]]) -> str:
@@ -269,6 +326,14 @@ def main() -> None:
         sections += [family_section(work, depth, minutes, f, "depth", args.problems)[0] for f in DEPTH_FAMILIES]
     control_data = mix_data(work, "shipped_mix", args.scenes)
     terms = {name: loss_terms(ckpt, control_data) for name, ckpt in checkpoints.items()}
+    margin_note = ""
+    if any(MIXES[m][1] or m.startswith(NEAREST_PREFIX) for m in episodes):  # the expert or its goals differ
+        stats = {m: path_stats(mix_data(work, m, args.scenes)) for m in episodes}
+        margin_note = (
+            "Each mix's data (all splits), per problem type: episodes; the median of their closest pass to the"
+            " scene (sphere model, the first and last frames left out); the median detour (the path's length in"
+            " joint space over the straight distance from its start to its goal):\n\n" + data_table(stats) + "\n\n"
+        )
     mixes = ", ".join(f"{mix_label(m)}: {n:,}" for m, n in episodes.items())
     longer = "".join(f" (“{LEVERS[n][0]}”: {LEVERS[n][3] * args.steps} steps)" for n in args.levers if LEVERS[n][3] > 1)
     title = (
@@ -294,7 +359,7 @@ change against the shipped checkpoint divided by the lever's training wall time 
 
 {per_hour_table(evaluated, minutes)}
 
-The loss's two terms on 512 frames of the shipped mix's validation episodes (the model in training mode):
+{margin_note}The loss's two terms on 512 frames of the shipped mix's validation episodes (the model in training mode):
 
 {loss_table(terms)}
 
