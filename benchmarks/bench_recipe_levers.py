@@ -10,15 +10,18 @@ the 4x one) on fresh expert data (seed 0, the shipped run's, the same number of 
 - the shipped mix with a heavier collision loss (`--policy.collision_loss_weight`);
 - the shipped mix for 4x the steps: what the pretraining curve points to, more of the same;
 - beside them, "finetune_goal"'s ROPE stage (`--rope-updates` updates, its own data: tabletop and cubby, or all
-  four families), which trains on the network's own states.
+  four families), which trains on the network's own states;
+- the shipped mix from a data expert with a wider margin (1 cm, 2 cm: `margin_*`), or planned to the nearest
+  admissible goal, the shipped run's rule, instead of `task.choose_goal`'s (`nearest_*`, and ROPE on such data,
+  `rope_nearest`); with these, the section also gives each mix's closest pass and detour, per problem type.
 Each run and the shipped checkpoint are evaluated, the network alone, fully observed (and the `--depth-levers`
 from the depth camera, tabletop and cubby), on the guard benchmark's test problems (seed 33000, 100 per family,
 all four families), per type; the table gives each lever's change
 against the shipped checkpoint per hour of training on this machine's 2 cores. A wider CPU preset is not a
 lever here: it starts from scratch (the shipped recipe, ~1 h 45 min on 2 cores with its data), not from the
 shipped weights.
-Everything lands under `outputs/bench_recipe_levers/` (a rerun reuses what is finished) and in RESULTS.md,
-section "recipe_levers".
+Everything lands under `--work` (`outputs/bench_recipe_levers/`; a rerun reuses what is finished, so another
+`--scenes` needs another `--work`) and in RESULTS.md, section `--section` ("recipe_levers").
 """
 
 from __future__ import annotations
@@ -96,14 +99,11 @@ in its minutes."""
 def train_rope(work: Path, name: str, updates: int) -> tuple[Path, float]:
     """The ROPE stage of "finetune_goal" from the shipped checkpoint, on its data (seed 12, 160 scenes) of the
     lever's families: the checkpoint and the wall seconds."""
-    from unittest import mock
-
     from bench_finetune import finetune
     from bench_finetune_goal import COMMON, STAGES
     from bench_finetune_goal import data as rope_data
 
-    rule = nearest_goal if name == "rope_nearest" else None
-    with mock.patch("lerobot_avoid_everything.task.choose_goal", rule) if rule else contextlib.nullcontext():
+    with planned_to_nearest(work / f"{name}_data" / "data") if name == "rope_nearest" else contextlib.nullcontext():
         dataset = rope_data(work / f"{name}_data", 160, 4, ROPE_FAMILIES[name])
     flags = [*COMMON, *STAGES["rope"][1], f"--steps={updates}", f"--save_freq={updates}"]
     ckpt, seconds, _ = finetune(CPU_CHECKPOINT, dataset, work / name, flags)
@@ -196,16 +196,16 @@ def loss_table(terms: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
+NEAREST_PREFIX = "shipped_mix_nearest"  # the mixes planned to `nearest_goal`
+NEAREST_RULE = "the admissible IK solution nearest the start (the former rule; bench_recipe_levers.nearest_goal)"
+
+
 def mix_label(mix: str) -> str:
     families, expert = MIXES[mix]
     notes = (["nearest goals"] if mix.startswith(NEAREST_PREFIX) else []) + (
         [f"expert margin {100 * expert['margin']:g} cm"] if "margin" in expert else []
     )
     return families + (f" ({', '.join(notes)})" if notes else "")
-
-
-NEAREST_PREFIX = "shipped_mix_nearest"  # the mixes planned to `nearest_goal`
-NEAREST_RULE = "the admissible IK solution nearest the start (the former rule; bench_recipe_levers.nearest_goal)"
 
 
 def nearest_goal(target_pose, start, checker):
@@ -219,21 +219,26 @@ def nearest_goal(target_pose, start, checker):
     return clear[int(np.argmin(np.linalg.norm(clear - start, axis=1)))]
 
 
-def mix_data(work: Path, mix: str, scenes: int) -> tuple[Path, str]:
-    """The mix's expert data (built once). A nearest-goal mix is planned in this process (one worker) with
-    `task.choose_goal` replaced by `nearest_goal`, the rule the shipped run's data was made with."""
+@contextlib.contextmanager
+def planned_to_nearest(root: Path):
+    """Data built inside plan to `nearest_goal`: the build must plan in this process (one worker), where
+    `task.choose_goal` is replaced; the dataset at `root` then records that rule as the one it was made with."""
     from unittest import mock
 
-    families, expert = MIXES[mix]
-    if not mix.startswith(NEAREST_PREFIX):
-        return data(work / "data" / mix, scenes, families, expert)
     with mock.patch("lerobot_avoid_everything.task.choose_goal", nearest_goal):
-        root, repo_id = data(work / "data" / mix, scenes, families, expert)
-    meta = root / "meta" / "avoid_everything.json"  # the dataset records the rule it was made with
+        yield
+    meta = root / "meta" / "avoid_everything.json"
     made = json.loads(meta.read_text())
     made["generation"]["goal_rule"] = NEAREST_RULE
     meta.write_text(json.dumps(made, indent=2))
-    return root, repo_id
+
+
+def mix_data(work: Path, mix: str, scenes: int) -> tuple[Path, str]:
+    """The mix's expert data (built once); a nearest-goal mix planned to the rule the shipped run's data was
+    made with."""
+    families, expert = MIXES[mix]
+    with planned_to_nearest(work / "data" / mix) if mix.startswith(NEAREST_PREFIX) else contextlib.nullcontext():
+        return data(work / "data" / mix, scenes, families, expert)
 
 
 def pooled_pct(results: dict[str, list[dict]], key: str) -> float:
