@@ -53,7 +53,7 @@ def data(root: Path, scenes: int, family: str = "tabletop,cubby", expert: dict |
             raise SystemExit(f"{root} holds data of {held}, not {wanted}: pass another --work")
     if not (root / "meta" / "info.json").exists():
         cfg = GenerationConfig(
-            family=family, num_scenes=scenes, problems_per_scene=4, seed=DATA_SEED, expert=dict(expert or {})
+            family=family, num_scenes=scenes, problems_per_scene=4, seed=DATA_SEED, expert=wanted["expert"]
         )
         build(cfg, root, repo_id, progress=False)
     return root, repo_id
