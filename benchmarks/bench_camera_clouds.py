@@ -39,21 +39,33 @@ DATA_SEED = 0  # the shipped run's data seed
 FINETUNE_WORK = Path("outputs/bench_finetune_goal").resolve()  # bench_finetune_goal's default work folder
 
 
-def data(root: Path, scenes: int, family: str = "tabletop,cubby", expert: dict | None = None) -> tuple[Path, str]:
+def data(
+    root: Path,
+    scenes: int,
+    family: str = "tabletop,cubby",
+    expert: dict | None = None,
+    goal_rule: str = "least_blocked",
+) -> tuple[Path, str]:
     """Expert data of `family` on `scenes` scenes (seed 0, 4 problems each) at `root`, built once; `expert`:
-    `ExpertConfig` fields other than the default's."""
+    `ExpertConfig` fields other than the default's; `goal_rule`: the goal each problem is planned to
+    (`task.GOAL_RULES`)."""
     from lerobot_avoid_everything.data.generation import GenerationConfig, build
 
     repo_id = f"local/{root.parent.name}_{root.name}"
-    wanted = {"family": family, "num_scenes": scenes, "expert": dict(expert or {})}
+    wanted = {"family": family, "num_scenes": scenes, "expert": dict(expert or {}), "goal_rule": goal_rule}
     made = root / "meta" / "avoid_everything.json"
     if made.exists():  # a folder is reused, so it must hold what was asked for (another --scenes: another --work)
-        held = {k: json.loads(made.read_text())["generation"][k] for k in wanted}
+        held = {k: json.loads(made.read_text())["generation"].get(k) for k in wanted}
         if held != wanted:
             raise SystemExit(f"{root} holds data of {held}, not {wanted}: pass another --work")
     if not (root / "meta" / "info.json").exists():
         cfg = GenerationConfig(
-            family=family, num_scenes=scenes, problems_per_scene=4, seed=DATA_SEED, expert=wanted["expert"]
+            family=family,
+            num_scenes=scenes,
+            problems_per_scene=4,
+            seed=DATA_SEED,
+            expert=wanted["expert"],
+            goal_rule=goal_rule,
         )
         build(cfg, root, repo_id, progress=False)
     return root, repo_id

@@ -66,7 +66,17 @@ STAGES = {  # key: (label, flags, the families of its data and of its validation
         ["--method=rope", "--rope.ratio=0.5", "--rope.clearance=0.01"],
         ALL,
     ),
+    # "expert_margin": imitation on data planned to the default (least-blocked) goals pulls the network into
+    # straight lines and cubby walls; these stages take their rollout starts, goals and imitation half from data
+    # planned to the nearest goal, the shipped run's rule (`NEAREST_GOAL_STAGES`), at the paper's r.
+    "rope_nearest_r02": ("ROPE r = 0.2, nearest-goal data", ["--method=rope", "--rope.ratio=0.2"], TWO),
+    "dagger_rope_nearest_r02": (
+        "DAgger (2 cm), then ROPE r = 0.2, nearest-goal data",
+        ["--method=dagger_rope", *DAGGER, "--rope.ratio=0.2"],
+        TWO,
+    ),
 }
+NEAREST_GOAL_STAGES = {"rope_nearest_r02", "dagger_rope_nearest_r02"}
 
 
 CAMERA_NOTE = """ With `camera_cloud_share = 0.5`, half of ROPE's rollouts observe what the env's
@@ -74,13 +84,19 @@ randomised depth camera would see of their scene (`geometry.camera`, one view pe
 clouds are such views; collisions are judged and corrected against the whole scene."""
 
 
-def data(work: Path, scenes: int, problems: int, family: str = TWO) -> tuple[Path, str]:
+def data(
+    work: Path, scenes: int, problems: int, family: str = TWO, goal_rule: str = "least_blocked"
+) -> tuple[Path, str]:
+    """The fine-tuning data of `family`, planned to `goal_rule`'s goals (`task.GOAL_RULES`), built once."""
     from lerobot_avoid_everything.data.generation import GenerationConfig, build
 
-    root = work / ("data" if family == TWO else "data_" + family.replace(",", "_"))
+    name = "data" if family == TWO else "data_" + family.replace(",", "_")
+    root = work / (name if goal_rule == "least_blocked" else f"{name}_{goal_rule}")
     repo_id = "local/bench_finetune_goal"
     if not (root / "meta" / "info.json").exists():
-        cfg = GenerationConfig(family=family, num_scenes=scenes, problems_per_scene=problems, seed=DATA_SEED)
+        cfg = GenerationConfig(
+            family=family, num_scenes=scenes, problems_per_scene=problems, seed=DATA_SEED, goal_rule=goal_rule
+        )
         build(cfg, root, repo_id, progress=False)
     return root, repo_id
 
@@ -131,12 +147,13 @@ def run_stage(key: str, args, work: Path) -> tuple[tuple, dict[int, dict]]:
     shipped one on those families, pick one: `((label, checkpoints, minutes, updates), validation by updates)`;
     checkpoints and minutes (the run's wall time up to each) by updates."""
     label, flags, families = STAGES[key]
-    dataset = data(work, args.scenes, args.problems_per_scene, families)
+    goal_rule = "nearest" if key in NEAREST_GOAL_STAGES else "least_blocked"
+    dataset = data(work, args.scenes, args.problems_per_scene, families, goal_rule)
     out = work / key
     flags = [*COMMON, *flags, f"--steps={args.updates}", f"--save_freq={args.every}"]
     if key == "dagger":
         flags.append(f"--dagger.steps_per_round={args.updates // 2}")
-    elif key == "dagger_rope":
+    elif key.startswith("dagger_rope"):
         flags.append(f"--dagger.steps_per_round={args.updates // 3}")
     print(f"fine-tuning: {label}", flush=True)
     _, seconds, _ = finetune(CPU_CHECKPOINT, dataset, out, flags)

@@ -6,10 +6,11 @@ policy's success when the env hands it that rule's goal.
 
 Rules (every candidate is an IK solution of the target on the 31-value q7 grid inside 95 % of the range, clear
 of what is observed by 5 mm and free of self-collision, as `task.choose_goal` requires):
-- `nearest`: the candidate nearest the start in joint space (the project's former rule);
+- `nearest`: the candidate nearest the start in joint space (`task.choose_goal(..., rule="nearest")`: the former
+  default, and the rule data for imitation may plan to);
 - `straight`: the nearest whose straight joint-space path from the start is clear (`task.blocked_share`),
   falling back to `nearest`;
-- `least_blocked`: `task.choose_goal`, the project's rule: the one whose straight joint-space path from the start
+- `least_blocked`: `task.choose_goal`'s default, the goal every rollout is handed: the one whose straight joint-space path from the start
   has the smallest share of states in collision (the nearest among equals), that is `straight` where a clear path
   exists, the least blocked path otherwise;
 - `roomy`: the nearest clear by 2 cm (the conservative expert's margin), falling back to `nearest`.
@@ -32,6 +33,7 @@ from _results import machine, write_section  # noqa: E402
 
 from lerobot_avoid_everything.task import (  # noqa: E402
     GOAL_MARGIN_M,
+    GOAL_RULES,
     NoAdmissibleGoalError,
     blocked_share,
     choose_goal,
@@ -55,21 +57,19 @@ def _checker(cuboids=None, cylinders=None, cloud=None, margin: float = GOAL_MARG
 
 def rule_goal(rule: str, target_pose, start, observed: dict) -> np.ndarray:
     """The goal of `rule` from what is observed (`observed`: `cuboids`/`cylinders` or `cloud`)."""
-    if rule == "least_blocked":  # the project's rule
-        return choose_goal(target_pose, start, _checker(**observed))
+    if rule in GOAL_RULES:  # the project's rules (`least_blocked`, its default, and `nearest`)
+        return choose_goal(target_pose, start, _checker(**observed), rule)
     candidates = goal_candidates(np.asarray(target_pose, dtype=np.float64))
     clear = candidates[np.asarray(_checker(**observed).valid_batch(candidates), dtype=bool)] if len(candidates) else []
     if len(clear) == 0:
         raise NoAdmissibleGoalError(f"target {np.round(target_pose, 3).tolist()}: no admissible goal")
     order = np.argsort(np.linalg.norm(clear - start, axis=1), kind="stable")
     clear = clear[order]
-    if rule == "roomy":
+    if rule == "roomy":  # else "straight"
         roomy = np.asarray(_checker(**observed, margin=ROOMY_M).valid_batch(clear), dtype=bool)
         return clear[int(np.argmax(roomy))] if roomy.any() else clear[0]
-    if rule == "straight":
-        checker = _checker(**observed)
-        return next((goal for goal in clear if blocked_share(checker, start, goal[None])[0] == 0.0), clear[0])
-    return clear[0]
+    checker = _checker(**observed)
+    return next((goal for goal in clear if blocked_share(checker, start, goal[None])[0] == 0.0), clear[0])
 
 
 def planning_rows(scenes: int, seed: int) -> list[dict]:

@@ -12,8 +12,9 @@ the 4x one) on fresh expert data (seed 0, the shipped run's, the same number of 
 - beside them, "finetune_goal"'s ROPE stage (`--rope-updates` updates, its own data: tabletop and cubby, or all
   four families), which trains on the network's own states;
 - the shipped mix from a data expert with a wider margin (1 cm, 2 cm: `margin_*`), or planned to the nearest
-  admissible goal, the shipped run's rule, instead of `task.choose_goal`'s (`nearest_*`, and ROPE on such data,
-  `rope_nearest`); with these, the section also gives each mix's closest pass and detour, per problem type.
+  admissible goal (`task.GOAL_RULES["nearest"]`, the shipped run's rule) instead of the default least-blocked one
+  (`nearest_*`, and ROPE on such data, `rope_nearest`); with these, the section also gives each mix's closest
+  pass and detour, per problem type.
 Each run and the shipped checkpoint are evaluated, the network alone, fully observed (and the `--depth-levers`
 from the depth camera, tabletop and cubby), on the guard benchmark's test problems (seed 33000, 100 per family,
 all four families), per type; the table gives each lever's change
@@ -27,7 +28,6 @@ Everything lands under `--work` (`outputs/bench_recipe_levers/`; a rerun reuses 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import sys
 from pathlib import Path
@@ -45,19 +45,19 @@ from bench_guard import evaluate as run_eval  # noqa: E402
 
 from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT  # noqa: E402
 
-# name: (families, the data expert's `ExpertConfig` fields other than the default's)
+# name: (families, the data expert's `ExpertConfig` fields other than the default's, the goal rule it plans to)
 MIXES = {
-    "shipped_mix": ("tabletop,cubby", {}),
-    "cubby": ("cubby", {}),
-    "four_families": (",".join(FAMILIES), {}),
+    "shipped_mix": ("tabletop,cubby", {}, "least_blocked"),
+    "cubby": ("cubby", {}, "least_blocked"),
+    "four_families": (",".join(FAMILIES), {}, "least_blocked"),
     # "collision_anatomy": the network's collisions are its hand grazing an opening by millimetres, where the
     # default expert passes 5 mm from it; demonstrations that keep more teach the margin the network lacks.
-    "shipped_mix_1cm": ("tabletop,cubby", {"margin": 0.01}),
-    "shipped_mix_2cm": ("tabletop,cubby", {"margin": 0.02}),
-    # The shipped run's data planned to the former goal rule (the nearest admissible solution); every fresh mix
-    # above plans to `task.choose_goal`'s least-blocked one, which the env hands the policy.
-    "shipped_mix_nearest": ("tabletop,cubby", {}),
-    "shipped_mix_nearest_2cm": ("tabletop,cubby", {"margin": 0.02}),
+    "shipped_mix_1cm": ("tabletop,cubby", {"margin": 0.01}, "least_blocked"),
+    "shipped_mix_2cm": ("tabletop,cubby", {"margin": 0.02}, "least_blocked"),
+    # The shipped run's data planned to the nearest admissible solution (the former default); every mix above
+    # plans to the default rule's least-blocked one, which the env hands the policy.
+    "shipped_mix_nearest": ("tabletop,cubby", {}, "nearest"),
+    "shipped_mix_nearest_2cm": ("tabletop,cubby", {"margin": 0.02}, "nearest"),
 }
 W20, W80 = (["--policy.collision_loss_weight=20"], ["--policy.collision_loss_weight=80"])
 # name: (label, data mix, extra lerobot-train flags, steps as a multiple of --steps)
@@ -88,6 +88,7 @@ LEVERS = {
     "nearest_2cm": ("shipped mix, nearest goal, expert margin 2 cm", "shipped_mix_nearest_2cm", [], 1),
 }
 ROPE_FAMILIES = {"rope": "tabletop,cubby", "rope_four_families": ",".join(FAMILIES), "rope_nearest": "tabletop,cubby"}
+ROPE_GOAL_RULES = {"rope_nearest": "nearest"}
 
 
 ROPE_NOTE = """ The ROPE levers: `python -m lerobot_avoid_everything.finetune --policy.path=<shipped>
@@ -103,8 +104,7 @@ def train_rope(work: Path, name: str, updates: int) -> tuple[Path, float]:
     from bench_finetune_goal import COMMON, STAGES
     from bench_finetune_goal import data as rope_data
 
-    with planned_to_nearest(work / f"{name}_data" / "data") if name == "rope_nearest" else contextlib.nullcontext():
-        dataset = rope_data(work / f"{name}_data", 160, 4, ROPE_FAMILIES[name])
+    dataset = rope_data(work / f"{name}_data", 160, 4, ROPE_FAMILIES[name], ROPE_GOAL_RULES.get(name, "least_blocked"))
     flags = [*COMMON, *STAGES["rope"][1], f"--steps={updates}", f"--save_freq={updates}"]
     ckpt, seconds, _ = finetune(CPU_CHECKPOINT, dataset, work / name, flags)
     return ckpt, seconds
@@ -196,49 +196,18 @@ def loss_table(terms: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
-NEAREST_PREFIX = "shipped_mix_nearest"  # the mixes planned to `nearest_goal`
-NEAREST_RULE = "the admissible IK solution nearest the start (the former rule; bench_recipe_levers.nearest_goal)"
-
-
 def mix_label(mix: str) -> str:
-    families, expert = MIXES[mix]
-    notes = (["nearest goals"] if mix.startswith(NEAREST_PREFIX) else []) + (
+    families, expert, goal_rule = MIXES[mix]
+    notes = (["nearest goals"] if goal_rule == "nearest" else []) + (
         [f"expert margin {100 * expert['margin']:g} cm"] if "margin" in expert else []
     )
     return families + (f" ({', '.join(notes)})" if notes else "")
 
 
-def nearest_goal(target_pose, start, checker):
-    """The former goal rule, the shipped run's: the admissible IK solution nearest the start in joint space."""
-    from lerobot_avoid_everything.task import NoAdmissibleGoalError, goal_candidates
-
-    candidates = goal_candidates(target_pose)
-    clear = candidates[np.asarray(checker.valid_batch(candidates), dtype=bool)] if len(candidates) else candidates
-    if len(clear) == 0:
-        raise NoAdmissibleGoalError(f"target {target_pose}: no admissible goal")
-    return clear[int(np.argmin(np.linalg.norm(clear - start, axis=1)))]
-
-
-@contextlib.contextmanager
-def planned_to_nearest(root: Path):
-    """Data built inside plan to `nearest_goal`: the build must plan in this process (one worker), where
-    `task.choose_goal` is replaced; the dataset at `root` then records that rule as the one it was made with."""
-    from unittest import mock
-
-    with mock.patch("lerobot_avoid_everything.task.choose_goal", nearest_goal):
-        yield
-    meta = root / "meta" / "avoid_everything.json"
-    made = json.loads(meta.read_text())
-    made["generation"]["goal_rule"] = NEAREST_RULE
-    meta.write_text(json.dumps(made, indent=2))
-
-
 def mix_data(work: Path, mix: str, scenes: int) -> tuple[Path, str]:
-    """The mix's expert data (built once); a nearest-goal mix planned to the rule the shipped run's data was
-    made with."""
-    families, expert = MIXES[mix]
-    with planned_to_nearest(work / "data" / mix) if mix.startswith(NEAREST_PREFIX) else contextlib.nullcontext():
-        return data(work / "data" / mix, scenes, families, expert)
+    """The mix's expert data, built once."""
+    families, expert, goal_rule = MIXES[mix]
+    return data(work / "data" / mix, scenes, families, expert, goal_rule)
 
 
 def pooled_pct(results: dict[str, list[dict]], key: str) -> float:
@@ -332,7 +301,7 @@ def main() -> None:
     control_data = mix_data(work, "shipped_mix", args.scenes)
     terms = {name: loss_terms(ckpt, control_data) for name, ckpt in checkpoints.items()}
     margin_note = ""
-    if any(MIXES[m][1] or m.startswith(NEAREST_PREFIX) for m in episodes):  # the expert or its goals differ
+    if any(MIXES[m][1:] != ({}, "least_blocked") for m in episodes):  # the expert or its goals differ
         stats = {m: path_stats(mix_data(work, m, args.scenes)) for m in episodes}
         margin_note = (
             "Each mix's data (all splits), per problem type: episodes; the median of their closest pass to the"

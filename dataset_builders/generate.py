@@ -10,6 +10,7 @@ from lerobot_avoid_everything._cli import USER_ERRORS, ArgumentParser, error_tex
 from lerobot_avoid_everything._resources import check_hub_reachable, check_repo_id, resolve_path
 from lerobot_avoid_everything.data.generation import GenerationConfig, build, push
 from lerobot_avoid_everything.scenes.families import FAMILIES
+from lerobot_avoid_everything.task import DEFAULT_GOAL_RULE, GOAL_RULES
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -34,6 +35,13 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--max-cuboids", type=int, default=GenerationConfig.max_cuboids)
     p.add_argument("--max-cylinders", type=int, default=GenerationConfig.max_cylinders)
     p.add_argument("--split", type=float, nargs=3, default=(0.8, 0.1, 0.1), metavar=("TRAIN", "VAL", "TEST"))
+    p.add_argument(
+        "--goal-rule",
+        choices=tuple(GOAL_RULES),
+        default=DEFAULT_GOAL_RULE,
+        help="which IK solution of each target the expert plans to: the one rollouts are handed (default), or the"
+        " nearest admissible one, whose demonstrations go around what is in the way (the data to fine-tune on)",
+    )
     g = p.add_argument_group("expert")
     g.add_argument("--planner", choices=PLANNERS, default=d.planner)
     g.add_argument(
@@ -82,6 +90,7 @@ def main(argv: list[str] | None = None) -> None:
             max_cylinders=args.max_cylinders,
             split=tuple(args.split),
             expert=expert,
+            goal_rule=args.goal_rule,
         )
         root = resolve_path(args.root, "root")
         check_repo_id(args.repo_id, "repo_id")

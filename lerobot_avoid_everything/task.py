@@ -57,10 +57,11 @@ def dataset_fps(root: str | Path) -> int:
     return int(fps)
 
 
-# -- the goal configuration: one rule, everywhere -------------------------------------------------------------
-# A target pose has many IK solutions (a median of 21 inside the limits for tabletop targets). The expert plans
-# to, the datasets record, and every rollout (env, evaluation, lerobot-eval, ROPE, DAgger, the reach loop) hands
-# the policy the one chosen here, once per target, from the start and what the caller observes.
+# -- the goal configuration: one rule per consumer, chosen once per problem --------------------------------------
+# A target pose has many IK solutions (a median of 21 inside the limits for tabletop targets). Every rollout (env,
+# evaluation, lerobot-eval, ROPE, DAgger, the reach loop) hands the policy the one `choose_goal` picks by the
+# default rule, once per target, from the start and what the caller observes. A data build records the rule its
+# expert planned to (`goal_rule` in the dataset's metadata), the default or `nearest`.
 GOAL_MARGIN_M = 0.005  # a goal must clear the observed obstacles by the data expert's margin
 # q7 values solved for: 31 evenly spaced over its range include the 16 that problem sampling checks targets
 # with (`scenes.base.valid_ik`), so a target accepted there always has a candidate here.
@@ -68,15 +69,28 @@ GOAL_Q7_SAMPLES = 31
 # A candidate's straight joint-space path from the start is checked at states this far apart (rad, max over joints).
 GOAL_PATH_STEP_RAD = 0.02
 _PATHS_PER_CHECK = 8  # candidates' paths checked per call, nearest first
-# Least blocked, not nearest: on the same fresh problems the shipped network alone, handed these goals instead of
-# the nearest, succeeds in 47 % of cubby problems, not 26 %, and 97 % of tabletop ones, not 78 %; the expert solves
-# about as many (benchmarks/RESULTS.md "goal_rules").
-GOAL_RULE = (
-    "among the IK solutions of the target (q7 on a 31-value grid, inside 95 % of the joint range) clear of the "
-    f"observed obstacles by {GOAL_MARGIN_M * 1000:g} mm and free of self-collision, the one whose straight "
-    f"joint-space path from the start has the smallest share of states (every {GOAL_PATH_STEP_RAD:g} rad) that are "
-    "not, the nearest the start (Euclidean, rad) among equals; chosen once per problem"
-)
+_GRID = "(q7 on a 31-value grid, inside 95 % of the joint range)"
+_CLEAR = f"clear of the observed obstacles by {GOAL_MARGIN_M * 1000:g} mm and free of self-collision"
+GOAL_RULES = {
+    # What every rollout is handed. Least blocked, not nearest: on the same fresh problems the shipped network
+    # alone, handed these goals instead of the nearest, succeeds in 47 % of cubby problems, not 26 %, and 97 % of
+    # tabletop ones, not 78 %; the expert solves about as many (benchmarks/RESULTS.md "goal_rules").
+    "least_blocked": (
+        f"among the IK solutions of the target {_GRID} {_CLEAR}, the one whose straight joint-space path from the"
+        f" start has the smallest share of states (every {GOAL_PATH_STEP_RAD:g} rad) that are not,"
+        " the nearest the start (Euclidean, rad) among equals; chosen once per problem"
+    ),
+    # What data for imitation may plan to (the shipped checkpoint's data did). Least-blocked goals make nearly
+    # every demonstration a straight line in joint space (median detour 1.00-1.05x; cubby paths planned to the
+    # nearest goal go around, 1.25x), and fine-tuning the shipped checkpoint on them adds cubby collisions
+    # (44 -> 63 %) where the same fine-tune on nearest-goal data does not (47 %): benchmarks/RESULTS.md
+    # "expert_margin". The network is still handed the least-blocked goal at run time.
+    "nearest": (
+        f"the IK solution of the target {_GRID} nearest the start configuration in joint space (Euclidean, rad)"
+        f" among those {_CLEAR}; chosen once per problem"
+    ),
+}
+DEFAULT_GOAL_RULE = "least_blocked"
 
 
 class NoAdmissibleGoalError(ValueError):
@@ -102,15 +116,18 @@ def goal_candidates(target_pose: np.ndarray) -> np.ndarray:
     return planning_range_ik(pose_to_matrix(pose).numpy(), GOAL_Q7_SAMPLES)
 
 
-def choose_goal(target_pose: np.ndarray, start: np.ndarray, checker) -> np.ndarray:
-    """The goal configuration `(7,)` of a problem: `GOAL_RULE` (the nearest solution whose straight path from the
-    start is clear where there is one; the least blocked path's otherwise). `checker` decides what "clear" means
-    and must hold only what the caller observes, at `GOAL_MARGIN_M`: `collision.fast.PlannerCollisionChecker` of the
-    scene's primitives, or `collision.occupancy.OccupancyChecker` of an obstacle cloud (`observed_checker`
-    builds either). Deterministic: the same inputs give the same goal. `NoAdmissibleGoalError` names the target
-    when no solution qualifies."""
+def choose_goal(target_pose: np.ndarray, start: np.ndarray, checker, rule: str = DEFAULT_GOAL_RULE) -> np.ndarray:
+    """The goal configuration `(7,)` of a problem by `GOAL_RULES[rule]`: by default the nearest solution whose
+    straight path from the start is clear where there is one, the least blocked path's otherwise; `"nearest"`, the
+    nearest admissible solution. `checker` decides what "clear" means and must hold only what the caller
+    observes, at `GOAL_MARGIN_M`: `collision.fast.PlannerCollisionChecker` of the scene's primitives, or
+    `collision.occupancy.OccupancyChecker` of an obstacle cloud (`observed_checker` builds either).
+    Deterministic: the same inputs give the same goal. `NoAdmissibleGoalError` names the target when no solution
+    qualifies."""
     from lerobot_avoid_everything._validation import check_array
 
+    if rule not in GOAL_RULES:
+        raise ValueError(f"goal `rule` must be one of {tuple(GOAL_RULES)}, got {rule!r}")
     target_pose = check_array("target_pose", target_pose, (7,))
     start = check_array("start", start, (7,))
     candidates = goal_candidates(target_pose)
@@ -124,6 +141,8 @@ def choose_goal(target_pose: np.ndarray, start: np.ndarray, checker) -> np.ndarr
             f" (within {GOAL_MARGIN_M * 1000:g} mm) or with the robot itself"
         )
     clear = clear[np.argsort(np.linalg.norm(clear - start, axis=1), kind="stable")]  # nearest first
+    if rule == "nearest":
+        return clear[0]
     blocked = []
     # A few candidates at a time, nearest first: the first with a clear path is the rule's, and the rest need no
     # checking (a cloud's checker takes its states one by one).

@@ -1,5 +1,5 @@
-"""The goal configuration: one rule (`task.choose_goal`), deterministic, admissible, and the one the env hands
-the policy, from the primitives or from the camera's cloud."""
+"""The goal configuration (`task.choose_goal`): each rule deterministic and admissible; the default is the one the
+env hands the policy, from the primitives or from the camera's cloud."""
 
 import numpy as np
 import pytest
@@ -82,6 +82,29 @@ def test_a_less_blocked_path_wins_over_a_nearer_more_blocked_one():
                 assert np.linalg.norm(goal - p.start) > np.linalg.norm(nearest - p.start)
                 farther += 1
     assert farther >= problems_seen / 2, "the seeded cubby problems should mostly have nearest goals behind a board"
+
+
+@pytest.mark.parametrize("family", ["tabletop", "cubby"])
+def test_the_nearest_rule_picks_the_nearest_admissible_solution_and_always_the_same(family):
+    """`rule="nearest"` (what data for imitation may plan to): the admissible solution nearest the start in joint
+    space, whatever its path crosses; in cubbies it is often not the default rule's."""
+    cub, cyl, problems = _problems(family, 3)
+    differs = 0
+    for p in problems:
+        checker = observed_checker(cub, cyl)
+        goal = choose_goal(p.target_pose, p.start, checker, rule="nearest")
+        np.testing.assert_array_equal(
+            goal, choose_goal(p.target_pose.copy(), p.start.copy(), observed_checker(cub, cyl), rule="nearest")
+        )
+        clear = [g for g in goal_candidates(p.target_pose) if checker.is_valid(g)]
+        np.testing.assert_array_equal(goal, min(clear, key=lambda g: np.linalg.norm(g - p.start)))
+        pos, ori = pose_errors(goal[None], p.target_pose)
+        assert pos[0] < 1e-4 and ori[0] < 0.1 and checker.is_valid(goal)
+        differs += not np.array_equal(goal, choose_goal(p.target_pose, p.start, checker))
+    if family == "cubby":
+        assert differs, "in these cubby problems some nearest goal should lie behind a board"
+    with pytest.raises(ValueError, match="goal `rule` must be one of .*'roomy'"):
+        choose_goal(problems[0].target_pose, problems[0].start, observed_checker(cub, cyl), rule="roomy")
 
 
 def test_the_start_decides_between_solutions():

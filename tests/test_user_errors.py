@@ -28,6 +28,7 @@ def _one_line_error(capsys, main, argv: list[str], *expected: str) -> str:
         (["--margin", "5"], "--margin must be in [0, 0.2)"),
         (["--split", "0.5", "0.5", "0.5"], "--split must be three"),
         (["--max-cylinders", "-2"], "--max-cylinders must be >= 0"),
+        (["--goal-rule", "any"], "--goal-rule"),
     ],
 )
 def test_generate_names_the_flag_before_any_planning(tmp_path, capsys, argv, expected):

@@ -40,7 +40,7 @@ from lerobot_avoid_everything.data.stream import (
 )
 from lerobot_avoid_everything.data.writer import SPLITS, Episode, check_root, root_lock, write_stream
 from lerobot_avoid_everything.scenes.families import FAMILIES
-from lerobot_avoid_everything.task import GOAL_RULE
+from lerobot_avoid_everything.task import DEFAULT_GOAL_RULE, GOAL_RULES
 
 SHARDS = "shard_[0-9][0-9][0-9][0-9][0-9].npz"  # finished shards, in `<root>.shards`
 PARTIAL_SHARDS = "shard_*.tmp.npz"  # a shard being written (renamed to its name when complete)
@@ -62,9 +62,11 @@ class GenerationConfig:
     max_cylinders: int = MAX_CYLINDERS
     split: tuple[float, float, float] = (0.8, 0.1, 0.1)
     expert: dict = field(default_factory=dict)  # ExpertConfig fields
-    # Recorded, not chosen: how each episode's goal configuration was chosen (`task.choose_goal`). Shards of
-    # another rule (or of none: earlier builds planned to any of 8 IK solutions) are never resumed into this one.
-    goal_rule: str = GOAL_RULE
+    # The rule each episode's goal configuration is chosen by, a key of `task.GOAL_RULES`: the one every rollout is
+    # handed (the default), or "nearest", whose demonstrations go around what is in the way (the data to imitate:
+    # `task.GOAL_RULES`' comments). Shards of another rule (or of none: earlier builds planned to any of 8 IK
+    # solutions, later ones recorded the rule's text) are never resumed into this one.
+    goal_rule: str = DEFAULT_GOAL_RULE
     # Recorded, not chosen: shards of another layout (earlier builds mixed the splits in a shard) hold other
     # scenes under the same shard number, so they are never resumed into this one.
     shard_layout: str = SHARD_LAYOUT
@@ -85,6 +87,8 @@ class GenerationConfig:
         ):
             if getattr(self, name) < least:
                 raise ValueError(f"`{name}` must be >= {least}, got {getattr(self, name)}")
+        if self.goal_rule not in GOAL_RULES:
+            raise ValueError(f"`goal_rule` must be one of {tuple(GOAL_RULES)}, got {self.goal_rule!r}")
         if len(self.split) != 3 or abs(sum(self.split) - 1.0) > 1e-6 or min(self.split) < 0:
             raise ValueError(f"`split` must be three non-negative fractions summing to 1, got {self.split}")
 
@@ -186,7 +190,7 @@ def _plan_shard(cfg: GenerationConfig, shard: int, scenes: list[int]) -> tuple[d
         for k, problem in enumerate(problems):
             expert_cfg.seed = int(rng.integers(2**31 - 1))
             try:
-                goal = choose_goal(problem.target_pose, problem.start, goal_checker)
+                goal = choose_goal(problem.target_pose, problem.start, goal_checker, cfg.goal_rule)
             except NoAdmissibleGoalError:
                 result = ExpertResult(False, "no_admissible_goal", None, 0.0, 0.0)
             else:
@@ -437,7 +441,7 @@ def render_card(cfg: GenerationConfig, repo_id: str, stats: dict, splits: dict, 
         fps=fps,
         solve_rate=f"{100 * stats['solve_rate']:.1f}",
         episodes=stats["solved"],
-        goal_rule=cfg.goal_rule,
+        goal_rule=f"`{cfg.goal_rule}`, {GOAL_RULES[cfg.goal_rule]}",
     )
 
 

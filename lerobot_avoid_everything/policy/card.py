@@ -35,11 +35,11 @@ TARGET_TOKEN = (
 )
 GOAL_TOKEN = (
     "a **goal-configuration token** (a linear map of the normalised goal configuration `observation.goal` and"
-    " of its difference from the joints). A target pose has many IK solutions; the goal is the one chosen by the"
-    " project's rule (`task.choose_goal`: among the solutions clear of the observed obstacles, the one whose"
-    " straight joint-space path from the start is least blocked, the nearest among equals; once per problem),"
-    " which the data's expert plans to and every rollout hands the policy. The rule a checkpoint's data was made"
-    " with is its dataset's `goal_rule`."
+    " of its difference from the joints). A target pose has many IK solutions; every rollout hands the policy the"
+    " one chosen by the project's default rule (`task.choose_goal`: among the solutions clear of the observed"
+    " obstacles, the one whose straight joint-space path from the start is least blocked, the nearest among"
+    " equals; once per problem). The data's expert planned to the rule its dataset's `goal_rule` names: that one,"
+    " or the nearest admissible solution (`nearest`)."
     " Measured reason: an expert free to end at any solution gives the same kind of target different arm"
     " shapes in different episodes, and a network given only the pose averages over them; with the goal, the"
     " MLP control and the Mπformer reach the non-neutral targets they missed (benchmarks/RESULTS.md of the"

@@ -7,8 +7,9 @@ Input/output contract (keys from the data contract of shared/DESIGN.md):
 - `observation.state (B, 7)`: joint angles, rad.
 - `observation.target (B, 7)`: target `right_gripper` pose, xyz + quaternion wxyz, base frame.
 - `observation.goal (B, 7)` (with `goal_token`, the default): the goal configuration, rad, the one IK solution
-  of the target that `task.choose_goal` chose for the problem (datasets carry it; the env, the evaluation,
-  ROPE/DAgger and the reach loop compute it once per target with the same rule).
+  of the target that `task.choose_goal` chose for the problem (datasets carry it, by the rule their
+  `goal_rule` names; the env, the evaluation and the reach loop compute it once per target by the default rule,
+  ROPE/DAgger keep each dataset episode's).
 - obstacles, either `observation.scene.cuboids (B, K, 10)` + `observation.scene.cylinders (B, M, 9)` (fully
   observed; the policy samples the surface) or `observation.environment_state (B, N, 3)` (a point cloud).
 - `action (B, 7)`: the next absolute joint configuration, rad (training target, and `select_action`'s output:
@@ -63,7 +64,7 @@ class AvoidEverythingConfig(PreTrainedConfig):
     target_token: bool = True
     # A goal-configuration token beside them: the second deviation, on by default. A target pose has many IK
     # solutions and an expert free to choose among them ends at different ones from episode to episode; given
-    # the one goal of a rule the policy can repeat (`task.choose_goal`, which the data's expert plans to), the
+    # the one goal of a rule the policy can repeat (`task.choose_goal`; the data's expert plans to it), the
     # step's direction in joint space is read off the token (benchmarks/RESULTS.md, "learning_goal": the MLP
     # control and the Mπformer with and without it, per problem type). Needs `observation.goal`.
     goal_token: bool = True

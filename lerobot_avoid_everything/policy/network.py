@@ -283,7 +283,7 @@ class MPiFormer(nn.Module):
     configuration and of its difference from the current joints. A target pose has many IK solutions (a median
     of 21); the expert ends at one of them, and which one differs from episode to episode, so a network given
     only the pose must learn the inverse kinematics and average over that choice. Given the goal of one rule
-    (`task.choose_goal`, which the data's expert planned to), the step's direction in joint space is read off
+    (`task.choose_goal`; the data's expert planned to it), the step's direction in joint space is read off
     the token. Measured reason (benchmarks/RESULTS.md, "goal"): with the goal, a blind MLP control reaches 91 %
     of tabletop problems against 24 % without it.
 

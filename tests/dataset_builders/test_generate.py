@@ -54,11 +54,11 @@ def test_every_episode_carries_the_rules_goal_and_ends_there(generated):
     here: no mismatch), constant over the episode, and the expert's trajectory ends exactly at it."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from lerobot_avoid_everything.task import GOAL_RULE, choose_goal, observed_checker
+    from lerobot_avoid_everything.task import DEFAULT_GOAL_RULE, GOAL_RULES, choose_goal, observed_checker
 
     root, summary = generated
     ds = LeRobotDataset("local/test_cubby", root=root)
-    assert summary["generation"]["goal_rule"] == GOAL_RULE
+    assert summary["generation"]["goal_rule"] == DEFAULT_GOAL_RULE
     for ep in _episodes(ds):
         goal = ep["goals"][0]
         np.testing.assert_array_equal(ep["goals"], np.broadcast_to(goal, ep["goals"].shape))
@@ -69,7 +69,50 @@ def test_every_episode_carries_the_rules_goal_and_ends_there(generated):
             observed_checker(ep["cuboids"].astype(np.float64), ep["cylinders"].astype(np.float64)),
         )
         np.testing.assert_allclose(goal, chosen, atol=1e-5)
-    assert "goal" in (root / "README.md").read_text()  # the card says how the goal was chosen
+    assert GOAL_RULES[DEFAULT_GOAL_RULE] in (root / "README.md").read_text()  # the card says how it was chosen
+
+
+def test_a_build_planned_to_the_nearest_goal_records_its_rule_and_keeps_it(generated, tmp_path):
+    """`--goal-rule nearest`: every episode ends at the nearest admissible solution of its start, the metadata
+    and the card name the rule, and the default rule's shards are never resumed into such a build."""
+    import shutil
+
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from dataset_builders.generate import main
+    from lerobot_avoid_everything.task import GOAL_RULES, choose_goal, observed_checker
+
+    root = tmp_path / "nearest"
+    flags = ["--family", "cubby", "--num-scenes", "2", "--problems-per-scene", "3", "--time-limit", "0.3"]
+    main(["--root", str(root), "--repo-id", "local/test_nearest", *flags, "--goal-rule", "nearest"])
+    assert json.loads((root / "meta" / "avoid_everything.json").read_text())["generation"]["goal_rule"] == "nearest"
+    assert GOAL_RULES["nearest"] in (root / "README.md").read_text()
+    episodes = _episodes(LeRobotDataset("local/test_nearest", root=root))
+    assert episodes
+    for ep in episodes:
+        start, target = ep["states"][0].astype(np.float64), ep["target"].astype(np.float64)
+        checker = observed_checker(ep["cuboids"].astype(np.float64), ep["cylinders"].astype(np.float64))
+        np.testing.assert_allclose(ep["goals"][0], choose_goal(target, start, checker, "nearest"), atol=1e-5)
+        np.testing.assert_allclose(ep["states"][-1], ep["goals"][0], atol=1e-6)
+    # The fixture's shards (the default rule), put where a build of the same scenes to nearest goals keeps its
+    # own: the resume refuses them, naming the rule.
+    other = tmp_path / "mixed"
+    shutil.copytree(Path(f"{generated[0]}.shards"), Path(f"{other}.shards"))
+    Path(f"{other}.shards", "generation.json").unlink()  # the folder's manifest: each shard's own record is read
+    cfg = GenerationConfig(
+        family="cubby",
+        num_scenes=4,
+        problems_per_scene=3,
+        seed=0,
+        scenes_per_shard=2,
+        split=(0.5, 0.25, 0.25),
+        expert=FAST_EXPERT,
+        goal_rule="nearest",
+    )
+    with pytest.raises(ValueError, match="made with other goal_rule;"):
+        build(cfg, other, "local/test_mixed", workers=1, progress=False)
+    with pytest.raises(ValueError, match="`goal_rule` must be one of"):
+        GenerationConfig(goal_rule="any")
 
 
 @pytest.fixture(scope="module")
