@@ -67,7 +67,7 @@ def data(
             expert=wanted["expert"],
             goal_rule=goal_rule,
         )
-        build(cfg, root, repo_id, progress=False)
+        build(cfg, root, repo_id, workers=2, progress=False)  # one planner per core
     return root, repo_id
 
 
@@ -94,7 +94,7 @@ def train(dataset: tuple[Path, str], out: Path, steps: int, lr: str, flags: list
         "--wandb.enable=false",
         f"--output_dir={out}",
     ]
-    seconds = run_once(cmd, out / "bench_done.json", "lerobot-train")
+    seconds = run_once(cmd, out / "bench_done.json", f"lerobot-train ({' '.join([*flags, f'--steps={steps}', lr])})")
     return out / "checkpoints" / "last" / "pretrained_model", seconds
 
 

@@ -48,14 +48,19 @@ LOW_LR = held_lr("1e-5")
 
 
 def run_once(cmd: list[str], done: Path, what: str) -> float:
-    """Run `cmd` offline (no Hub, MuJoCo on EGL) unless `done` records a finished run; its wall seconds."""
-    if not done.exists():
+    """Run `cmd` offline (no Hub, MuJoCo on EGL) unless `done` records a finished run of `what`; its wall seconds.
+    A finished run of something else there (another `--updates` into the same work folder) is refused."""
+    if done.exists():
+        ran = json.loads(done.read_text()).get("what", what)  # runs recorded before `what` was have none
+        if ran != what:
+            raise SystemExit(f"{done.parent} holds a finished run of {ran}, not {what}: pass another --work")
+    else:
         env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "MUJOCO_GL": "egl"}
         t0 = time.perf_counter()
         r = subprocess.run(cmd, env=env, capture_output=True, text=True)
         if r.returncode:
             raise RuntimeError(f"{what} failed ({r.returncode}):\n{r.stderr[-3000:]}")
-        done.write_text(json.dumps({"seconds": time.perf_counter() - t0}))
+        done.write_text(json.dumps({"seconds": time.perf_counter() - t0, "what": what}))
     return json.loads(done.read_text())["seconds"]
 
 

@@ -67,16 +67,25 @@ STAGES = {  # key: (label, flags, the families of its data and of its validation
         ALL,
     ),
     # "expert_margin": imitation on data planned to the default (least-blocked) goals pulls the network into
-    # straight lines and cubby walls; these stages take their rollout starts, goals and imitation half from data
-    # planned to the nearest goal, the shipped run's rule (`NEAREST_GOAL_STAGES`), at the paper's r.
+    # straight lines and cubby walls; these stages take their rollout starts, goals and imitation part from data
+    # planned to the nearest goal, the shipped run's rule (`NEAREST_GOAL_STAGES`).
     "rope_nearest_r02": ("ROPE r = 0.2, nearest-goal data", ["--method=rope", "--rope.ratio=0.2"], TWO),
-    "dagger_rope_nearest_r02": (
-        "DAgger (2 cm), then ROPE r = 0.2, nearest-goal data",
-        ["--method=dagger_rope", *DAGGER, "--rope.ratio=0.2"],
+    "rope_nearest": ("ROPE r = 0.5, nearest-goal data", ["--method=rope", "--rope.ratio=0.5"], TWO),
+    # ROPE's stop-short trade: Algorithm 1 imitates only the samples whose rollouts stay clear, so the states the
+    # network fails from are taught only by corrections that push it back (`RopeConfig.keep_collided_samples`).
+    "rope_nearest_keep": (
+        "ROPE r = 0.5, nearest-goal data, collided samples imitated too",
+        ["--method=rope", "--rope.ratio=0.5", "--rope.keep_collided_samples=true"],
+        TWO,
+    ),
+    "dagger_nearest": ("DAgger (2 cm), nearest-goal data", ["--method=dagger", *DAGGER, "--dagger.rounds=2"], TWO),
+    "dagger_rope_nearest": (
+        "DAgger (2 cm), then ROPE r = 0.5, nearest-goal data",
+        ["--method=dagger_rope", *DAGGER, "--rope.ratio=0.5"],
         TWO,
     ),
 }
-NEAREST_GOAL_STAGES = {"rope_nearest_r02", "dagger_rope_nearest_r02"}
+NEAREST_GOAL_STAGES = {"rope_nearest_r02", "rope_nearest", "rope_nearest_keep", "dagger_nearest", "dagger_rope_nearest"}
 
 
 CAMERA_NOTE = """ With `camera_cloud_share = 0.5`, half of ROPE's rollouts observe what the env's
@@ -151,9 +160,9 @@ def run_stage(key: str, args, work: Path) -> tuple[tuple, dict[int, dict]]:
     dataset = data(work, args.scenes, args.problems_per_scene, families, goal_rule)
     out = work / key
     flags = [*COMMON, *flags, f"--steps={args.updates}", f"--save_freq={args.every}"]
-    if key == "dagger":
+    if "--method=dagger" in flags:  # two rounds
         flags.append(f"--dagger.steps_per_round={args.updates // 2}")
-    elif key.startswith("dagger_rope"):
+    elif "--method=dagger_rope" in flags:  # one round, then ROPE
         flags.append(f"--dagger.steps_per_round={args.updates // 3}")
     print(f"fine-tuning: {label}", flush=True)
     _, seconds, _ = finetune(CPU_CHECKPOINT, dataset, out, flags)

@@ -86,6 +86,8 @@ LEVERS = {
         1,
     ),
     "nearest_2cm": ("shipped mix, nearest goal, expert margin 2 cm", "shipped_mix_nearest_2cm", [], 1),
+    # What the pretraining curve points to, on the data that does not pull the network into the walls.
+    "nearest_4x": ("shipped mix, nearest goals, 4x the steps", "shipped_mix_nearest", [], 4),
 }
 ROPE_FAMILIES = {"rope": "tabletop,cubby", "rope_four_families": ",".join(FAMILIES), "rope_nearest": "tabletop,cubby"}
 ROPE_GOAL_RULES = {"rope_nearest": "nearest"}

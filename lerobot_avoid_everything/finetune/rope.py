@@ -4,7 +4,8 @@ From dataset states, the latest policy is rolled out for up to `horizon` steps. 
 configuration would collide (sphere model): that configuration is corrected by Adam on the collision hinge
 over the spheres (`correct_configurations`) and `(state, corrected next, target, goal, scene)` goes to the
 correction buffer; or when it reaches the target or the horizon: the original expert sample goes to the
-collision-free buffer. Training batches hold a fraction `ratio` of corrections (`RopeBuffers.pop_batch`).
+collision-free buffer (every sample with `keep_collided_samples`). Training batches hold a fraction `ratio` of
+corrections (`RopeBuffers.pop_batch`).
 """
 
 from __future__ import annotations
@@ -43,6 +44,10 @@ class RopeConfig:
     clearance: float = 0.001  # m every sphere must clear for a correction to count
     max_penetration: float = 0.03  # m: deeper collisions are not corrected (give up)
     max_idle_rounds: int = 200  # stop when this many rollout rounds in a row leave the buffers short of a batch
+    # Algorithm 1 keeps a dataset sample for imitation only where its rollout did not collide, so the states the
+    # network fails from (the walls of a cubby beside its target) are taught only by corrections that push it
+    # back. True keeps every rolled-out sample for imitation, the corrections still added.
+    keep_collided_samples: bool = False
 
     def __post_init__(self):
         if not 0.0 <= self.ratio <= 1.0:
@@ -186,7 +191,7 @@ class RopeBuffers:
                 self.corrected[ACTION].append(fixed[ok].float())
                 for k in (k for k in self.keys if k in PROBLEM_KEYS):
                     self.corrected[k].append(cpu[k][keep])
-        free = (~out["collided"]).nonzero()[:, 0].cpu()
+        free = torch.arange(B) if self.cfg.keep_collided_samples else (~out["collided"]).nonzero()[:, 0].cpu()
         if len(free):
             for k in self.keys:
                 self.free[k].append(cpu[k][free])

@@ -228,6 +228,37 @@ def test_rope_rollouts_are_the_network_alone_whatever_the_guard_setting(cubby_da
         assert torch.equal(guarded_config[key], network[key]), key
 
 
+@pytest.mark.parametrize("keep", [False, True])
+def test_collided_samples_are_imitated_only_when_kept(cubby_dataset, tiny_overrides, scene_policy, keep):
+    """A box where the network sends the hand: every rollout collides and is corrected; Algorithm 1 then keeps
+    none of their dataset samples for imitation, `keep_collided_samples` keeps each, its expert action intact."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_avoid_everything.finetune.rope import sample_keys
+
+    root, repo_id = cubby_dataset
+    ds = LeRobotDataset(repo_id, root=root)
+    batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=4)))
+    policy = scene_policy(**tiny_overrides, deterministic=True, guard=False).eval()
+    with torch.no_grad():
+        policy.model.head.bias.fill_(2.0)
+        hand = frame_pose(policy.predict_action_chunk(batch)[:, 0].double())[:, :3, 3].float()
+    cuboids = batch[OBS_SCENE_CUBOIDS].clone()
+    for i in range(4):  # a shallow graze: a 2 cm box centred 2 cm below the hand
+        cuboids[i, int((cuboids[i] != 0).any(-1).sum())] = torch.tensor(
+            [hand[i, 0], hand[i, 1], hand[i, 2] - 0.02, 1, 0, 0, 0, 0.02, 0.02, 0.02]
+        )
+    batch[OBS_SCENE_CUBOIDS] = cuboids
+    buffers = RopeBuffers(RopeConfig(keep_collided_samples=keep), sample_keys(ds.meta.features))
+    buffers.collect(policy, batch)
+    assert buffers.stats["collided"] == 4 and buffers.stats["corrected"] >= 1
+    assert buffers._size(buffers.corrected) == buffers.stats["corrected"]
+    if keep:
+        torch.testing.assert_close(torch.cat(buffers.free[ACTION]), batch[ACTION].float())
+    else:
+        assert buffers._size(buffers.free) == 0
+
+
 @pytest.mark.parametrize("share", [0.0, 1.0])
 def test_camera_share_rollouts_read_only_what_the_camera_sees(cubby_dataset, tiny_overrides, scene_policy, share):
     """With `camera_cloud_share` = 1 every rollout's network reads the randomised camera's view of its scene: a box
