@@ -58,10 +58,11 @@ def dataset_fps(root: str | Path) -> int:
 
 
 # -- the goal configuration: one rule per consumer, chosen once per problem --------------------------------------
-# A target pose has many IK solutions (a median of 21 inside the limits for tabletop targets). Every rollout (env,
-# evaluation, lerobot-eval, ROPE, DAgger, the reach loop) hands the policy the one `choose_goal` picks by the
+# A target pose has many IK solutions (a median of 21 inside the limits for tabletop targets). Every rollout of a
+# fresh problem (env, evaluation, lerobot-eval, the reach loop) hands the policy the one `choose_goal` picks by the
 # default rule, once per target, from the start and what the caller observes. A data build records the rule its
-# expert planned to (`goal_rule` in the dataset's metadata), the default or `nearest`.
+# expert planned to (`goal_rule` in the dataset's metadata), the default or `nearest`; ROPE and DAgger roll out
+# from a dataset's states with each episode's recorded goal.
 GOAL_MARGIN_M = 0.005  # a goal must clear the observed obstacles by the data expert's margin
 # q7 values solved for: 31 evenly spaced over its range include the 16 that problem sampling checks targets
 # with (`scenes.base.valid_ik`), so a target accepted there always has a candidate here.
@@ -72,7 +73,7 @@ _PATHS_PER_CHECK = 8  # candidates' paths checked per call, nearest first
 _GRID = "(q7 on a 31-value grid, inside 95 % of the joint range)"
 _CLEAR = f"clear of the observed obstacles by {GOAL_MARGIN_M * 1000:g} mm and free of self-collision"
 GOAL_RULES = {
-    # What every rollout is handed. Least blocked, not nearest: on the same fresh problems the shipped network
+    # What every fresh problem's rollout is handed. Least blocked, not nearest: on the same fresh problems the shipped network
     # alone, handed these goals instead of the nearest, succeeds in 47 % of cubby problems, not 26 %, and 97 % of
     # tabletop ones, not 78 %; the expert solves about as many (benchmarks/RESULTS.md "goal_rules").
     "least_blocked": (
