@@ -45,8 +45,9 @@ class RopeConfig:
     max_penetration: float = 0.03  # m: deeper collisions are not corrected (give up)
     max_idle_rounds: int = 200  # stop when this many rollout rounds in a row leave the buffers short of a batch
     # Algorithm 1 keeps a dataset sample for imitation only where its rollout did not collide, so the states the
-    # network fails from (the walls of a cubby beside its target) are taught only by corrections that push it
-    # back. True keeps every rolled-out sample for imitation, the corrections still added.
+    # network fails from are taught only by corrections that push it back. True keeps every rolled-out sample for
+    # imitation, the corrections still added. Measured on the shipped checkpoint at r = 0.5, it does not undo
+    # ROPE's stop-short trade (benchmarks/RESULTS.md "finetune_nearest"), so the paper's rule stays the default.
     keep_collided_samples: bool = False
 
     def __post_init__(self):
