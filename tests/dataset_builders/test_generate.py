@@ -25,6 +25,16 @@ CONTRACT = {
     "action": (7,),
 }
 FAST_EXPERT = {"time_limit": 0.3}
+# The module's dataset (the `generated` fixture's)
+GENERATED = {
+    "family": "cubby",
+    "num_scenes": 4,
+    "problems_per_scene": 3,
+    "seed": 0,
+    "scenes_per_shard": 2,
+    "split": (0.5, 0.25, 0.25),
+    "expert": FAST_EXPERT,
+}
 
 
 def _episodes(ds):
@@ -99,18 +109,8 @@ def test_a_build_planned_to_the_nearest_goal_records_its_rule_and_keeps_it(gener
     other = tmp_path / "mixed"
     shutil.copytree(Path(f"{generated[0]}.shards"), Path(f"{other}.shards"))
     Path(f"{other}.shards", "generation.json").unlink()  # the folder's manifest: each shard's own record is read
-    cfg = GenerationConfig(
-        family="cubby",
-        num_scenes=4,
-        problems_per_scene=3,
-        seed=0,
-        scenes_per_shard=2,
-        split=(0.5, 0.25, 0.25),
-        expert=FAST_EXPERT,
-        goal_rule="nearest",
-    )
     with pytest.raises(ValueError, match="made with other goal_rule;"):
-        build(cfg, other, "local/test_mixed", workers=1, progress=False)
+        build(GenerationConfig(**GENERATED, goal_rule="nearest"), other, "local/test_mixed", workers=1, progress=False)
     with pytest.raises(ValueError, match="`goal_rule` must be one of"):
         GenerationConfig(goal_rule="any")
 
@@ -118,16 +118,7 @@ def test_a_build_planned_to_the_nearest_goal_records_its_rule_and_keeps_it(gener
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory):
     root = tmp_path_factory.mktemp("gen") / "cubby"
-    cfg = GenerationConfig(
-        family="cubby",
-        num_scenes=4,
-        problems_per_scene=3,
-        seed=0,
-        scenes_per_shard=2,
-        split=(0.5, 0.25, 0.25),
-        expert=FAST_EXPERT,
-    )
-    summary = build(cfg, root, "local/test_cubby", workers=1, progress=False)
+    summary = build(GenerationConfig(**GENERATED), root, "local/test_cubby", workers=1, progress=False)
     return root, summary
 
 
