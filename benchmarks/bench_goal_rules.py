@@ -10,9 +10,9 @@ of what is observed by 5 mm and free of self-collision, as `task.choose_goal` re
   default, and the rule data for imitation may plan to);
 - `straight`: the nearest whose straight joint-space path from the start is clear (`task.blocked_share`),
   falling back to `nearest`;
-- `least_blocked`: `task.choose_goal`'s default, the goal every rollout is handed: the one whose straight joint-space path from the start
-  has the smallest share of states in collision (the nearest among equals), that is `straight` where a clear path
-  exists, the least blocked path otherwise;
+- `least_blocked`: `task.choose_goal`'s default, the goal every fresh problem's rollout is handed: the one whose
+  straight joint-space path from the start has the smallest share of states in collision (the nearest among
+  equals), that is `straight` where a clear path exists, the least blocked path otherwise;
 - `roomy`: the nearest clear by 2 cm (the conservative expert's margin), falling back to `nearest`.
 """
 
