@@ -19,6 +19,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -44,48 +45,70 @@ COMMON = ["--batch_size=32", "--rope.rollout_batch_size=128", *held_lr("1e-4")]
 DAGGER = ["--dagger.expert=conservative", "--dagger.workers=2", "--dagger.rollouts_per_round=128"]
 TWO = ",".join(VALIDATION_FAMILIES)
 ALL = ",".join(FAMILIES)
-STAGES = {  # key: (label, flags, the families of its data and of its validation problems)
-    "rope": ("ROPE r = 0.5", ["--method=rope", "--rope.ratio=0.5"], TWO),
-    "dagger": ("DAgger (2 cm expert)", ["--method=dagger", *DAGGER, "--dagger.rounds=2"], TWO),
-    "dagger_rope": ("DAgger (2 cm), then ROPE r = 0.5", ["--method=dagger_rope", *DAGGER, "--rope.ratio=0.5"], TWO),
+
+
+class Stage(NamedTuple):
+    label: str
+    flags: list[str]
+    families: str  # of its data and of its validation problems
+    goal_rule: str = "least_blocked"  # of its data (`task.GOAL_RULES`)
+
+
+STAGES = {  # key: Stage
+    "rope": Stage("ROPE r = 0.5", ["--method=rope", "--rope.ratio=0.5"], TWO),
+    "dagger": Stage("DAgger (2 cm expert)", ["--method=dagger", *DAGGER, "--dagger.rounds=2"], TWO),
+    "dagger_rope": Stage(
+        "DAgger (2 cm), then ROPE r = 0.5", ["--method=dagger_rope", *DAGGER, "--rope.ratio=0.5"], TWO
+    ),
     # Half the rollouts from a camera's view of their scene and half the training clouds camera views: the
     # corrections are of the collisions the network makes from depth (`finetune.rope.rollout`).
-    "rope_camera": (
+    "rope_camera": Stage(
         "ROPE r = 0.5, camera_cloud_share = 0.5",
         ["--method=rope", "--rope.ratio=0.5", "--policy.camera_cloud_share=0.5"],
         TWO,
     ),
     # "recipe_levers" found ROPE on all four families the best buy per hour; r = 0.2 is the paper's choice, which
     # keeps the reach that r = 0.5 trades away (appendix H).
-    "rope_four": ("ROPE r = 0.5, four families", ["--method=rope", "--rope.ratio=0.5"], ALL),
-    "rope_four_r02": ("ROPE r = 0.2, four families", ["--method=rope", "--rope.ratio=0.2"], ALL),
+    "rope_four": Stage("ROPE r = 0.5, four families", ["--method=rope", "--rope.ratio=0.5"], ALL),
+    "rope_four_r02": Stage("ROPE r = 0.2, four families", ["--method=rope", "--rope.ratio=0.2"], ALL),
     # "collision_anatomy": the network's collisions are the hand grazing an opening's edge by millimetres;
     # corrections cleared by 1 cm (not 1 mm) teach it a margin there.
-    "rope_four_clear1cm": (
+    "rope_four_clear1cm": Stage(
         "ROPE r = 0.5, four families, corrections 1 cm clear",
         ["--method=rope", "--rope.ratio=0.5", "--rope.clearance=0.01"],
         ALL,
     ),
     # "expert_margin": imitation on data planned to the default (least-blocked) goals pulls the network into
     # straight lines and cubby walls; these stages take their rollout starts, goals and imitation part from data
-    # planned to the nearest goal, the shipped run's rule (`NEAREST_GOAL_STAGES`).
-    "rope_nearest_r02": ("ROPE r = 0.2, nearest-goal data", ["--method=rope", "--rope.ratio=0.2"], TWO),
-    "rope_nearest": ("ROPE r = 0.5, nearest-goal data", ["--method=rope", "--rope.ratio=0.5"], TWO),
+    # planned to the nearest goal, the shipped run's rule.
+    "rope_nearest_r02": Stage("ROPE r = 0.2, nearest-goal data", ["--method=rope", "--rope.ratio=0.2"], TWO, "nearest"),
+    "rope_nearest": Stage("ROPE r = 0.5, nearest-goal data", ["--method=rope", "--rope.ratio=0.5"], TWO, "nearest"),
     # ROPE's stop-short trade: Algorithm 1 imitates only the samples whose rollouts stay clear, so the states the
     # network fails from are taught only by corrections that push it back (`RopeConfig.keep_collided_samples`).
-    "rope_nearest_keep": (
+    "rope_nearest_keep": Stage(
         "ROPE r = 0.5, nearest-goal data, collided samples imitated too",
         ["--method=rope", "--rope.ratio=0.5", "--rope.keep_collided_samples=true"],
         TWO,
+        "nearest",
     ),
-    "dagger_nearest": ("DAgger (2 cm), nearest-goal data", ["--method=dagger", *DAGGER, "--dagger.rounds=2"], TWO),
-    "dagger_rope_nearest": (
+    # The hinge alone moves the hand away from the target (RESULTS "correction_progress"): corrections that keep
+    # the colliding step's progress (`RopeConfig.correction_keeps_progress`).
+    "rope_nearest_progress": Stage(
+        "ROPE r = 0.5, nearest-goal data, corrections keep progress",
+        ["--method=rope", "--rope.ratio=0.5", "--rope.correction_keeps_progress=true"],
+        TWO,
+        "nearest",
+    ),
+    "dagger_nearest": Stage(
+        "DAgger (2 cm), nearest-goal data", ["--method=dagger", *DAGGER, "--dagger.rounds=2"], TWO, "nearest"
+    ),
+    "dagger_rope_nearest": Stage(
         "DAgger (2 cm), then ROPE r = 0.5, nearest-goal data",
         ["--method=dagger_rope", *DAGGER, "--rope.ratio=0.5"],
         TWO,
+        "nearest",
     ),
 }
-NEAREST_GOAL_STAGES = {"rope_nearest_r02", "rope_nearest", "rope_nearest_keep", "dagger_nearest", "dagger_rope_nearest"}
 
 
 CAMERA_NOTE = """ With `camera_cloud_share = 0.5`, half of ROPE's rollouts observe what the env's
@@ -155,8 +178,7 @@ def run_stage(key: str, args, work: Path) -> tuple[tuple, dict[int, dict]]:
     """Fine-tune one stage on its families' data (both reused when finished), validate its checkpoints and the
     shipped one on those families, pick one: `((label, checkpoints, minutes, updates), validation by updates)`;
     checkpoints and minutes (the run's wall time up to each) by updates."""
-    label, flags, families = STAGES[key]
-    goal_rule = "nearest" if key in NEAREST_GOAL_STAGES else "least_blocked"
+    label, flags, families, goal_rule = STAGES[key]
     dataset = data(work, args.scenes, args.problems_per_scene, families, goal_rule)
     out = work / key
     flags = [*COMMON, *flags, f"--steps={args.updates}", f"--save_freq={args.every}"]
@@ -246,7 +268,7 @@ def main() -> None:
     shown = set()
     for key in args.stages:
         stages[key], validation = run_stage(key, args, work)
-        label, _, families = STAGES[key]
+        label, families = STAGES[key].label, STAGES[key].families
         for s, v in validation.items():
             if s == 0 and families in shown:
                 continue  # the shipped checkpoint on these families has its row already
@@ -261,7 +283,7 @@ def main() -> None:
     )
 
     sections = test_tables(args, work, stages)
-    labels = "; ".join(STAGES[k][0] for k in args.stages)
+    labels = "; ".join(STAGES[k].label for k in args.stages)
     md = f"""## Fine-tuning the shipped checkpoint ({labels}) per family and type (issue "The network itself collides less")
 
 Machine: {machine()}. Command: `python benchmarks/bench_finetune_goal.py --stages {" ".join(args.stages)} --updates

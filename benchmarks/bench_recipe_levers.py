@@ -89,8 +89,8 @@ LEVERS = {
     # What the pretraining curve points to, on the data that does not pull the network into the walls.
     "nearest_4x": ("shipped mix, nearest goals, 4x the steps", "shipped_mix_nearest", [], 4),
 }
-ROPE_FAMILIES = {"rope": "tabletop,cubby", "rope_four_families": ",".join(FAMILIES), "rope_nearest": "tabletop,cubby"}
-ROPE_GOAL_RULES = {"rope_nearest": "nearest"}
+# Each ROPE lever is a "finetune_goal" stage (`bench_finetune_goal.STAGES`): its families and goal rule.
+ROPE_STAGES = {"rope": "rope", "rope_four_families": "rope_four", "rope_nearest": "rope_nearest"}
 
 
 ROPE_NOTE = """ The ROPE levers: `python -m lerobot_avoid_everything.finetune --policy.path=<shipped>
@@ -106,8 +106,9 @@ def train_rope(work: Path, name: str, updates: int) -> tuple[Path, float]:
     from bench_finetune_goal import COMMON, STAGES
     from bench_finetune_goal import data as rope_data
 
-    dataset = rope_data(work / f"{name}_data", 160, 4, ROPE_FAMILIES[name], ROPE_GOAL_RULES.get(name, "least_blocked"))
-    flags = [*COMMON, *STAGES["rope"][1], f"--steps={updates}", f"--save_freq={updates}"]
+    stage = STAGES[ROPE_STAGES[name]]
+    dataset = rope_data(work / f"{name}_data", 160, 4, stage.families, stage.goal_rule)
+    flags = [*COMMON, *STAGES["rope"].flags, f"--steps={updates}", f"--save_freq={updates}"]
     ckpt, seconds, _ = finetune(CPU_CHECKPOINT, dataset, work / name, flags)
     return ckpt, seconds
 

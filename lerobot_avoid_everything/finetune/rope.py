@@ -2,10 +2,10 @@
 
 From dataset states, the latest policy is rolled out for up to `horizon` steps. A rollout stops when its next
 configuration would collide (sphere model): that configuration is corrected by Adam on the collision hinge
-over the spheres (`correct_configurations`) and `(state, corrected next, target, goal, scene)` goes to the
-correction buffer; or when it reaches the target or the horizon: the original expert sample goes to the
-collision-free buffer (every sample with `keep_collided_samples`). Training batches hold a fraction `ratio` of
-corrections (`RopeBuffers.pop_batch`).
+over the spheres (`correct_configurations`, optionally no farther from the target) and `(state, corrected next,
+target, goal, scene)` goes to the correction buffer; or when it reaches the target or the horizon: the original
+expert sample goes to the collision-free buffer (every sample with `keep_collided_samples`). Training batches
+hold a fraction `ratio` of corrections (`RopeBuffers.pop_batch`).
 """
 
 from __future__ import annotations
@@ -49,6 +49,13 @@ class RopeConfig:
     # imitation, the corrections still added. Measured on the shipped checkpoint at r = 0.5, it does not undo
     # ROPE's stop-short trade (benchmarks/RESULTS.md "finetune_nearest"), so the paper's rule stays the default.
     keep_collided_samples: bool = False
+    # The hinge alone pushes the hand off what it hits, which at an opening's edge is partly back the way it came.
+    # In the shipped checkpoint's rollouts, 88 % of corrections leave the hand farther from the target than the
+    # colliding step (median 1.2 cm, against the step's own 2.7 cm of progress), and fine-tuned on them the
+    # network steps shorter where it collides: the arm stops short (benchmarks/RESULTS.md "correction_progress").
+    # True also keeps the hand no farther from the target than the colliding step (`PROGRESS_TOLERANCE`);
+    # measured at r = 0.5, it keeps the reach and success the hinge alone trades away ("finetune_progress").
+    correction_keeps_progress: bool = False
 
     def __post_init__(self):
         if not 0.0 <= self.ratio <= 1.0:
@@ -60,33 +67,54 @@ class RopeConfig:
             raise ValueError("`rope.correction_lr` and `rope.max_penetration` must be > 0, `rope.clearance` >= 0")
 
 
-def correct_configurations(q: Tensor, cuboids: Tensor, cylinders: Tensor, cfg: RopeConfig) -> tuple[Tensor, Tensor]:
+PROGRESS_TOLERANCE = 0.001  # m a correction that keeps progress may leave the hand farther from the target
+# Against the hinge, per metre the hand ends farther than the colliding step. 1, 3 and 10 corrected the same share
+# of the shipped checkpoint's colliding rollouts (92–94 %, the hinge alone 99 %).
+PROGRESS_WEIGHT = 3.0
+
+
+def correct_configurations(
+    q: Tensor, cuboids: Tensor, cylinders: Tensor, cfg: RopeConfig, target: Tensor | None = None
+) -> tuple[Tensor, Tensor]:
     """Push colliding configurations `(B, 7)` out of collision: `(corrected, ok)`.
 
     Adam (lr `correction_lr`) on `sum relu(clearance − sphere clearance)` for up to `correction_iterations`
     steps, inside the joint limits; a configuration stops moving once every sphere clears by `clearance`.
-    `ok` is False where the start was deeper than `max_penetration` or the budget ran out.
+    With `cfg.correction_keeps_progress`, the objective adds `PROGRESS_WEIGHT` times how much farther the hand
+    is from `target` (`(B, 7)`) than at `q`, and a configuration stops only once it also lies within
+    `PROGRESS_TOLERANCE` of `q`'s distance.
+    `ok` is False where the start was deeper than `max_penetration` or the budget ran out (keeping progress: also
+    where only a retreat clears, which then teaches nothing).
     """
+    keep = cfg.correction_keeps_progress
+    if keep and target is None:
+        raise ValueError("`rope.correction_keeps_progress` needs each correction's `target`")
     # Exact only where the hinge is non-zero: the clustered clearances are lower bounds beyond it.
     exact = cfg.clearance + 1e-9
     with torch.no_grad():
         depth = -sphere_clearances(q, cuboids, cylinders, exact).amin(dim=-1)
+        reach = pose_errors_batched(q, target)[0] if keep else None
+
+    def check(x: Tensor) -> tuple[Tensor, Tensor]:
+        clear = sphere_clearances(x, cuboids, cylinders, exact)
+        farther = pose_errors_batched(x, target)[0] - reach if keep else torch.zeros_like(depth)
+        done = (clear.amin(dim=-1) >= cfg.clearance) & (farther <= PROGRESS_TOLERANCE)
+        return done, torch.relu(cfg.clearance - clear).sum(dim=-1) + PROGRESS_WEIGHT * torch.relu(farther)
+
     x = q.detach().clone().requires_grad_(True)
     opt = torch.optim.Adam([x], lr=cfg.correction_lr)
     for _ in range(cfg.correction_iterations):
-        clear = sphere_clearances(x, cuboids, cylinders, exact)
-        done = clear.amin(dim=-1) >= cfg.clearance
+        done, loss = check(x)
         if bool(done.all()):
             break
-        hinge = torch.relu(cfg.clearance - clear).sum(dim=-1)
         opt.zero_grad()
-        (hinge * (~done)).sum().backward()
+        (loss * (~done)).sum().backward()
         opt.step()
         with torch.no_grad():
             x.copy_(C.clamp_to_limits(x))
     with torch.no_grad():
-        cleared = sphere_clearances(x, cuboids, cylinders, exact).amin(dim=-1) >= cfg.clearance
-    return x.detach(), cleared & (depth <= cfg.max_penetration)
+        done, _ = check(x)
+    return x.detach(), done & (depth <= cfg.max_penetration)
 
 
 def reached(q: Tensor, target: Tensor) -> Tensor:
@@ -182,7 +210,11 @@ class RopeBuffers:
             prev = out["states"][rows, steps - 1].cpu()
             bad = out["states"][rows, steps].cpu()
             fixed, ok = correct_configurations(
-                bad.double(), cpu[OBS_SCENE_CUBOIDS][hit].double(), cpu[OBS_SCENE_CYLINDERS][hit].double(), self.cfg
+                bad.double(),
+                cpu[OBS_SCENE_CUBOIDS][hit].double(),
+                cpu[OBS_SCENE_CYLINDERS][hit].double(),
+                self.cfg,
+                target=cpu[OBS_TARGET][hit].double(),
             )
             self.stats["corrected"] += int(ok.sum())
             self.stats["gave_up"] += int((~ok).sum())

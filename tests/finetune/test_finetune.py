@@ -8,12 +8,14 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from lerobot_avoid_everything.collision.batched import sphere_clearances
 from lerobot_avoid_everything.contract import OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
 from lerobot_avoid_everything.finetune.rope import (
+    PROGRESS_TOLERANCE,
     RopeBuffers,
     RopeConfig,
     correct_configurations,
 )
 from lerobot_avoid_everything.robot import constants as C
 from lerobot_avoid_everything.robot.kinematics import frame_pose
+from lerobot_avoid_everything.task import pose_errors_batched
 
 FINETUNE = "lerobot_avoid_everything.finetune"
 
@@ -39,6 +41,30 @@ def test_correction_clears_a_shallow_collision_and_gives_up_on_a_deep_one():
     cub, cyl = _box_scene([0.3, 0.0, 0.5], [0.8, 0.8, 0.8])
     _, ok = correct_configurations(q, cub, cyl, cfg)
     assert not bool(ok[0])
+
+
+def test_a_correction_that_keeps_progress_clears_without_backing_off():
+    """A plate grazing the hand from below: the hinge alone lifts the hand back, away from a target down past the
+    plate's edge; `correction_keeps_progress` clears it as well, no farther from the target. Where only a
+    retreat clears (the target straight below the plate), it makes no correction rather than teach one."""
+    q = torch.as_tensor(C.NEUTRAL_CONFIG, dtype=torch.float64)[None]
+    q[0, 1] += 0.15  # the shoulder forward: the hand lower, its fingers over the plate
+    hand = frame_pose(q, C.EEF_FRAME)[0, :3, 3]
+    cub, cyl = _box_scene((hand - torch.tensor([0.0, 0.0, 0.005], dtype=torch.float64)).tolist(), [0.3, 0.3, 0.02])
+    assert sphere_clearances(q, cub, cyl).min() < 0
+    for offset, reachable in (([0.15, 0.0, -0.15], True), ([0.0, 0.0, -0.2], False)):
+        target = torch.cat([hand + torch.tensor(offset, dtype=torch.float64), torch.tensor([1.0, 0, 0, 0])])[None]
+        before = pose_errors_batched(q, target)[0]
+        plain, ok = correct_configurations(q, cub, cyl, RopeConfig(), target=target)
+        assert bool(ok[0]) and pose_errors_batched(plain, target)[0] > before + 0.005
+        cfg = RopeConfig(correction_keeps_progress=True)
+        fixed, ok = correct_configurations(q, cub, cyl, cfg, target=target)
+        assert bool(ok[0]) == reachable
+        if reachable:
+            assert sphere_clearances(fixed, cub, cyl).min() >= cfg.clearance
+            assert pose_errors_batched(fixed, target)[0] <= before + PROGRESS_TOLERANCE
+    with pytest.raises(ValueError, match="target"):
+        correct_configurations(q, cub, cyl, RopeConfig(correction_keeps_progress=True))
 
 
 def _sample(n: int, value: float) -> dict:
@@ -86,6 +112,7 @@ def test_rope_finetunes_resumes_and_loads_in_lerobot_eval(
         "--rope.ratio=0.25",
         "--rope.horizon=20",
         "--rope.rollout_batch_size=32",
+        "--rope.correction_keeps_progress=true",  # not the default: the CLI carries it through a resume
         "--policy.device=cpu",
         "--wandb.enable=false",
         "--policy.push_to_hub=false",
@@ -100,6 +127,7 @@ def test_rope_finetunes_resumes_and_loads_in_lerobot_eval(
 
     # Resume from the last checkpoint and go on to step 5.
     config_path = out / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
+    assert json.loads(config_path.read_text())["rope"]["correction_keeps_progress"] is True
     r = run_module(FINETUNE, [f"--config_path={config_path}", "--resume=true", "--steps=5"], tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     # The log goes on from the checkpoint's: the first run's updates are kept, none is logged twice.
