@@ -24,6 +24,8 @@ HORIZON = 50  # ROPE's default rollout horizon
 
 
 def measure(ckpt: Path, dataset: tuple[Path, str], frames: int) -> dict[str, float]:
+    """One table row: `ckpt`'s colliding steps from `frames` fixed frames of `dataset`, and both corrections of
+    each (progress in cm toward the target's position, shares in %)."""
     import torch
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -58,7 +60,7 @@ def measure(ckpt: Path, dataset: tuple[Path, str], frames: int) -> dict[str, flo
     for name, keep in (("hinge", False), ("keep", True)):
         fixed, ok = correct_configurations(bad, cub, cyl, RopeConfig(correction_keeps_progress=keep), target=target)
         farther = (cm(fixed) - cm(bad))[ok]
-        row[f"{name}_kept_pct"] = 100 * float(ok.double().mean())
+        row[f"{name}_corrected_pct"] = 100 * float(ok.double().mean())
         row[f"{name}_farther_cm"] = float(farther.median())
         row[f"{name}_farther_pct"] = 100 * float((farther > 0.1).double().mean())  # more than 1 mm farther
     return row
@@ -85,8 +87,8 @@ def main() -> None:
         print(label, r, flush=True)
         rows.append(
             f"| {label} | {r['collided']} of {r['frames']} | {r['step_rad']:.3f} | {r['step_progress_cm']:.2f} |"
-            f" {r['step_away_pct']:.0f} | {r['hinge_kept_pct']:.0f} | {r['hinge_farther_cm']:+.2f} |"
-            f" {r['hinge_farther_pct']:.0f} | {r['keep_kept_pct']:.0f} | {r['keep_farther_cm']:+.2f} |"
+            f" {r['step_away_pct']:.0f} | {r['hinge_corrected_pct']:.0f} | {r['hinge_farther_cm']:+.2f} |"
+            f" {r['hinge_farther_pct']:.0f} | {r['keep_corrected_pct']:.0f} | {r['keep_farther_cm']:+.2f} |"
             f" {r['keep_farther_pct']:.0f} |"
         )
     extra = "".join(f" --checkpoint '{k}=<path>'" for k in list(checkpoints)[1:])

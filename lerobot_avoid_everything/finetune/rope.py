@@ -50,9 +50,10 @@ class RopeConfig:
     # ROPE's stop-short trade (benchmarks/RESULTS.md "finetune_nearest"), so the paper's rule stays the default.
     keep_collided_samples: bool = False
     # The hinge alone pushes the hand off what it hits, which at an opening's edge is partly back the way it came.
-    # In the shipped checkpoint's rollouts, 88 % of corrections leave the hand farther from the target than the
-    # colliding step (median 1.2 cm, against the step's own 2.7 cm of progress), and fine-tuned on them the
-    # network steps shorter where it collides: the arm stops short (benchmarks/RESULTS.md "correction_progress").
+    # In the shipped checkpoint's rollouts, nearly nine corrections in ten leave the hand farther from the target
+    # than the colliding step (median 1.2 cm, against the step's own 2.7 cm of progress), and fine-tuned on them
+    # the network steps shorter where it collides: the arm stops short (benchmarks/RESULTS.md
+    # "correction_progress").
     # True also keeps the hand no farther from the target than the colliding step (`PROGRESS_TOLERANCE`);
     # measured at r = 0.5, it keeps the reach and success the hinge alone trades away ("finetune_progress").
     correction_keeps_progress: bool = False

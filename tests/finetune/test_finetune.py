@@ -47,7 +47,7 @@ def test_a_correction_that_keeps_progress_clears_without_backing_off():
     """A plate grazing the hand from below: the hinge alone lifts the hand back, away from a target down past the
     plate's edge; `correction_keeps_progress` clears it as well, no farther from the target. Where only a
     retreat clears (the target straight below the plate), it makes no correction rather than teach one."""
-    q = torch.as_tensor(C.NEUTRAL_CONFIG, dtype=torch.float64)[None]
+    q = torch.tensor(C.NEUTRAL_CONFIG, dtype=torch.float64)[None]  # a copy: `as_tensor` would share the constant
     q[0, 1] += 0.15  # the shoulder forward: the hand lower, its fingers over the plate
     hand = frame_pose(q, C.EEF_FRAME)[0, :3, 3]
     cub, cyl = _box_scene((hand - torch.tensor([0.0, 0.0, 0.005], dtype=torch.float64)).tolist(), [0.3, 0.3, 0.02])
