@@ -19,8 +19,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _results import machine, write_section  # noqa: E402
 
 from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT  # noqa: E402
+from lerobot_avoid_everything.finetune.rope import RopeConfig  # noqa: E402
 
-HORIZON = 50  # ROPE's default rollout horizon
+HORIZON = RopeConfig().horizon  # ROPE's rollouts, as fine-tuning makes them
 
 
 def measure(ckpt: Path, dataset: tuple[Path, str], frames: int) -> dict[str, float]:
@@ -30,7 +31,7 @@ def measure(ckpt: Path, dataset: tuple[Path, str], frames: int) -> dict[str, flo
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from lerobot_avoid_everything.contract import OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
-    from lerobot_avoid_everything.finetune.rope import RopeConfig, correct_configurations, rollout
+    from lerobot_avoid_everything.finetune.rope import correct_configurations, rollout
     from lerobot_avoid_everything.policy.modeling_avoid_everything import AvoidEverythingPolicy
     from lerobot_avoid_everything.task import pose_errors_batched
 
@@ -40,6 +41,7 @@ def measure(ckpt: Path, dataset: tuple[Path, str], frames: int) -> dict[str, flo
     batch = torch.utils.data.default_collate(
         [ds[i] for i in torch.randint(0, len(ds), (frames,), generator=g).tolist()]
     )
+    torch.manual_seed(0)  # the network samples the scene's cloud at random: the same draws for every checkpoint
     out = rollout(AvoidEverythingPolicy.from_pretrained(ckpt), batch, HORIZON)
     hit = out["collided"].nonzero()[:, 0]
     steps = out["steps"][hit]

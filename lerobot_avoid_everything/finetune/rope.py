@@ -50,8 +50,8 @@ class RopeConfig:
     # ROPE's stop-short trade (benchmarks/RESULTS.md "finetune_nearest"), so the paper's rule stays the default.
     keep_collided_samples: bool = False
     # The hinge alone pushes the hand off what it hits, which at an opening's edge is partly back the way it came.
-    # In the shipped checkpoint's rollouts, nearly nine corrections in ten leave the hand farther from the target
-    # than the colliding step (median 1.2 cm, against the step's own 2.7 cm of progress), and fine-tuned on them
+    # In the shipped checkpoint's rollouts, more than four corrections in five leave the hand farther from the target
+    # than the colliding step (median 1.1 cm, against the step's own 2.5 cm of progress), and fine-tuned on them
     # the network steps shorter where it collides: the arm stops short (benchmarks/RESULTS.md
     # "correction_progress").
     # True also keeps the hand no farther from the target than the colliding step (`PROGRESS_TOLERANCE`);
