@@ -3,8 +3,8 @@
 `python benchmarks/bench_finetune_goal.py` generates fine-tuning data (seed 12: tabletop and cubby scenes, or all four
 families for the stages that say so), fine-tunes copies of the shipped checkpoint with `python -m
 lerobot_avoid_everything.finetune` (`--stages`: ROPE alone, conservative DAgger alone, DAgger then ROPE, ROPE from
-camera views, ROPE at r = 0.5 or 0.2 on all four families, the stages on data planned to the nearest goal, among
-them ROPE whose corrections keep progress; the learning rate held at 1e-4), picks each stage's
+camera views, ROPE at r = 0.5 or 0.2 on all four families, the stages on data planned to the nearest goal, and ROPE
+whose corrections keep progress on nearest-goal or four-family data; the learning rate held at 1e-4), picks each stage's
 checkpoint on validation problems of their own seed (34000, the stage's families: fewest sphere collisions, pooled,
 among the checkpoints at least as successful as the shipped one), and evaluates the shipped checkpoint and each
 stage's pick on the guard benchmark's test problems (seed 33000, 100 per family): fully observed on all four
@@ -99,6 +99,14 @@ STAGES = {  # key: Stage
         ["--method=rope", "--rope.ratio=0.5", "--rope.correction_keeps_progress=true"],
         TWO,
         "nearest",
+    ),
+    # The same corrections on all four families' default data: the nearest-goal stage, fine-tuned on tabletop and
+    # cubby alone, loses dresser success ("ship_check"), and its rollouts are handed nearest goals where every test
+    # hands the policy the least-blocked one (`task.choose_goal`).
+    "rope_four_progress": Stage(
+        "ROPE r = 0.5, four families, corrections keep progress",
+        ["--method=rope", "--rope.ratio=0.5", "--rope.correction_keeps_progress=true"],
+        ALL,
     ),
     "dagger_nearest": Stage(
         "DAgger (2 cm), nearest-goal data", ["--method=dagger", *DAGGER, "--dagger.rounds=2"], TWO, "nearest"
