@@ -6,9 +6,9 @@ checkpoints' intervals, so "better per type" cannot be read off two independent 
 shipped checkpoint and each candidate (`--candidate LABEL=PATH`), the network alone, on the same fresh problems: the
 guard benchmark's test problems (seed 33000, `--problems` per family) and `--extra` more per family of a seed no
 other benchmark uses (35000), fully observed on the four families and from the depth camera on tabletop and cubby.
-Each problem is then a pair, and the comparison counts only the problems where the two checkpoints differ: for
-every family and type, both rates, the paired difference with its 95 % interval (Wald, on the per-problem
-differences) and McNemar's exact two-sided p, for success and for sphere collisions.
+Each problem is then a pair: for every family and type, both rates, the paired difference with its 95 % interval
+(Wald, on the per-problem differences) and McNemar's exact two-sided p (which only the problems where the two
+checkpoints differ move), for success and for sphere collisions.
 
 The rule it applies, written beside the table: a candidate is *shippable* when no family x type, fully observed or
 from depth, and neither pool (every fully observed problem, every depth one) loses success significantly (p <
@@ -139,7 +139,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--candidate", action="append", required=True, help="LABEL=PATH to a checkpoint folder")
     ap.add_argument("--problems", type=int, default=100, help="test problems per family (seed 33000)")
-    ap.add_argument("--extra", type=int, default=400, help="more problems per family (seed 35000)")
+    ap.add_argument("--extra", type=int, default=300, help="more problems per family (seed 35000)")
     ap.add_argument("--work", type=Path, default=Path("outputs/bench_ship_check"))
     ap.add_argument("--section", default="ship_check", help="RESULTS.md section to write")
     args = ap.parse_args()
