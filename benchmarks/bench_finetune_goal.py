@@ -4,7 +4,8 @@
 families for the stages that say so), fine-tunes copies of the shipped checkpoint with `python -m
 lerobot_avoid_everything.finetune` (`--stages`: ROPE alone, conservative DAgger alone, DAgger then ROPE, ROPE from
 camera views, ROPE at r = 0.5 or 0.2 on all four families, the stages on data planned to the nearest goal, and ROPE
-whose corrections keep progress on nearest-goal or four-family data; the learning rate held at 1e-4), picks each stage's
+whose corrections keep progress on nearest-goal or four-family data, with rollouts handed the data's or the test's
+goal; the learning rate held at 1e-4), picks each stage's
 checkpoint on validation problems of their own seed (34000, the stage's families: fewest sphere collisions, pooled,
 among the checkpoints at least as successful as the shipped one), and evaluates the shipped checkpoint and each
 stage's pick on the guard benchmark's test problems (seed 33000, 100 per family): fully observed on all four
@@ -107,6 +108,28 @@ STAGES = {  # key: Stage
         "ROPE r = 0.5, four families, corrections keep progress",
         ["--method=rope", "--rope.ratio=0.5", "--rope.correction_keeps_progress=true"],
         ALL,
+    ),
+    # The nearest-goal stage's data, of all four families: its cubby gains kept (nearest-goal demonstrations go
+    # around), dresser in the data ("ship_check": the two-family stage loses dresser success).
+    "rope_four_nearest_progress": Stage(
+        "ROPE r = 0.5, four families' nearest-goal data, corrections keep progress",
+        ["--method=rope", "--rope.ratio=0.5", "--rope.correction_keeps_progress=true"],
+        ALL,
+        "nearest",
+    ),
+    # The nearest-goal stage with its rollouts handed the goal every test hands (`task.choose_goal`'s default,
+    # `RopeConfig.rollout_goal_rule`), the imitation part still the data's goal: is the goal mismatch what stops
+    # validation improving while ROPE's own rollouts do?
+    "rope_nearest_progress_test_goals": Stage(
+        "ROPE r = 0.5, nearest-goal data, corrections keep progress, rollouts handed the test's goal",
+        [
+            "--method=rope",
+            "--rope.ratio=0.5",
+            "--rope.correction_keeps_progress=true",
+            "--rope.rollout_goal_rule=least_blocked",
+        ],
+        TWO,
+        "nearest",
     ),
     "dagger_nearest": Stage(
         "DAgger (2 cm), nearest-goal data", ["--method=dagger", *DAGGER, "--dagger.rounds=2"], TWO, "nearest"

@@ -10,6 +10,7 @@ hold a fraction `ratio` of corrections (`RopeBuffers.pop_batch`).
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import torch
@@ -20,10 +21,11 @@ from lerobot_avoid_everything.collision.batched import sphere_clearances
 from lerobot_avoid_everything.contract import OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS, OBS_TARGET
 from lerobot_avoid_everything.geometry.camera import DEPTH_CLOUD_POINTS, random_camera_views
 from lerobot_avoid_everything.robot import constants as C
-from lerobot_avoid_everything.task import is_reached, pose_errors_batched
+from lerobot_avoid_everything.task import GOAL_RULES, is_reached, pose_errors_batched
 
 # What a sample's problem carries, copied with each of its states. The goal configuration stays the problem's
-# (chosen once per target, `task.choose_goal`): a rollout from a dataset state is handed its episode's goal.
+# (chosen once per target, `task.choose_goal`): a rollout from a dataset state is handed its episode's goal, or
+# with `rollout_goal_rule` the goal that rule gives its episode's problem.
 PROBLEM_KEYS = (OBS_TARGET, OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS)
 SAMPLE_KEYS = (OBS_STATE, ACTION, *PROBLEM_KEYS)
 
@@ -57,6 +59,11 @@ class RopeConfig:
     # True also keeps the hand no farther from the target than the colliding step (`PROGRESS_TOLERANCE`);
     # measured at r = 0.5, it keeps the reach and success the hinge alone trades away ("finetune_progress").
     correction_keeps_progress: bool = False
+    # Rollouts are handed their episode's recorded goal. Data planned to another rule than the one every test
+    # hands the policy (`--goal-rule nearest` data, tested with `task.choose_goal`'s default) then corrects the
+    # network's collisions on its way to goals it is never handed. A rule name hands each rollout that rule's goal
+    # for its episode's start (`episode_goals`); the corrections carry it, the imitation part keeps the data's.
+    rollout_goal_rule: str | None = None
 
     def __post_init__(self):
         if not 0.0 <= self.ratio <= 1.0:
@@ -66,6 +73,10 @@ class RopeConfig:
                 raise ValueError(f"`rope.{name}` must be >= 1, got {getattr(self, name)}")
         if not (self.correction_lr > 0 and self.clearance >= 0 and self.max_penetration > 0):
             raise ValueError("`rope.correction_lr` and `rope.max_penetration` must be > 0, `rope.clearance` >= 0")
+        if self.rollout_goal_rule is not None and self.rollout_goal_rule not in GOAL_RULES:
+            raise ValueError(
+                f"`rope.rollout_goal_rule` must be one of {tuple(GOAL_RULES)}, got {self.rollout_goal_rule!r}"
+            )
 
 
 PROGRESS_TOLERANCE = 0.001  # m a correction that keeps progress may leave the hand farther from the target
@@ -116,6 +127,37 @@ def correct_configurations(
     with torch.no_grad():
         done, _ = check(x)
     return x.detach(), done & (depth <= cfg.max_penetration)
+
+
+def episode_goals(root, rule: str) -> Tensor:
+    """`(num_episodes, 7)`, row `e` the goal `task.choose_goal(rule)` gives episode `e`'s problem (its first
+    frame's start, target and scene primitives, fully observed), as a test would hand it; an episode whose
+    target has no admissible goal by the rule keeps its recorded one."""
+    import json
+    from pathlib import Path
+
+    import numpy as np
+
+    from lerobot_avoid_everything.data.frames import read_frames
+    from lerobot_avoid_everything.task import NoAdmissibleGoalError, choose_goal, observed_checker
+
+    if OBS_GOAL not in json.loads((Path(root) / "meta" / "info.json").read_text())["features"]:
+        raise ValueError(f"{root} records no `{OBS_GOAL}` (built before goals were): no goal to hand rollouts instead")
+    f = read_frames(
+        root, ["episode_index", "frame_index", OBS_STATE, OBS_TARGET, OBS_GOAL, OBS_SCENE_CUBOIDS, OBS_SCENE_CYLINDERS]
+    )
+    first = np.flatnonzero(f["frame_index"] == 0)
+    first = first[np.argsort(f["episode_index"][first], kind="stable")]
+    if not np.array_equal(f["episode_index"][first], np.arange(len(first))):
+        raise ValueError(f"{root}: episodes are not numbered 0..{len(first) - 1}, each with a frame 0")
+    goals = f[OBS_GOAL][first].astype(np.float64)
+    for e, i in enumerate(first):
+        checker = observed_checker(f[OBS_SCENE_CUBOIDS][i], f[OBS_SCENE_CYLINDERS][i].reshape(-1, 9))
+        with contextlib.suppress(NoAdmissibleGoalError):  # the recorded goal stays
+            goals[e] = choose_goal(
+                f[OBS_TARGET][i].astype(np.float64), f[OBS_STATE][i].astype(np.float64), checker, rule
+            )
+    return torch.as_tensor(goals, dtype=torch.float32)
 
 
 def reached(q: Tensor, target: Tensor) -> Tensor:
@@ -196,9 +238,11 @@ class RopeBuffers:
     def __len__(self) -> int:
         return self._size(self.corrected) + self._size(self.free)
 
-    def collect(self, policy, batch: dict[str, Tensor]) -> None:
-        """One round of lines 7–23 of Algorithm 1 for a batch of dataset samples."""
-        out = rollout(policy, batch, self.cfg.horizon)
+    def collect(self, policy, batch: dict[str, Tensor], goal: Tensor | None = None) -> None:
+        """One round of lines 7–23 of Algorithm 1 for a batch of dataset samples; `goal (B, 7)`, when given, is
+        what the rollouts and their corrections are handed instead of the samples' own (`rollout_goal_rule`)."""
+        handed = batch if goal is None else {**batch, OBS_GOAL: goal}
+        out = rollout(policy, handed, self.cfg.horizon)
         B = len(out["steps"])
         self.stats["rollouts"] += B
         self.stats["collided"] += int(out["collided"].sum())
@@ -224,7 +268,7 @@ class RopeBuffers:
                 self.corrected[OBS_STATE].append(prev[ok])
                 self.corrected[ACTION].append(fixed[ok].float())
                 for k in (k for k in self.keys if k in PROBLEM_KEYS):
-                    self.corrected[k].append(cpu[k][keep])
+                    self.corrected[k].append(handed[k].detach().float().cpu()[keep])
         free = torch.arange(B) if self.cfg.keep_collided_samples else (~out["collided"]).nonzero()[:, 0].cpu()
         if len(free):
             for k in self.keys:

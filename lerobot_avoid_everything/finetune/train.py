@@ -34,7 +34,7 @@ from lerobot.configs import parser
 from lerobot.configs.train import TrainPipelineConfig
 
 from lerobot_avoid_everything.finetune.dagger import DaggerConfig, relabel_jobs, run_expert, states_of, write_relabelled
-from lerobot_avoid_everything.finetune.rope import RopeBuffers, RopeConfig, rollout, sample_keys
+from lerobot_avoid_everything.finetune.rope import RopeBuffers, RopeConfig, episode_goals, rollout, sample_keys
 
 METHODS = ("rope", "dagger", "dagger_rope")
 STATE_FILE = "finetune_state.json"
@@ -315,9 +315,13 @@ class Finetuner:
         rc = self.cfg.rope
         buffers = RopeBuffers(rc, sample_keys(self.dataset.meta.features))
         starts = self.loader([self.dataset], min(rc.rollout_batch_size, len(self.dataset)))
+        goals = None
+        if rc.rollout_goal_rule is not None:
+            goals = episode_goals(self.dataset.root, rc.rollout_goal_rule).to(self.device)
         idle = 0
         while not self.out_of_budget():
-            buffers.collect(self.model, self.to_device(next(starts)))
+            batch = self.to_device(next(starts))
+            buffers.collect(self.model, batch, None if goals is None else goals[batch["episode_index"].long()])
             ready = self.everyone(buffers.ready(self.cfg.batch_size))  # an update only when every process has a batch
             idle = 0 if ready else idle + 1
             if idle >= rc.max_idle_rounds:  # e.g. a policy that no longer collides cannot fill r · b corrections

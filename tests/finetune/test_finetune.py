@@ -319,3 +319,42 @@ def test_camera_share_rollouts_read_only_what_the_camera_sees(cubby_dataset, tin
     to_box = scene_sdf(clouds, cub[:1, :1].double().expand(len(clouds), -1, -1), no_cylinders)
     to_wall = scene_sdf(clouds, cub[:1, 1:2].double().expand(len(clouds), -1, -1), no_cylinders)
     assert bool((to_wall.abs() < 1e-4).all()) and bool((to_box.abs() > 0.05).all())
+
+
+def test_rollouts_can_be_handed_the_goal_a_test_would_hand(cubby_dataset, tiny_overrides, scene_policy):
+    """`episode_goals` gives each episode the goal `task.choose_goal` gives its problem: on data planned to the
+    default rule, the recorded goals. Handed another rule's goals, the rollouts read them and the corrections
+    carry them, while the samples kept for imitation keep the goal their expert action was planned to."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_avoid_everything.finetune.rope import episode_goals, sample_keys
+
+    root, repo_id = cubby_dataset
+    ds = LeRobotDataset(repo_id, root=root)
+    recorded = torch.stack([ds[int(i)][OBS_GOAL] for i in ds.meta.episodes["dataset_from_index"]])
+    torch.testing.assert_close(episode_goals(root, "least_blocked"), recorded, atol=1e-4, rtol=0)
+    with pytest.raises(ValueError, match="rollout_goal_rule"):
+        RopeConfig(rollout_goal_rule="farthest")
+
+    batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=4)))
+    handed = batch[OBS_GOAL] + 0.01  # a goal unlike the data's
+    policy = scene_policy(**tiny_overrides, deterministic=True, guard=False).eval()
+    with torch.no_grad():
+        policy.model.head.bias.fill_(2.0)
+        hand = frame_pose(policy.predict_action_chunk({**batch, OBS_GOAL: handed})[:, 0].double())[:, :3, 3].float()
+    cuboids = batch[OBS_SCENE_CUBOIDS].clone()
+    for i in range(4):  # a shallow graze: a 2 cm box centred 2 cm below the hand
+        cuboids[i, int((cuboids[i] != 0).any(-1).sum())] = torch.tensor(
+            [hand[i, 0], hand[i, 1], hand[i, 2] - 0.02, 1, 0, 0, 0, 0.02, 0.02, 0.02]
+        )
+    batch[OBS_SCENE_CUBOIDS] = cuboids
+    read = []
+    predict = policy.predict_action_chunk
+    policy.predict_action_chunk = lambda b: read.append(b[OBS_GOAL].clone()) or predict(b)
+    buffers = RopeBuffers(RopeConfig(keep_collided_samples=True), sample_keys(ds.meta.features))
+    buffers.collect(policy, batch, handed)
+    assert read and all(any(torch.equal(g, h) for h in handed) for r in read for g in r)
+    assert buffers.stats["corrected"] >= 1, buffers.stats
+    for g in torch.cat(buffers.corrected[OBS_GOAL]):
+        assert any(torch.allclose(g, h) for h in handed) and not any(torch.allclose(g, d) for d in batch[OBS_GOAL])
+    torch.testing.assert_close(torch.cat(buffers.free[OBS_GOAL]), batch[OBS_GOAL].float())
