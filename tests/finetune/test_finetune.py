@@ -321,7 +321,7 @@ def test_camera_share_rollouts_read_only_what_the_camera_sees(cubby_dataset, tin
     assert bool((to_wall.abs() < 1e-4).all()) and bool((to_box.abs() > 0.05).all())
 
 
-def test_rollouts_can_be_handed_the_goal_a_test_would_hand(cubby_dataset, tiny_overrides, scene_policy):
+def test_rollouts_can_be_handed_the_goal_a_test_would_hand(cubby_dataset, tiny_overrides, scene_policy, tmp_path):
     """`episode_goals` gives each episode the goal `task.choose_goal` gives its problem: on data planned to the
     default rule, the recorded goals. Handed another rule's goals, the rollouts read them and the corrections
     carry them, while the samples kept for imitation keep the goal their expert action was planned to."""
@@ -335,6 +335,10 @@ def test_rollouts_can_be_handed_the_goal_a_test_would_hand(cubby_dataset, tiny_o
     torch.testing.assert_close(episode_goals(root, "least_blocked"), recorded, atol=1e-4, rtol=0)
     with pytest.raises(ValueError, match="rollout_goal_rule"):
         RopeConfig(rollout_goal_rule="farthest")
+    (tmp_path / "meta").mkdir()
+    (tmp_path / "meta" / "info.json").write_text(json.dumps({"features": {OBS_STATE: {}}}))
+    with pytest.raises(ValueError, match=OBS_GOAL):  # a dataset built before goals were recorded
+        episode_goals(tmp_path, "least_blocked")
 
     batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=4)))
     handed = batch[OBS_GOAL] + 0.01  # a goal unlike the data's
