@@ -10,9 +10,9 @@ Each problem is then a pair: for every family and type, both rates, the paired d
 (Wald, on the per-problem differences) and McNemar's exact two-sided p (which only the problems where the two
 checkpoints differ move), for success and for sphere collisions.
 
-The rule it applies, written beside the table: a candidate is *shippable* when no family x type, fully observed or
-from depth, and neither pool (every fully observed problem, every depth one) loses success significantly (p <
-0.05), and at least one pool gains success or cuts sphere collisions significantly. Evaluations land under
+The rule it applies, written beside the table: a candidate is *shippable* when no row of it loses success
+significantly (p < 0.05): no family x type and no family, fully observed or from depth, and neither pool (every fully
+observed problem, every depth one); and at least one pool gains success or cuts sphere collisions significantly. Evaluations land under
 `outputs/bench_ship_check/eval/` (a rerun reuses the finished ones; link another benchmark's evaluations of the same
 checkpoint, problems and seed there to skip them) and the tables in RESULTS.md, section `--section`.
 """
@@ -77,11 +77,12 @@ def _diff(c: dict) -> str:
     return f"{c['diff']:+.0f} [{c['lo']:+.0f}, {c['hi']:+.0f}], p = {c['p']:.2g}"
 
 
-def verdict(types: dict[str, tuple[list, list]], pools: dict[str, tuple[list, list]]) -> tuple[bool, list[str]]:
-    """The rule above on `types` (family x type rows) and `pools` (one per observation), each `name: (shipped
-    episodes, candidate episodes)`: whether the candidate is shippable, and why, one line per reason."""
+def verdict(groups: dict[str, tuple[list, list]], pools: dict[str, tuple[list, list]]) -> tuple[bool, list[str]]:
+    """The rule above on `groups` (the family x type rows and the family rows) and `pools` (one per observation),
+    each `name: (shipped episodes, candidate episodes)`: whether the candidate is shippable, and why, one line per
+    reason."""
     why = []
-    for name, (a, b) in {**types, **pools}.items():
+    for name, (a, b) in {**groups, **pools}.items():
         c = paired(a, b, "success")
         if c["diff"] < 0 and c["p"] < ALPHA:
             why.append(f"loses success on {name}: {_diff(c)}")
@@ -92,7 +93,7 @@ def verdict(types: dict[str, tuple[list, list]], pools: dict[str, tuple[list, li
         gains += [f"{name}: collisions {_diff(k)}"] if k["diff"] < 0 and k["p"] < ALPHA else []
     if not gains:
         why.append("no pool gains success or cuts collisions significantly")
-    return not why, why or [*gains, "no family x type nor pool loses success significantly"]
+    return not why, why or [*gains, "no family x type, family nor pool loses success significantly"]
 
 
 HEAD = (
@@ -116,22 +117,23 @@ def by_type(a: list[dict], b: list[dict]) -> dict[str, tuple[list, list]]:
 
 def compare(plan: list[tuple[str, str]], shipped: dict, candidate: dict) -> tuple[bool, list[str], str]:
     """The verdict, its reasons and the table: a row per family x type, per family, and per observation pooled."""
-    types, pools, rows = {}, {}, []
+    groups, pools, rows = {}, {}, []
     for obs in ("scene", "depth"):
         pool_a, pool_b = [], []
         for family in (f for f, o in plan if o == obs):
             a, b = shipped[family, obs], candidate[family, obs]
             name = family if obs == "scene" else f"{family} from depth"
             for t, pair in by_type(a, b).items():
-                types[f"{name}, {t}"] = pair
+                groups[f"{name}, {t}"] = pair
                 rows.append(row(f"{name}, {t}", *pair))
+            groups[name] = (a, b)
             rows.append(row(f"**{name}**", a, b))
             pool_a, pool_b = pool_a + a, pool_b + b
         if pool_a:
             name = "all, fully observed" if obs == "scene" else "all, from depth"
             pools[name] = (pool_a, pool_b)
             rows.append(row(f"**{name}**", pool_a, pool_b))
-    ok, why = verdict(types, pools)
+    ok, why = verdict(groups, pools)
     return ok, why, HEAD + "\n" + "\n".join(rows)
 
 
@@ -168,8 +170,8 @@ and finetune tables' test problems, and {args.extra} of seed {EXTRA_SEED}), the 
 alone, the 70-step protocol: fully observed on four families, from the depth camera on tabletop and cubby. Rates with
 95 % Wilson intervals; differences are the candidate's minus the shipped checkpoint's, in points, with a 95 % Wald
 interval on the per-problem differences and McNemar's exact two-sided p (only the problems where the two differ
-count). Shippable: no family x type and neither pool (fully observed, from depth) loses success at p < {ALPHA}, and
-at least one pool gains success or cuts sphere collisions at p < {ALPHA}. Each row is its own test: the more rows,
+count). Shippable: no row loses success at p < {ALPHA} (no family x type, no family and neither pool: fully observed,
+from depth), and at least one pool gains success or cuts sphere collisions at p < {ALPHA}. Each row is its own test: the more rows,
 the likelier a chance loss somewhere, which errs on the side of keeping the shipped checkpoint.
 
 {(chr(10) * 2).join(parts)}

@@ -3,7 +3,7 @@ the rule that decides whether a fine-tuned checkpoint replaces the shipped one."
 
 import pytest
 
-from benchmarks.bench_ship_check import paired, verdict
+from benchmarks.bench_ship_check import TYPES, _diff, compare, paired, verdict
 
 
 def _eps(successes: list[bool], family: str = "cubby", problem_type: str = "neutral-goal") -> list[dict]:
@@ -44,3 +44,19 @@ def test_a_candidate_that_loses_one_type_is_not_shipped_however_much_it_gains_el
     same = (_eps([True, False] * 20), _eps([True, False] * 20))
     ok, why = verdict({"cubby, neutral-goal": same}, {"all": same})
     assert not ok and "no pool" in why[0]
+
+
+def test_a_family_that_loses_a_little_on_every_type_is_not_shipped():
+    # Four of ten problems lost on each dresser type: no type alone is significant (p = 0.125), the family is
+    # (p = 5e-4); cubby's gains keep the pool from losing.
+    shipped = sum((_eps([True] * 10, "dresser", t) for t in TYPES), [])
+    cand = sum((_eps([True] * 6 + [False] * 4, "dresser", t) for t in TYPES), [])
+    plan = [("cubby", "scene"), ("dresser", "scene")]
+    ok, why, table = compare(
+        plan,
+        {("cubby", "scene"): sum((_eps([False] * 10, "cubby", t) for t in TYPES), []), ("dresser", "scene"): shipped},
+        {("cubby", "scene"): sum((_eps([True] * 10, "cubby", t) for t in TYPES), []), ("dresser", "scene"): cand},
+    )
+    assert all(paired(_eps([True] * 10), _eps([True] * 6 + [False] * 4), "success")["p"] > 0.05 for _ in TYPES)
+    assert not ok and why == [f"loses success on dresser: {_diff(paired(shipped, cand, 'success'))}"]
+    assert "| **dresser** |" in table

@@ -1,0 +1,115 @@
+"""WiSE-FT between the shipped checkpoint and a fine-tuning of it (issue "The network itself collides less"): does a
+mix of the two keep the fine-tuning's cubby gains and the shipped checkpoint's dresser?
+
+RESULTS "ship_check": the progress stage of "finetune_progress_long" cuts cubby collisions and doubles its gain from
+depth, but loses dresser success, a family outside its data. Weight-space interpolation toward the network it
+started from (`finetune.interpolate`; Wortsman et al., CVPR 2022) is the known remedy for what fine-tuning forgets.
+
+`python benchmarks/bench_finetune_interpolate.py` fine-tunes `--stage` (a stage of `bench_finetune_goal`, on its data,
+with its flags) for `--updates`, mixes its last checkpoint with the shipped one at each of `--alphas`, and runs every
+mix and both ends on validation problems (seed 34000, `--validation-problems` per family, fully observed, the network
+alone) of all four families: the loss to undo is on a family the stage's own validation does not hold. The pick is
+`bench_finetune_goal`'s rule (fewest pooled sphere collisions among those at least as successful as the shipped
+checkpoint; the smaller alpha on a tie). Its test figures come from `bench_ship_check.py --candidate` (paired with
+the shipped checkpoint, the test problems and 300 more per family), whose command the section gives. Everything lands
+under `outputs/bench_finetune_interpolate/` (a rerun reuses what is finished) and in RESULTS.md, section
+`--section`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from _results import machine, write_section  # noqa: E402
+from bench_finetune import finetune  # noqa: E402
+from bench_finetune_goal import COMMON, DATA_SEED, FAMILIES, STAGES, VALIDATION_SEED, choose, data, pooled  # noqa: E402
+from bench_guard import _rate  # noqa: E402
+from bench_guard import evaluate as run_eval  # noqa: E402
+
+from lerobot_avoid_everything.checkpoints import CPU_CHECKPOINT  # noqa: E402
+from lerobot_avoid_everything.finetune.interpolate import interpolate_checkpoint  # noqa: E402
+
+
+def validate(ckpt: Path, out: Path, n: int) -> dict[str, dict]:
+    """The checkpoint on `n` validation problems of each family, and pooled ("all")."""
+    per = {
+        f: run_eval(str(ckpt), f, "scene", n, ("policy",), out / f"{f}_validation", VALIDATION_SEED) for f in FAMILIES
+    }
+    return {**{f: pooled([r]) for f, r in per.items()}, "all": pooled(list(per.values()))}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--stage", default="rope_nearest_progress", choices=list(STAGES))
+    ap.add_argument("--updates", type=int, default=450, help="the stage's policy updates")
+    ap.add_argument("--every", type=int, default=150, help="a checkpoint every K updates (as finetune_progress_long)")
+    ap.add_argument("--alphas", type=float, nargs="+", default=[0.25, 0.5, 0.75], help="weights of the fine-tuning")
+    ap.add_argument("--scenes", type=int, default=160)
+    ap.add_argument("--problems-per-scene", type=int, default=4)
+    ap.add_argument("--validation-problems", type=int, default=100, help="per family")
+    ap.add_argument("--work", type=Path, default=Path("outputs/bench_finetune_interpolate"))
+    ap.add_argument("--section", default="finetune_interpolate", help="RESULTS.md section to write")
+    args = ap.parse_args()
+    work = args.work.resolve()
+    stage = STAGES[args.stage]
+
+    dataset = data(work, args.scenes, args.problems_per_scene, stage.families, stage.goal_rule)
+    flags = [*COMMON, *stage.flags, f"--steps={args.updates}", f"--save_freq={args.every}"]
+    print(f"fine-tuning: {stage.label}", flush=True)
+    tuned, seconds, _ = finetune(CPU_CHECKPOINT, dataset, work / args.stage, flags)
+    checkpoints = {0.0: CPU_CHECKPOINT, 1.0: tuned}
+    for alpha in sorted(set(args.alphas) - {0.0, 1.0}):
+        out = work / "mixes" / f"{args.stage}_{alpha:g}"
+        checkpoints[alpha] = (
+            out if (out / "model.safetensors").exists() else interpolate_checkpoint(CPU_CHECKPOINT, tuned, alpha, out)
+        )
+    checkpoints = dict(sorted(checkpoints.items()))
+    validation = {
+        a: validate(c, work / "eval" / ("shipped" if a == 0 else f"{args.stage}_{a:g}"), args.validation_problems)
+        for a, c in checkpoints.items()
+    }
+    chosen = choose({a: v["all"] for a, v in validation.items()})
+    (work / f"pick_{args.stage}.json").write_text(
+        json.dumps({"alpha": chosen, "checkpoint": str(checkpoints[chosen])}, indent=1)
+    )
+
+    head = ["alpha (weight of the fine-tuning)"]
+    head += [f"{f} {m} %" for f in FAMILIES for m in ("success", "collisions")]
+    head += ["all success % [95 %]", "all collisions % [95 %]", "chosen"]
+    rows = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+    for a, v in validation.items():
+        name = {0.0: "0 (shipped)", 1.0: f"1 ({args.updates} updates)"}.get(a, f"{a:g}")
+        cells = [name]
+        for f in FAMILIES:
+            cells += [f"{v[f]['success_pct']:.0f}", f"{v[f]['collision_pct']:.0f}"]
+        cells += [_rate(v["all"]["episodes"], "success"), _rate(v["all"]["episodes"], "sphere_collision")]
+        cells.append("**yes**" if a == chosen else "")
+        rows.append("| " + " | ".join(cells) + " |")
+    label = f"{stage.label}, {args.updates} updates, mixed at alpha = {chosen:g}"
+    md = f"""## WiSE-FT: the shipped checkpoint and a fine-tuning of it, mixed in weight space (issue "The network itself collides less")
+
+Machine: {machine()}. Command: `python benchmarks/bench_finetune_interpolate.py --stage {args.stage} --updates
+{args.updates} --every {args.every} --alphas {" ".join(f"{a:g}" for a in args.alphas)} --validation-problems {args.validation_problems} --section
+{args.section}`. The stage: "{stage.label}" (`bench_finetune_goal`), {args.scenes * args.problems_per_scene} expert
+problems on {args.scenes} scenes (seed {DATA_SEED}) of {stage.families.replace(",", ", ")}, `python -m
+lerobot_avoid_everything.finetune --policy.path=<shipped> {" ".join(flags)}` ({seconds / 60:.0f} min here). Each mix:
+`python -m lerobot_avoid_everything.finetune.interpolate <shipped> <stage> --alpha A`, every weight (1 - A) x
+shipped + A x fine-tuned. Validation: seed {VALIDATION_SEED}, {args.validation_problems} problems per family of all four
+families, fully observed, the network alone, the 70-step protocol; success and sphere-collision rates in %, the pooled
+ones with 95 % Wilson intervals. Pick: the fewest pooled collisions among the mixes at least as successful as the
+shipped checkpoint. Its test figures: `python benchmarks/bench_ship_check.py --candidate '{label}=<mix>'`.
+
+{chr(10).join(rows)}
+"""
+    write_section(args.section, md)
+    print(md)
+    print(f"pick: alpha = {chosen:g}, {checkpoints[chosen]}")
+
+
+if __name__ == "__main__":
+    main()
