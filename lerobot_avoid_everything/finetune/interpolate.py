@@ -5,7 +5,8 @@ Why here: ROPE fine-tunes on the families of its data, and a family it does not 
 checkpoint knew (RESULTS "ship_check": dresser). Fine-tunings that start from one checkpoint stay in one basin, so
 the points between them are networks too, and WiSE-FT found them keeping the base's robustness to what the
 fine-tuning data lacks while keeping most of the fine-tuning's gain. `alpha` is chosen on validation problems
-(`benchmarks/bench_finetune_interpolate.py`), never on test ones.
+(`benchmarks/bench_finetune_interpolate.py`), never on test ones. Measured here (RESULTS "ship_check_interpolate"), it
+gives back a third of that dresser loss and keeps the cubby gains, which is not enough to ship it.
 
 `python -m lerobot_avoid_everything.finetune.interpolate BASE FINETUNED --alpha A --out DIR` writes a complete
 checkpoint folder (`policy.loading.CHECKPOINT_FILES`): the fine-tuned one's configuration and processors, the
