@@ -26,7 +26,11 @@ class FrankaPandaConfig(RobotConfig):
     fci_ip: str = "172.16.0.2"
     # Real-time scheduling of libfranka's control thread. Off only for simulators and non-RT kernels.
     realtime: bool = True
-    # franky's scaling of the Panda's velocity/acceleration/jerk limits for every motion it generates.
+    # The fraction of the Panda's velocity, acceleration and jerk limits the arm moves at: franky's scaling of
+    # every motion it generates, and the safety layer's per-tick bound on each command. One number for both: a
+    # command bound above franky's lets the commands run ahead of the arm, so the arm is sent where the run-time
+    # guard, which checks the motion from the joint reading, did not look (a guarded reach then entered the box
+    # it was shown, tests/real/test_franka.py).
     dynamics_factor: float = 0.2
 
     # --- depth cameras (LeRobot camera configs, e.g. intelrealsense with use_depth=true) ---
@@ -36,7 +40,6 @@ class FrankaPandaConfig(RobotConfig):
 
     # --- safety (real.safety): applied to every send_action, never bypassed ---
     control_rate_hz: float = 25.0  # the tick the per-step limits are derived for
-    speed_fraction: float = 0.5  # of the Panda's velocity and acceleration limits
     max_input_age_s: float = 0.2  # watchdog: newest depth frame and the observation behind an action
     home_q: tuple[float, ...] = HOME_Q
 
@@ -46,8 +49,6 @@ class FrankaPandaConfig(RobotConfig):
         # input age switches the watchdog off.
         if not 1.0 <= self.control_rate_hz <= 1000.0:
             raise ValueError(f"control_rate_hz must be in [1, 1000] Hz, got {self.control_rate_hz}")
-        if not 0 < self.speed_fraction <= 1:
-            raise ValueError(f"speed_fraction must be in (0, 1], got {self.speed_fraction}")
         if not 0 < self.dynamics_factor <= 1:
             raise ValueError(f"dynamics_factor must be in (0, 1], got {self.dynamics_factor}")
         if not 0 < self.max_input_age_s <= 1.0:

@@ -53,7 +53,7 @@ class FrankaPanda(Robot):
         super().__init__(config)
         self.config = config
         self.cameras = make_cameras_from_configs(config.cameras)
-        self.limits = StepLimits(dt=1.0 / config.control_rate_hz, speed_fraction=config.speed_fraction)
+        self.limits = StepLimits(dt=1.0 / config.control_rate_hz, speed_fraction=config.dynamics_factor)
         self._arm = None
         self._limiter: StepLimiter | None = None
         self._obs_time: float | None = None

@@ -37,6 +37,7 @@ from lerobot_avoid_everything.real.safety import (
     StepLimiter,
     StepLimits,
     UnsafeCommandError,
+    check_reading,
     real_joint_array,
 )
 from lerobot_avoid_everything.robot import constants as C
@@ -314,7 +315,7 @@ class DryRunSession:
             robot_margin=cfg.robot_margin,
             seed=cfg.seed,
         )
-        limits = StepLimits(dt=1.0 / cfg.rate_hz, speed_fraction=cfg.robot.speed_fraction)
+        limits = StepLimits(dt=1.0 / cfg.rate_hz, speed_fraction=cfg.robot.dynamics_factor)
         self.limiter = StepLimiter(limits, self.env.data.qpos[:7])
 
     def observe(self) -> tuple[np.ndarray, np.ndarray, float]:
@@ -348,6 +349,12 @@ def control_loop(
     while time.perf_counter() - start < timeout_s:
         t0 = time.perf_counter()
         q, cloud, camera_s = session.observe()
+        try:
+            # The limiter's own rule for a reading; past it the policy would refuse the batch with a ValueError.
+            check_reading(q)
+        except UnsafeCommandError as e:
+            logger.error("bad joint reading, nothing sent: %s", e)
+            return f"refused: {e}"
         if session.goal is None:
             try:
                 session.goal = choose_goal(session.target, q, observed_checker(cloud=cloud))
@@ -441,10 +448,15 @@ def run(cfg: ReachConfig) -> dict:
     session = DryRunSession(cfg) if cfg.dry_run else ArmSession(cfg)
     ticks: list[dict] = []
     stop_reason = "crashed"
+    close_error = None
     try:
         stop_reason = control_loop(session, policy, cfg.rate_hz, cfg.timeout_s, ticks, cfg.max_held_ticks)
     finally:
-        session.close()
+        try:
+            session.close()
+        except Exception as e:  # raised below, once the finished ticks are written
+            close_error = e
+            stop_reason += f"; closing the session failed: {e}"
         result = {
             "summary": summarize(ticks, cfg.rate_hz, stop_reason),
             "ticks": ticks,
@@ -455,6 +467,8 @@ def run(cfg: ReachConfig) -> dict:
         if cfg.log_file is not None:  # written on every exit, a crash included
             cfg.log_file.parent.mkdir(parents=True, exist_ok=True)
             cfg.log_file.write_text(json.dumps(result, indent=1, default=str))
+    if close_error is not None:
+        raise close_error
     return result
 
 

@@ -47,6 +47,15 @@ def _config(camera_files, stall_after_s=None, **kw) -> FrankaPandaConfig:
     )
 
 
+def _run(cfg: ReachConfig, peer: FrankaSimPeer) -> dict:
+    """`reach.run`, with the peer's log on any error (what the simulated arm did is otherwise lost with it)."""
+    try:
+        return run(cfg)
+    except Exception as e:
+        e.add_note(f"franka-sim's log, last lines:\n{peer.log()[-3000:]}")
+        raise
+
+
 def _settled(robot: FrankaPanda, wait_s: float = 1.5, window_s: float = 0.4) -> float:
     """Largest joint motion (rad) over `window_s` after `wait_s` for the stop to finish (franka-sim runs slower
     than real time on a loaded 2-core machine: 0.6 s was not always enough)."""
@@ -56,10 +65,13 @@ def _settled(robot: FrankaPanda, wait_s: float = 1.5, window_s: float = 0.4) -> 
     return float(np.abs(robot.joint_positions() - q0).max())
 
 
-def test_control_loop_moves_the_arm_within_the_step_limits(peer, camera_files, tiny_checkpoint):
+def test_control_loop_moves_the_arm_within_the_step_limits(peer, camera_files, tiny_checkpoint, tmp_path):
     _, _, problem = camera_files
+    # A network whose every step leans the arm back, away from the cubby in front, faster than the step limits
+    # allow: the limiter has to act, and the motion is the same on every machine.
+    backward = _constant_step_checkpoint(tiny_checkpoint, tmp_path, [0.0, -2.0, 0.0, 0.0, 0.0, 0.0, 0.0], "back")
     cfg = ReachConfig(
-        policy_path=str(tiny_checkpoint),
+        policy_path=str(backward),
         target=list(problem.target),
         rate_hz=10.0,
         timeout_s=3.0,
@@ -67,13 +79,13 @@ def test_control_loop_moves_the_arm_within_the_step_limits(peer, camera_files, t
         # 0.2 s watchdog (which then rightly stops the loop: tested below).
         robot=_config(camera_files, control_rate_hz=10.0, max_input_age_s=1.0),
     )
-    result = run(cfg)
+    result = _run(cfg, peer)
     ticks = result["ticks"]
     assert len(ticks) >= 10, result["summary"]
     q = np.array([t["q"] for t in ticks])
     assert np.abs(q[-1] - q[0]).max() > 0.01, ("the arm did not move", result["summary"], peer.log()[-2000:])
     sent = np.array([ticks[0]["q"]] + [t["sent_q"] for t in ticks])
-    limits = StepLimits(dt=1 / 10.0, speed_fraction=cfg.robot.speed_fraction)
+    limits = StepLimits(dt=1 / 10.0, speed_fraction=cfg.robot.dynamics_factor)
     steps = np.diff(sent, axis=0)
     # At most a tick's worth of motion per command (the acceleration bound is timed by the limiter's own clock:
     # tests/real/test_safety_and_cloud.py).
@@ -95,7 +107,7 @@ def test_control_loop_stops_and_holds_when_the_camera_hangs(peer, camera_files, 
         # A bound above a loaded machine's slowest tick, so that it is the hung camera that trips the watchdog.
         robot=_config(camera_files, stall_after_s=1.5, control_rate_hz=10.0, max_input_age_s=0.5),
     )
-    result = run(cfg)
+    result = _run(cfg, peer)
     reason = result["summary"]["stop_reason"]
     assert reason.startswith("refused") and "camera 'front'" in reason, reason
     assert len(result["ticks"]) >= 3 and result["ticks"][-1]["t"] < 3.0  # stopped soon after the stall
@@ -199,19 +211,26 @@ def test_the_peer_binds_only_its_loopback_address(peer, camera_files):
         robot.disconnect()
 
 
-def _leaning_checkpoint(tiny_checkpoint, root: Path) -> Path:
-    """The tiny checkpoint with its head's bias set so that every step leans the arm forward and down."""
+def _constant_step_checkpoint(tiny_checkpoint, root: Path, step, name: str) -> Path:
+    """The tiny checkpoint with its head reduced to a bias: every call steps the arm by the same normalised joint
+    step `step`, whatever the trained weights (they differ from machine to machine) and whatever it observes."""
     import shutil
 
     import torch
     from safetensors.torch import load_file, save_file
 
-    out = root / "leaning"
+    out = root / name
     shutil.copytree(tiny_checkpoint, out)
     weights = load_file(out / "model.safetensors")
-    weights["model.head.bias"] = torch.tensor([0.0, 2.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    weights["model.head.weight"] = torch.zeros_like(weights["model.head.weight"])
+    weights["model.head.bias"] = torch.tensor(step, dtype=weights["model.head.bias"].dtype)
     save_file(weights, out / "model.safetensors")
     return out
+
+
+def _leaning_checkpoint(tiny_checkpoint, root: Path) -> Path:
+    """Every step leans the arm forward and down (joints 2 and 4)."""
+    return _constant_step_checkpoint(tiny_checkpoint, root, [0.0, 2.0, 0.0, 1.0, 0.0, 0.0, 0.0], "leaning")
 
 
 def test_a_guarded_reach_never_commands_the_arm_into_what_the_camera_shows(peer, tiny_checkpoint, tmp_path):
@@ -257,7 +276,7 @@ def test_a_guarded_reach_never_commands_the_arm_into_what_the_camera_shows(peer,
             robot=robot,
             log_file=tmp_path / f"guard_{guard}.json",
         )
-        return run(cfg)
+        return _run(cfg, peer)
 
     def entered(ticks) -> list[float]:
         """Per tick, the commanded configuration's clearance to that tick's cloud (sphere model), m: the loop's
@@ -275,18 +294,23 @@ def test_a_guarded_reach_never_commands_the_arm_into_what_the_camera_shows(peer,
     assert all(t["guard"] is None for t in unguarded["ticks"])
     guarded = reach(True)
     ticks = guarded["ticks"]
-    assert len(ticks) >= 10 and min(entered(ticks)) >= 0.0
+    assert len(ticks) >= 10, guarded["summary"]
+    clearance = entered(ticks)
+    worst = int(np.argmin(clearance))
+    assert clearance[worst] >= 0.0, (clearance[worst], ticks[worst], peer.log()[-2000:])
     assert any(t["guard"] != "clear" for t in ticks)  # it acted
     assert all(t["guard_reason"] for t in ticks if t["guard"] == "held")
     assert guarded["summary"]["guard"] and json.loads((tmp_path / "guard_True.json").read_text())["ticks"]
 
 
 def test_the_reach_loop_stops_after_the_guard_held_the_arm_for_max_held_ticks(tiny_checkpoint, tmp_path):
-    """Dry run (MuJoCo), a network leaning into the cubby and a guard margin no step can keep: every tick is held,
-    with its reason in the log, and the loop stops after `max_held_ticks` of them with a one-line reason."""
+    """Dry run (MuJoCo), a network leaning into the cubby and a guard margin no step can keep: once the arm is
+    within the margin of what the camera shows every tick is held, with its reason in the log, and the loop stops
+    after `max_held_ticks` of them with a one-line reason."""
     from lerobot_avoid_everything.real.reach import DryRunSession, PolicyStep, control_loop
 
-    cfg = ReachConfig(policy_path=str(tiny_checkpoint), dry_run=True, family="cubby", seed=2, rate_hz=10.0)
+    # Seed 5 starts the arm facing the cubby, so the lean drives into it.
+    cfg = ReachConfig(policy_path=str(tiny_checkpoint), dry_run=True, family="cubby", seed=5, rate_hz=10.0)
     policy = PolicyStep(str(_leaning_checkpoint(tiny_checkpoint, tmp_path)), guard=True)
     policy.policy.config.guard_cloud_margin = 0.2  # nearer than 20 cm to anything seen: no step may go nearer
     session = DryRunSession(cfg)
@@ -300,3 +324,24 @@ def test_the_reach_loop_stops_after_the_guard_held_the_arm_for_max_held_ticks(ti
     assert len(held) >= 3 and all(t["guard_reason"] for t in held)
     assert [t["guard"] for t in ticks[-3:]] == ["held"] * 3
     np.testing.assert_allclose(ticks[-1]["policy_q"], ticks[-1]["q"], atol=1e-6)  # held: the current configuration
+
+
+def test_a_joint_reading_past_its_limit_stops_the_loop_before_any_command(tiny_checkpoint):
+    """Dry run (MuJoCo) with joint 5 read 0.09 rad past its limit (an arm pushed past a stop, a bad encoder): the
+    loop stops at once with the joint named, nothing sent, instead of the policy's batch check crashing it."""
+    from lerobot_avoid_everything.real.reach import DryRunSession, PolicyStep, control_loop
+
+    cfg = ReachConfig(policy_path=str(tiny_checkpoint), dry_run=True, family="cubby", seed=2, rate_hz=10.0)
+    policy = PolicyStep(str(tiny_checkpoint), guard=True)
+    session = DryRunSession(cfg)
+    ticks: list[dict] = []
+    try:
+        q_start = session.limiter.q_cmd.copy()
+        session.env.data.qpos[4] = -2.99
+        reason = control_loop(session, policy, cfg.rate_hz, timeout_s=5.0, ticks=ticks)
+        q_cmd = session.limiter.q_cmd.copy()
+    finally:
+        session.close()
+    assert reason.startswith("refused: joint reading outside the joint limits: panda_joint5=-2.9900"), reason
+    assert ticks == []
+    np.testing.assert_array_equal(q_cmd, q_start)  # nothing was sent
