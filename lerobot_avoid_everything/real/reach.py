@@ -13,10 +13,11 @@ the paper ran ~25 Hz): read joints and the newest depth frames (camera), build t
 (`--guard`, on by default: the command is moved out of what the camera shows, or the arm held), send its next
 configuration through the robot's safety layer (send); then wait for the next tick. The per-tick latency of each
 stage and the guard's verdict are logged and summarised; the loop stops when the gripper reaches the target
-(1 cm, 15°, the paper's success thresholds), at `timeout_s`, when the safety layer refuses a command (the arm is
-then held), or when the guard has held the arm for `max_held_ticks` ticks in a row (nothing clear near what the
-policy asks for). The per-tick log is written on every exit. The dry run renders the depth camera of a MuJoCo
-scene every tick and applies the same cloud pipeline and the same safety checks to a simulated arm.
+(1 cm, 15°, the paper's success thresholds), at `timeout_s`, when the safety layer refuses a command or a joint
+reading (the arm is then held), or when the guard has held the arm for `max_held_ticks` ticks in a row (nothing
+clear near what the policy asks for). The per-tick log is written on every exit. The dry run renders the depth
+camera of a MuJoCo scene every tick and applies the same cloud pipeline and the same safety checks to a simulated
+arm.
 """
 
 from __future__ import annotations
@@ -338,9 +339,9 @@ class DryRunSession:
 def control_loop(
     session, policy: PolicyStep, rate_hz: float, timeout_s: float, ticks: list[dict], max_held_ticks: int = 25
 ) -> str:
-    """Run ticks until reached, timeout, a refused command (the arm is then held) or `max_held_ticks` ticks in a
-    row that the guard held; appends one record per tick to `ticks` (so a crash keeps the finished ones) and
-    returns why it stopped. Without a `session.goal`, the rule chooses it on the first tick from the joints and
+    """Run ticks until reached, timeout, a refused command or joint reading (the arm is then held) or
+    `max_held_ticks` ticks in a row that the guard held; appends one record per tick to `ticks` (so a crash keeps
+    the finished ones) and returns why it stopped. Without a `session.goal`, the rule chooses it on the first tick from the joints and
     the cloud (`task.choose_goal`), once for the reach; a target with no admissible goal stops the loop before any
     command is sent."""
     period = 1.0 / rate_hz
