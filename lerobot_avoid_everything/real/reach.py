@@ -341,9 +341,9 @@ def control_loop(
 ) -> str:
     """Run ticks until reached, timeout, a refused command or joint reading (the arm is then held) or
     `max_held_ticks` ticks in a row that the guard held; appends one record per tick to `ticks` (so a crash keeps
-    the finished ones) and returns why it stopped. Without a `session.goal`, the rule chooses it on the first tick from the joints and
-    the cloud (`task.choose_goal`), once for the reach; a target with no admissible goal stops the loop before any
-    command is sent."""
+    the finished ones) and returns why it stopped. Without a `session.goal`, the rule chooses it on the first tick
+    from the joints and the cloud (`task.choose_goal`), once for the reach; a target with no admissible goal stops
+    the loop before any command is sent."""
     period = 1.0 / rate_hz
     held = 0
     start = next_tick = time.perf_counter()
