@@ -142,6 +142,13 @@ class FrankaPanda(Robot):
         self._arm.move(franky.JointMotion(q_send.tolist(), return_when_finished=False), asynchronous=True)
         return dict(zip(JOINT_KEYS, q_send.tolist(), strict=True))
 
+    def preview_action(self, action: dict) -> dict:
+        """The joint targets `send_action(action)` would send now (the same checks and step limits), with nothing
+        sent and the limiter unchanged; refused inputs raise as in `send_action`, without holding the arm."""
+        self._require_connected()
+        q_send = self._limiter.preview(_joint_vector(action))
+        return dict(zip(JOINT_KEYS, q_send.tolist(), strict=True))
+
     def hold(self) -> None:
         """Stop where the arm is (franky decelerates within its dynamics limits) and restart the step limits from
         the joint reading; a bad reading raises `UnsafeCommandError` and commands stay refused."""

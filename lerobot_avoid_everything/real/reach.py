@@ -11,7 +11,9 @@ once, on the first tick, from the joints and the camera's cloud then (or given: 
 the paper ran ~25 Hz): read joints and the newest depth frames (camera), build the obstacle cloud
 (`DepthToCloudProcessorStep`), run the policy (model) through the run-time guard against that tick's cloud
 (`--guard`, on by default: the command is moved out of what the camera shows, or the arm held), send its next
-configuration through the robot's safety layer (send); then wait for the next tick. The per-tick latency of each
+configuration through the robot's safety layer (send; with the guard on, the configuration that layer's step limits
+would send is judged by the guard's rule first, and the arm stopped instead where it is not clear); then wait for
+the next tick. The per-tick latency of each
 stage and the guard's verdict are logged and summarised; the loop stops when the gripper reaches the target
 (1 cm, 15°, the paper's success thresholds), at `timeout_s`, when the safety layer refuses a command or a joint
 reading (the arm is then held), or when the guard has held the arm for `max_held_ticks` ticks in a row (nothing
@@ -248,6 +250,14 @@ class PolicyStep:
         self.verdict = self.policy.guard_results[0] if self.policy.guard_results else None
         return action[0].double().cpu().numpy()
 
+    def unclear(self, q: np.ndarray, q_send: np.ndarray, cloud: np.ndarray) -> str:
+        """Empty when the motion from `q` to `q_send` is clear of `cloud` by the guard's own rule and margin, else
+        why it is not."""
+        from lerobot_avoid_everything.collision.guard import CLEAR, guard, observed_obstacles
+
+        result = guard(q, q_send, observed_obstacles(cloud=cloud, margin=self.policy.config.guard_cloud_margin))
+        return "" if result.status == CLEAR else result.reason or "not clear of what the camera shows"
+
 
 class ArmSession:
     """The arm: `FrankaPanda` + the registered depth-to-cloud step."""
@@ -285,9 +295,16 @@ class ArmSession:
         out = self.to_cloud.observation(obs)
         return out[OBS_STATE].astype(np.float64), out[OBS_ENV_STATE], t1 - t0
 
+    def preview(self, q_next: np.ndarray) -> np.ndarray:
+        ahead = self.robot.preview_action(dict(zip(self.keys, q_next.tolist(), strict=True)))
+        return np.array([ahead[k] for k in self.keys])
+
     def send(self, q_next: np.ndarray) -> np.ndarray:
         sent = self.robot.send_action(dict(zip(self.keys, q_next.tolist(), strict=True)))
         return np.array([sent[k] for k in self.keys])
+
+    def hold(self) -> None:
+        self.robot.hold()
 
     def close(self) -> None:
         self.robot.disconnect()
@@ -326,14 +343,35 @@ class DryRunSession:
         t1 = time.perf_counter()
         return q, self.to_cloud({"depth": depth}, q), t1 - t0
 
+    def preview(self, q_next: np.ndarray) -> np.ndarray:
+        return self.limiter.preview(q_next)
+
     def send(self, q_next: np.ndarray) -> np.ndarray:
         q_send = self.limiter(q_next)
         self.env.step(q_send)
         return q_send
 
+    def hold(self) -> None:
+        """The simulated servos keep their last target; the next command starts from rest at the reading."""
+        self.limiter.reset(self.env.data.qpos[:7])
+
     def close(self) -> None:
         self.camera.close()
         self.env.close()
+
+
+def _send_judged(session, policy: PolicyStep, q, q_next, cloud, status, reason) -> tuple[np.ndarray, str, str]:
+    """Send `q_next`, or with the guard on (`status` not None) hold the arm where the configuration the step
+    limiter would send is not clear: `(sent, status, reason)`, the reading sent when held.
+
+    The guard judged the motion from the reading to `q_next`, but the limiter steps from its last command, which
+    differs where the arm lags its commands or a joint has to decelerate."""
+    ahead = session.preview(q_next) if status is not None else q_next
+    unclear = "" if np.abs(ahead - q_next).max() <= 1e-9 else policy.unclear(q, ahead, cloud)
+    if not unclear:
+        return session.send(q_next), status, reason
+    session.hold()
+    return q, HELD, f"the step limiter would send {np.round(ahead, 3).tolist()}, {unclear}"
 
 
 def control_loop(
@@ -365,16 +403,16 @@ def control_loop(
         t1 = time.perf_counter()
         q_next = policy(q, cloud, session.target, session.goal)
         t2 = time.perf_counter()
-        verdict = policy.verdict
-        held = held + 1 if verdict is not None and verdict.status == HELD else 0
-        if held:
-            logger.warning("tick %d: the guard held the arm: %s", len(ticks), verdict.reason)
+        status, reason = (None, None) if policy.verdict is None else (policy.verdict.status, policy.verdict.reason)
         try:
-            sent = session.send(q_next)
+            sent, status, reason = _send_judged(session, policy, q, q_next, cloud, status, reason)
         except (UnsafeCommandError, StaleInputError) as e:
             logger.error("command refused, arm held: %s", e)
             return f"refused: {e}"
         t3 = time.perf_counter()
+        held = held + 1 if status == HELD else 0
+        if held:
+            logger.warning("tick %d: the guard held the arm: %s", len(ticks), reason)
         pos, ori = pose_errors(q[None], session.target)
         ticks.append(
             {
@@ -389,14 +427,14 @@ def control_loop(
                 "sent_q": sent.tolist(),
                 "position_error_m": float(pos[0]),
                 "orientation_error_deg": float(ori[0]),
-                "guard": None if verdict is None else verdict.status,
-                "guard_reason": None if verdict is None else verdict.reason,
+                "guard": status,
+                "guard_reason": reason,
             }
         )
         if is_reached(pos[0], ori[0]):
             return "reached"
         if held >= max_held_ticks:
-            return f"held: the guard held the arm for {held} ticks in a row ({verdict.reason})"
+            return f"held: the guard held the arm for {held} ticks in a row ({reason})"
         next_tick += period
         sleep = next_tick - time.perf_counter()
         if sleep > 0:

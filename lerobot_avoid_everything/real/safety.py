@@ -207,15 +207,25 @@ class StepLimiter:
     def __call__(self, q_target: np.ndarray) -> np.ndarray:
         """`check_target`, `limit_step` over the time since the last command, then a last check of what will
         be sent: the configuration to send now."""
+        now = self.clock()
+        q_send, elapsed = self._plan(q_target, now)
+        step = q_send - self.q_cmd
+        self.velocity = step / elapsed if elapsed > 0 else self.velocity
+        self.q_cmd, self.t_cmd = q_send, now
+        return q_send
+
+    def preview(self, q_target: np.ndarray) -> np.ndarray:
+        """What a call now would send, with nothing changed: the configuration a run-time check must judge, since
+        the limiter moves it from the last command, not from where the arm is."""
+        return self._plan(q_target, self.clock())[0]
+
+    def _plan(self, q_target: np.ndarray, now: float) -> tuple[np.ndarray, float]:
         target = check_target(q_target)
         if self.q_cmd is None:
             raise UnsafeCommandError("no valid joint reading since the last hold: refusing every command")
-        now = self.clock()
         elapsed = min(max(now - self.t_cmd, 0.0), self.limits.dt)
         q_send = check_target(limit_step(target, self.q_cmd, self.velocity, self.limits, elapsed))
         step = q_send - self.q_cmd
         if (np.abs(step) > self.limits.max_velocity * elapsed + 1e-9).any():
             raise UnsafeCommandError(f"internal: a step of {step} in {elapsed:.4f} s exceeds the velocity bound")
-        self.velocity = step / elapsed if elapsed > 0 else self.velocity
-        self.q_cmd, self.t_cmd = q_send, now
-        return q_send
+        return q_send, elapsed

@@ -323,7 +323,8 @@ def test_the_reach_loop_stops_after_the_guard_held_the_arm_for_max_held_ticks(ti
     held = [t for t in ticks if t["guard"] == "held"]
     assert len(held) >= 3 and all(t["guard_reason"] for t in held)
     assert [t["guard"] for t in ticks[-3:]] == ["held"] * 3
-    np.testing.assert_allclose(ticks[-1]["policy_q"], ticks[-1]["q"], atol=1e-6)  # held: the current configuration
+    # Held by the guard, or by the check of what the limiter would send: either way the arm stops where it is.
+    np.testing.assert_allclose(ticks[-1]["sent_q"], ticks[-1]["q"], atol=1e-6)
 
 
 def test_a_joint_reading_past_its_limit_stops_the_loop_before_any_command(tiny_checkpoint):

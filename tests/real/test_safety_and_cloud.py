@@ -99,6 +99,23 @@ def test_a_burst_of_commands_moves_no_faster_than_the_velocity_bound():
     assert (np.abs(limiter(target) - sent[-1]) <= limits.max_step + 1e-9).all()
 
 
+def test_a_preview_is_what_the_next_command_sends_and_changes_nothing():
+    limits, clock = StepLimits(dt=0.04, speed_fraction=0.5), _Clock()
+    limiter = StepLimiter(limits, C.NEUTRAL_CONFIG, clock)
+    far = np.clip(C.NEUTRAL_CONFIG + 1.0, C.JOINT_LIMITS_LOWER, C.JOINT_LIMITS_UPPER)
+    for target in (far, far, far, C.NEUTRAL_CONFIG):  # speeding up, then a reversal that must decelerate
+        clock.t += 0.03
+        state = (limiter.q_cmd.copy(), limiter.velocity.copy(), limiter.t_cmd)
+        ahead = limiter.preview(target)
+        assert not np.allclose(ahead, target)  # the limits changed it: that is what a check must judge
+        np.testing.assert_array_equal(limiter.q_cmd, state[0])
+        np.testing.assert_array_equal(limiter.velocity, state[1])
+        assert limiter.t_cmd == state[2]
+        np.testing.assert_array_equal(limiter(target), ahead)
+    with pytest.raises(UnsafeCommandError, match="panda_joint4"):
+        limiter.preview(np.where(np.arange(7) == 3, 0.5, C.NEUTRAL_CONFIG))
+
+
 def test_irregular_command_times_keep_velocity_and_acceleration_bounds():
     limits, clock = StepLimits(dt=0.04, speed_fraction=0.5), _Clock()
     limiter = StepLimiter(limits, C.NEUTRAL_CONFIG, clock)
