@@ -39,6 +39,7 @@ def save_policy(out: Path, overrides: dict) -> Path:
     inputs = {
         "observation.state": PolicyFeature(FeatureType.STATE, (7,)),
         "observation.target": PolicyFeature(FeatureType.STATE, (7,)),
+        "observation.goal": PolicyFeature(FeatureType.STATE, (7,)),  # the goal token reads it
         "observation.environment_state": PolicyFeature(FeatureType.ENV, (4096, 3)),
     }
     outputs = {"action": PolicyFeature(FeatureType.ACTION, (7,))}
