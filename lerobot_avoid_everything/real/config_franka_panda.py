@@ -28,9 +28,10 @@ class FrankaPandaConfig(RobotConfig):
     realtime: bool = True
     # The fraction of the Panda's velocity, acceleration and jerk limits the arm moves at: franky's scaling of
     # every motion it generates, and the safety layer's per-tick bound on each command. One number for both: a
-    # command bound above franky's lets the commands run ahead of the arm, so the arm is sent where the run-time
-    # guard, which checks the motion from the joint reading, did not look (a guarded reach then entered the box
-    # it was shown, tests/real/test_franka.py).
+    # command bound above franky's lets the commands run ahead of the arm, away from the motion the run-time guard
+    # judged from the joint reading. Before the reach loop judged what the limiter sends, a guarded reach then
+    # entered the box it was shown; since, such a bound gets the arm stopped on 9-25 of 40 ticks instead of 1-3
+    # (tests/real/test_franka.py's guarded reach).
     dynamics_factor: float = 0.2
 
     # --- depth cameras (LeRobot camera configs, e.g. intelrealsense with use_depth=true) ---
