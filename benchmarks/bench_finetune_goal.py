@@ -131,6 +131,23 @@ STAGES = {  # key: Stage
         TWO,
         "nearest",
     ),
+    # The test-goal stage with merged cubby and dresser demonstrations in its imitation part: fine-tuned on tabletop
+    # and cubby alone it loses merged cubby's task-oriented problems ("ship_check_interpolate_test_goals") and
+    # dresser success, while rolling out all four families spreads the corrections thin
+    # ("finetune_four_nearest_progress"). Its corrections stay tabletop's and cubby's (`rollout_families`).
+    "rope_four_nearest_progress_test_goals_two_rolled": Stage(
+        "ROPE r = 0.5, four families' nearest-goal data, tabletop and cubby rolled out, corrections keep progress,"
+        " rollouts handed the test's goal",
+        [
+            "--method=rope",
+            "--rope.ratio=0.5",
+            "--rope.correction_keeps_progress=true",
+            "--rope.rollout_goal_rule=least_blocked",
+            f"--rope.rollout_families={TWO}",
+        ],
+        ALL,
+        "nearest",
+    ),
     "dagger_nearest": Stage(
         "DAgger (2 cm), nearest-goal data", ["--method=dagger", *DAGGER, "--dagger.rounds=2"], TWO, "nearest"
     ),
@@ -185,12 +202,12 @@ def validate(ckpt: Path, out: Path, n: int, families: str = TWO) -> dict:
     )
 
 
-def choose(validation: dict[int, dict]) -> int:
-    """Fewest pooled sphere collisions among the checkpoints at least as successful as the shipped one (step
-    0), fewer updates on a tie."""
-    floor = validation[0]["success_pct"]
+def choose(validation: dict[float, dict], floor: float | None = None) -> float | None:
+    """Fewest pooled sphere collisions among the checkpoints at least as successful as the shipped one (`floor`,
+    its success %; by default step 0's), the smaller key on a tie; None where none is."""
+    floor = validation[0]["success_pct"] if floor is None else floor
     eligible = [s for s, v in validation.items() if v["success_pct"] >= floor]
-    return min(eligible, key=lambda s: (validation[s]["collision_pct"], s))
+    return min(eligible, key=lambda s: (validation[s]["collision_pct"], s)) if eligible else None
 
 
 def row(label: str, minutes: str, episodes: list[dict]) -> str:

@@ -43,10 +43,27 @@ def validate(ckpt: Path, out: Path, n: int) -> dict[str, dict]:
     return {**{f: pooled([r]) for f, r in per.items()}, "all": pooled(list(per.values()))}
 
 
+def tune(key: str, updates: int, args, work: Path) -> tuple[Path, float, list[str]]:
+    """Stage `key` fine-tuned from the shipped checkpoint for `updates` on its data (reused when finished): its last
+    checkpoint, its wall seconds and its fine-tuning flags."""
+    stage = STAGES[key]
+    dataset = data(work, args.scenes, args.problems_per_scene, stage.families, stage.goal_rule)
+    flags = [*COMMON, *stage.flags, f"--steps={updates}", f"--save_freq={args.every}"]
+    print(f"fine-tuning: {stage.label}", flush=True)
+    tuned, seconds, _ = finetune(CPU_CHECKPOINT, dataset, work / key, flags)
+    return tuned, seconds, flags
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stage", default="rope_nearest_progress", choices=list(STAGES))
     ap.add_argument("--updates", type=int, default=450, help="the stage's policy updates")
+    ap.add_argument(
+        "--base-stage",
+        choices=list(STAGES),
+        help="mix with this stage's fine-tuning instead of the shipped checkpoint: a soup of two fine-tunings of it",
+    )
+    ap.add_argument("--base-updates", type=int, default=450, help="the base stage's policy updates")
     ap.add_argument("--every", type=int, default=150, help="a checkpoint every K updates (as finetune_progress_long)")
     ap.add_argument("--alphas", type=float, nargs="+", default=[0.25, 0.5, 0.75], help="weights of the fine-tuning")
     ap.add_argument("--scenes", type=int, default=160)
@@ -57,58 +74,89 @@ def main() -> None:
     args = ap.parse_args()
     work = args.work.resolve()
     stage = STAGES[args.stage]
+    if args.base_stage == args.stage:
+        ap.error("--base-stage must differ from --stage")
 
-    dataset = data(work, args.scenes, args.problems_per_scene, stage.families, stage.goal_rule)
-    flags = [*COMMON, *stage.flags, f"--steps={args.updates}", f"--save_freq={args.every}"]
-    print(f"fine-tuning: {stage.label}", flush=True)
-    tuned, seconds, _ = finetune(CPU_CHECKPOINT, dataset, work / args.stage, flags)
-    checkpoints = {0.0: CPU_CHECKPOINT, 1.0: tuned}
+    tuned, seconds, flags = tune(args.stage, args.updates, args, work)
+    base, base_name = CPU_CHECKPOINT, "shipped"
+    if args.base_stage:
+        base, base_seconds, base_flags = tune(args.base_stage, args.base_updates, args, work)
+        base_name = args.base_stage
+    name = args.stage if base_name == "shipped" else f"{base_name}+{args.stage}"
+    checkpoints = {0.0: base, 1.0: tuned}
     for alpha in sorted(set(args.alphas) - {0.0, 1.0}):
-        out = work / "mixes" / f"{args.stage}_{alpha:g}"
+        out = work / "mixes" / f"{name}_{alpha:g}"
         checkpoints[alpha] = (
-            out if (out / "model.safetensors").exists() else interpolate_checkpoint(CPU_CHECKPOINT, tuned, alpha, out)
+            out if (out / "model.safetensors").exists() else interpolate_checkpoint(base, tuned, alpha, out)
         )
     checkpoints = dict(sorted(checkpoints.items()))
+    # Each end's validation is the one its own stage's mixes ran (`<stage>_1`), so a soup reruns neither.
+    eval_dir = {0.0: "shipped" if base_name == "shipped" else f"{base_name}_1", 1.0: f"{args.stage}_1"}
     validation = {
-        a: validate(c, work / "eval" / ("shipped" if a == 0 else f"{args.stage}_{a:g}"), args.validation_problems)
+        a: validate(c, work / "eval" / eval_dir.get(a, f"{name}_{a:g}"), args.validation_problems)
         for a, c in checkpoints.items()
     }
-    chosen = choose({a: v["all"] for a, v in validation.items()})
-    (work / f"pick_{args.stage}.json").write_text(
-        json.dumps({"alpha": chosen, "checkpoint": str(checkpoints[chosen])}, indent=1)
+    shipped = (
+        validation[0.0]
+        if base_name == "shipped"
+        else validate(CPU_CHECKPOINT, work / "eval" / "shipped", args.validation_problems)
     )
+    chosen = choose({a: v["all"] for a, v in validation.items()}, floor=shipped["all"]["success_pct"])
+    pick = {"alpha": chosen, "checkpoint": None if chosen is None else str(checkpoints[chosen])}
+    (work / f"pick_{name}.json").write_text(json.dumps(pick, indent=1))
 
+    ends = {0.0: "0 (shipped)", 1.0: f"1 ({args.updates} updates)"}
+    if base_name != "shipped":
+        ends[0.0] = f"0 ({STAGES[base_name].label}, {args.base_updates} updates)"
     head = ["alpha (weight of the fine-tuning)"]
     head += [f"{f} {m} %" for f in FAMILIES for m in ("success", "collisions")]
     head += ["all success % [95 %]", "all collisions % [95 %]", "chosen"]
     rows = ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
-    for a, v in validation.items():
-        name = {0.0: "0 (shipped)", 1.0: f"1 ({args.updates} updates)"}.get(a, f"{a:g}")
-        cells = [name]
+    listed = {**({"shipped (reference)": shipped} if base_name != "shipped" else {}), **validation}
+    for a, v in listed.items():
+        cells = [a if isinstance(a, str) else ends.get(a, f"{a:g}")]
         for f in FAMILIES:
             cells += [f"{v[f]['success_pct']:.0f}", f"{v[f]['collision_pct']:.0f}"]
         cells += [_rate(v["all"]["episodes"], "success"), _rate(v["all"]["episodes"], "sphere_collision")]
         cells.append("**yes**" if a == chosen else "")
         rows.append("| " + " | ".join(cells) + " |")
-    label = f"{stage.label}, {args.updates} updates, mixed at alpha = {chosen:g}"
-    md = f"""## WiSE-FT: the shipped checkpoint and a fine-tuning of it, mixed in weight space (issue "The network itself collides less")
+    stage_cmd = f"`python -m lerobot_avoid_everything.finetune --policy.path=<shipped> {' '.join(flags)}` ({seconds / 60:.0f} min here)"
+    if base_name == "shipped":
+        label = f"{stage.label}, {args.updates} updates, mixed at alpha = {chosen}"
+        what = "the shipped checkpoint and a fine-tuning of it"
+        mixed = f'The stage: "{stage.label}" (`bench_finetune_goal`), {stage_cmd}.'
+        formula = "every weight (1 - A) x shipped + A x fine-tuned"
+        command = f"--stage {args.stage} --updates {args.updates}"
+    else:
+        base_label = STAGES[base_name].label
+        base_cmd = f"`python -m lerobot_avoid_everything.finetune --policy.path=<shipped> {' '.join(base_flags)}` ({base_seconds / 60:.0f} min here)"
+        label = f"soup of {base_label} ({args.base_updates} updates) and {stage.label} ({args.updates} updates) at alpha = {chosen}"
+        what = "two fine-tunings of the shipped checkpoint, mixed in weight space (a soup)"
+        mixed = (
+            f'The base: "{base_label}", {base_cmd}. The fine-tuning: "{stage.label}", {stage_cmd}. Both start from the'
+            " shipped checkpoint (stages of `bench_finetune_goal`)."
+        )
+        formula = "every weight (1 - A) x base + A x fine-tuning"
+        command = (
+            f"--base-stage {base_name} --base-updates {args.base_updates} --stage {args.stage} --updates {args.updates}"
+        )
+    md = f"""## WiSE-FT: {what} (issue "The network itself collides less")
 
-Machine: {machine()}. Command: `python benchmarks/bench_finetune_interpolate.py --stage {args.stage} --updates
-{args.updates} --every {args.every} --alphas {" ".join(f"{a:g}" for a in args.alphas)} --validation-problems {args.validation_problems} --section
-{args.section}`. The stage: "{stage.label}" (`bench_finetune_goal`), {args.scenes * args.problems_per_scene} expert
-problems on {args.scenes} scenes (seed {DATA_SEED}) of {stage.families.replace(",", ", ")}, `python -m
-lerobot_avoid_everything.finetune --policy.path=<shipped> {" ".join(flags)}` ({seconds / 60:.0f} min here). Each mix:
-`python -m lerobot_avoid_everything.finetune.interpolate <shipped> <stage> --alpha A`, every weight (1 - A) x
-shipped + A x fine-tuned. Validation: seed {VALIDATION_SEED}, {args.validation_problems} problems per family of all four
-families, fully observed, the network alone, the 70-step protocol; success and sphere-collision rates in %, the pooled
-ones with 95 % Wilson intervals. Pick: the fewest pooled collisions among the mixes at least as successful as the
-shipped checkpoint. Its test figures: `python benchmarks/bench_ship_check.py --candidate '{label}=<mix>'`.
+Machine: {machine()}. Command: `python benchmarks/bench_finetune_interpolate.py {command} --every {args.every} --alphas
+{" ".join(f"{a:g}" for a in args.alphas)} --validation-problems {args.validation_problems} --section {args.section}`.
+Data: {args.scenes * args.problems_per_scene} expert problems on {args.scenes} scenes (seed {DATA_SEED}) of
+{stage.families.replace(",", ", ")}. {mixed} Each mix: `python -m lerobot_avoid_everything.finetune.interpolate
+<base> <fine-tuning> --alpha A`, {formula}. Validation: seed {VALIDATION_SEED}, {args.validation_problems} problems
+per family of all four families, fully observed, the network alone, the 70-step protocol; success and
+sphere-collision rates in %, the pooled ones with 95 % Wilson intervals. Pick: the fewest pooled collisions among the
+mixes at least as successful as the shipped checkpoint. Its test figures: `python benchmarks/bench_ship_check.py
+--candidate '{label}=<mix>'`.
 
 {chr(10).join(rows)}
 """
     write_section(args.section, md)
     print(md)
-    print(f"pick: alpha = {chosen:g}, {checkpoints[chosen]}")
+    print(f"pick: alpha = {chosen}, {pick['checkpoint']}")
 
 
 if __name__ == "__main__":

@@ -5,7 +5,8 @@ configuration would collide (sphere model): that configuration is corrected by A
 over the spheres (`correct_configurations`, optionally no farther from the target) and `(state, corrected next,
 target, goal, scene)` goes to the correction buffer; or when it reaches the target or the horizon: the original
 expert sample goes to the collision-free buffer (every sample with `keep_collided_samples`). Training batches
-hold a fraction `ratio` of corrections (`RopeBuffers.pop_batch`).
+hold a fraction `ratio` of corrections (`RopeBuffers.pop_batch`). With `rollout_families`, only those families'
+samples are rolled out; the others are imitated as they are.
 """
 
 from __future__ import annotations
@@ -64,6 +65,12 @@ class RopeConfig:
     # network's collisions on its way to goals it is never handed. A rule name hands each rollout that rule's goal
     # for its episode's start (`episode_goals`); the corrections carry it, the imitation part keeps the data's.
     rollout_goal_rule: str | None = None
+    # The families whose samples are rolled out and corrected, joined by "," as the builder's `family`
+    # ("tabletop,cubby"); the other families' samples go to the imitation part as they are, unrolled. Fine-tuned on
+    # tabletop and cubby alone, the network loses dresser success, and rolled out on all four families the
+    # corrections spread over them and cubby's gain goes (benchmarks/RESULTS.md "ship_check",
+    # "finetune_four_nearest_progress"): this keeps the corrections of the two and imitates the four. None: all.
+    rollout_families: str | None = None
 
     def __post_init__(self):
         if not 0.0 <= self.ratio <= 1.0:
@@ -77,6 +84,22 @@ class RopeConfig:
             raise ValueError(
                 f"`rope.rollout_goal_rule` must be one of {tuple(GOAL_RULES)}, got {self.rollout_goal_rule!r}"
             )
+        if self.rollout_families is not None:
+            from lerobot_avoid_everything.scenes.families import FAMILIES
+
+            names = self.rollout_families.split(",")
+            if not all(n in FAMILIES for n in names) or len(set(names)) != len(names):
+                raise ValueError(
+                    f"`rope.rollout_families` must be distinct families of {tuple(FAMILIES)} joined by ',', got"
+                    f" {self.rollout_families!r}"
+                )
+
+    def rolled_out(self, tasks: list[str]) -> Tensor | None:
+        """`(B,)` bool: which samples of a batch (their `task`, "family/type") are rolled out; None: all."""
+        if self.rollout_families is None:
+            return None
+        families = self.rollout_families.split(",")
+        return torch.tensor([t.split("/")[0] in families for t in tasks], dtype=torch.bool)
 
 
 PROGRESS_TOLERANCE = 0.001  # m a correction that keeps progress may leave the hand farther from the target
@@ -229,7 +252,7 @@ class RopeBuffers:
         self.cfg, self.keys = cfg, keys  # what each sample carries (`sample_keys` of the dataset)
         self.corrected: dict[str, list[Tensor]] = {k: [] for k in keys}
         self.free: dict[str, list[Tensor]] = {k: [] for k in keys}
-        self.stats = {"rollouts": 0, "collided": 0, "corrected": 0, "gave_up": 0, "reached": 0}
+        self.stats = {"rollouts": 0, "collided": 0, "corrected": 0, "gave_up": 0, "reached": 0, "imitated_unrolled": 0}
 
     @staticmethod
     def _size(buf) -> int:
@@ -238,9 +261,23 @@ class RopeBuffers:
     def __len__(self) -> int:
         return self._size(self.corrected) + self._size(self.free)
 
-    def collect(self, policy, batch: dict[str, Tensor], goal: Tensor | None = None) -> None:
+    def collect(
+        self, policy, batch: dict[str, Tensor], goal: Tensor | None = None, rolled: Tensor | None = None
+    ) -> None:
         """One round of lines 7–23 of Algorithm 1 for a batch of dataset samples; `goal (B, 7)`, when given, is
-        what the rollouts and their corrections are handed instead of the samples' own (`rollout_goal_rule`)."""
+        what the rollouts and their corrections are handed instead of the samples' own (`rollout_goal_rule`).
+        `rolled (B,)` bool, when given, names the samples rolled out; the others go to the collision-free buffer
+        as they are (`rollout_families`)."""
+        if rolled is not None:
+            rolled = rolled.to(batch[OBS_STATE].device)
+            unrolled = (~rolled).nonzero()[:, 0]
+            for k in self.keys:
+                self.free[k].append(batch[k][unrolled].detach().float().cpu())
+            self.stats["imitated_unrolled"] += len(unrolled)
+            if not bool(rolled.any()):
+                return
+            batch = {k: batch[k][rolled] for k in self.keys}
+            goal = None if goal is None else goal[rolled]
         handed = batch if goal is None else {**batch, OBS_GOAL: goal}
         out = rollout(policy, handed, self.cfg.horizon)
         B = len(out["steps"])

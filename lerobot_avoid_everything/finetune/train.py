@@ -144,6 +144,17 @@ class Finetuner:
             # The log goes on from the checkpoint: entries after it are redone by this run.
             self.log = [e for e in json.loads((self.out / LOG_FILE).read_text()) if e["step"] <= self.step]
 
+    def check_data(self) -> None:
+        """Settings that only the loaded dataset can refute, checked before any rollout or update: ValueError."""
+        families = self.cfg.rope.rollout_families
+        if families is not None and self.cfg.method in ("rope", "dagger_rope"):
+            held = {t.split("/")[0] for t in self.dataset.meta.tasks.index}
+            if not held & set(families.split(",")):
+                raise ValueError(
+                    f"`rope.rollout_families` {families!r}: the dataset holds none of them (it holds"
+                    f" {sorted(held)}), so no rollout would ever be corrected"
+                )
+
     # -- shared pieces -----------------------------------------------------------------------------------
     def loader(self, datasets: list, batch_size: int, workers: int | None = None):
         """Shuffled batches for ever; `workers=0` for one batch (worker processes would outlive it)."""
@@ -321,7 +332,8 @@ class Finetuner:
         idle = 0
         while not self.out_of_budget():
             batch = self.to_device(next(starts))
-            buffers.collect(self.model, batch, None if goals is None else goals[batch["episode_index"].long()])
+            goal = None if goals is None else goals[batch["episode_index"].long()]
+            buffers.collect(self.model, batch, goal, rc.rolled_out(batch["task"]))
             ready = self.everyone(buffers.ready(self.cfg.batch_size))  # an update only when every process has a batch
             idle = 0 if ready else idle + 1
             if idle >= rc.max_idle_rounds:  # e.g. a policy that no longer collides cannot fill r · b corrections
@@ -405,7 +417,12 @@ def main() -> None:
         if exc.code == 1:
             sys.exit(2)
         raise
-    Finetuner(cfg).run()
+    finetuner = Finetuner(cfg)
+    try:
+        finetuner.check_data()
+    except ValueError as exc:
+        fail(PROG, flag_names(error_text(exc)))
+    finetuner.run()
 
 
 if __name__ == "__main__":

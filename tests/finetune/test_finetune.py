@@ -256,6 +256,20 @@ def test_rope_rollouts_are_the_network_alone_whatever_the_guard_setting(cubby_da
         assert torch.equal(guarded_config[key], network[key]), key
 
 
+def _graze(batch: dict, policy) -> None:
+    """Give each scene of `batch` a 2 cm box centred 2 cm below where `policy` sends the hand: every rollout's
+    first step grazes it, shallowly enough to be corrected."""
+    with torch.no_grad():
+        policy.model.head.bias.fill_(2.0)
+        hand = frame_pose(policy.predict_action_chunk(batch)[:, 0].double())[:, :3, 3].float()
+    cuboids = batch[OBS_SCENE_CUBOIDS].clone()
+    for i in range(len(cuboids)):
+        cuboids[i, int((cuboids[i] != 0).any(-1).sum())] = torch.tensor(
+            [hand[i, 0], hand[i, 1], hand[i, 2] - 0.02, 1, 0, 0, 0, 0.02, 0.02, 0.02]
+        )
+    batch[OBS_SCENE_CUBOIDS] = cuboids
+
+
 @pytest.mark.parametrize("keep", [False, True])
 def test_collided_samples_are_imitated_only_when_kept(cubby_dataset, tiny_overrides, scene_policy, keep):
     """A box where the network sends the hand: every rollout collides and is corrected; Algorithm 1 then keeps
@@ -268,15 +282,7 @@ def test_collided_samples_are_imitated_only_when_kept(cubby_dataset, tiny_overri
     ds = LeRobotDataset(repo_id, root=root)
     batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=4)))
     policy = scene_policy(**tiny_overrides, deterministic=True, guard=False).eval()
-    with torch.no_grad():
-        policy.model.head.bias.fill_(2.0)
-        hand = frame_pose(policy.predict_action_chunk(batch)[:, 0].double())[:, :3, 3].float()
-    cuboids = batch[OBS_SCENE_CUBOIDS].clone()
-    for i in range(4):  # a shallow graze: a 2 cm box centred 2 cm below the hand
-        cuboids[i, int((cuboids[i] != 0).any(-1).sum())] = torch.tensor(
-            [hand[i, 0], hand[i, 1], hand[i, 2] - 0.02, 1, 0, 0, 0, 0.02, 0.02, 0.02]
-        )
-    batch[OBS_SCENE_CUBOIDS] = cuboids
+    _graze(batch, policy)
     buffers = RopeBuffers(RopeConfig(keep_collided_samples=keep), sample_keys(ds.meta.features))
     buffers.collect(policy, batch)
     assert buffers.stats["collided"] == 4 and buffers.stats["corrected"] >= 1
@@ -285,6 +291,61 @@ def test_collided_samples_are_imitated_only_when_kept(cubby_dataset, tiny_overri
         torch.testing.assert_close(torch.cat(buffers.free[ACTION]), batch[ACTION].float())
     else:
         assert buffers._size(buffers.free) == 0
+
+
+def test_only_the_rollout_families_are_rolled_out_the_others_imitated_as_they_are(
+    cubby_dataset, tiny_overrides, scene_policy, tiny_checkpoint, run_module, tmp_path
+):
+    """With `rollout_families`, a batch's samples of other families are never rolled out nor corrected: they go to
+    the imitation part with their expert action, while the named family's samples collide and are corrected. A
+    family the dataset lacks is refused before any rollout, naming the flag."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_avoid_everything.finetune.rope import rollout, sample_keys
+
+    with pytest.raises(ValueError, match="rollout_families"):
+        RopeConfig(rollout_families="cubby,kitchen")
+    cfg = RopeConfig(rollout_families="cubby,tabletop")
+    assert cfg.rolled_out(["cubby/neutral-goal", "dresser/task-oriented", "tabletop/neutral-start"]).tolist() == [
+        True,
+        False,
+        True,
+    ]
+    assert RopeConfig().rolled_out(["dresser/neutral-goal"]) is None
+
+    root, repo_id = cubby_dataset
+    ds = LeRobotDataset(repo_id, root=root)
+    batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=4)))
+    policy = scene_policy(**tiny_overrides, deterministic=True, guard=False).eval()
+    _graze(batch, policy)
+    assert all(t.startswith("cubby/") for t in batch["task"])
+    batch["task"] = ["cubby/x", "dresser/x", "cubby/x", "merged_cubby/x"]  # two samples of other families
+    buffers = RopeBuffers(cfg, sample_keys(ds.meta.features))
+    rolled = cfg.rolled_out(batch["task"])
+    buffers.collect(policy, batch, None, rolled)
+    assert buffers.stats["rollouts"] == 2 and buffers.stats["collided"] == 2, buffers.stats
+    assert buffers.stats["imitated_unrolled"] == 2 and buffers.stats["corrected"] >= 1
+    torch.testing.assert_close(torch.cat(buffers.free[ACTION]), batch[ACTION][~rolled].float())
+    alone = rollout(policy, {k: v[rolled] for k, v in batch.items() if k in buffers.keys}, cfg.horizon)
+    before_hit = alone["states"][torch.arange(2), alone["steps"] - 1]
+    for q in torch.cat(buffers.corrected[OBS_STATE]):  # each the state before a rolled sample's collision
+        assert any(torch.equal(q, p) for p in before_hit)
+
+    r = run_module(
+        FINETUNE,
+        [
+            f"--policy.path={tiny_checkpoint}",
+            f"--dataset.repo_id={repo_id}",
+            f"--dataset.root={root}",
+            f"--output_dir={tmp_path / 'x'}",
+            "--rope.rollout_families=dresser",
+            "--policy.device=cpu",
+            "--wandb.enable=false",
+            "--policy.push_to_hub=false",
+        ],
+        tmp_path,
+    )
+    assert r.returncode != 0 and "rollout_families" in r.stderr and "cubby" in r.stderr, r.stderr[-2000:]
 
 
 @pytest.mark.parametrize("share", [0.0, 1.0])
