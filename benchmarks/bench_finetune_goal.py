@@ -174,6 +174,14 @@ def data(
     name = "data" if family == TWO else "data_" + family.replace(",", "_")
     root = work / (name if goal_rule == "least_blocked" else f"{name}_{goal_rule}")
     repo_id = "local/bench_finetune_goal"
+    built = root / "meta" / "avoid_everything.json"
+    if built.exists():  # the folder's name does not say its size: another size there is refused, not reused
+        gen = json.loads(built.read_text())["generation"]
+        if (gen["num_scenes"], gen["problems_per_scene"]) != (scenes, problems):
+            raise SystemExit(
+                f"{root} holds {gen['num_scenes']} scenes x {gen['problems_per_scene']} problems, not {scenes} x"
+                f" {problems}: pass another --work"
+            )
     if not (root / "meta" / "info.json").exists():
         cfg = GenerationConfig(
             family=family, num_scenes=scenes, problems_per_scene=problems, seed=DATA_SEED, goal_rule=goal_rule

@@ -10,7 +10,9 @@ with its flags) for `--updates`, mixes its last checkpoint with the shipped one 
 mix and both ends on validation problems (seed 34000, `--validation-problems` per family, fully observed, the network
 alone) of all four families: the loss to undo is on a family the stage's own validation does not hold. The pick is
 `bench_finetune_goal`'s rule (fewest pooled sphere collisions among those at least as successful as the shipped
-checkpoint; the smaller alpha on a tie). Its test figures come from `bench_ship_check.py --candidate` (paired with
+checkpoint; the smaller alpha on a tie). With `--base-stage`, the mixes run between that stage's fine-tuning
+(alpha = 0) and `--stage`'s, a soup of two fine-tunings of the shipped checkpoint, which stays the success floor and
+a reference row. The pick's test figures come from `bench_ship_check.py --candidate` (paired with
 the shipped checkpoint, the test problems and 300 more per family), whose command the section gives. Everything lands
 under `outputs/bench_finetune_interpolate/` (a rerun reuses what is finished) and in RESULTS.md, section
 `--section`.
