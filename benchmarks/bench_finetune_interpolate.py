@@ -144,7 +144,7 @@ def main() -> None:
         )
     md = f"""## WiSE-FT: {what} (issue "The network itself collides less")
 
-Machine: {machine()}. Command: `python benchmarks/bench_finetune_interpolate.py {command} --every {args.every} --alphas
+Machine: {machine()}. Command: `python benchmarks/bench_finetune_interpolate.py {command} --scenes {args.scenes} --every {args.every} --alphas
 {" ".join(f"{a:g}" for a in args.alphas)} --validation-problems {args.validation_problems} --section {args.section}`.
 Data: {args.scenes * args.problems_per_scene} expert problems on {args.scenes} scenes (seed {DATA_SEED}) of
 {stage.families.replace(",", ", ")}. {mixed} Each mix: `python -m lerobot_avoid_everything.finetune.interpolate
