@@ -113,6 +113,7 @@ def test_rope_finetunes_resumes_and_loads_in_lerobot_eval(
         "--rope.horizon=20",
         "--rope.rollout_batch_size=32",
         "--rope.correction_keeps_progress=true",  # not the default: the CLI carries it through a resume
+        "--rope.rollout_families=cubby",  # the loop reads each batch's families (all rolled out here)
         "--policy.device=cpu",
         "--wandb.enable=false",
         "--policy.push_to_hub=false",
@@ -128,6 +129,7 @@ def test_rope_finetunes_resumes_and_loads_in_lerobot_eval(
     # Resume from the last checkpoint and go on to step 5.
     config_path = out / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
     assert json.loads(config_path.read_text())["rope"]["correction_keeps_progress"] is True
+    assert json.loads(config_path.read_text())["rope"]["rollout_families"] == "cubby"
     r = run_module(FINETUNE, [f"--config_path={config_path}", "--resume=true", "--steps=5"], tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     # The log goes on from the checkpoint's: the first run's updates are kept, none is logged twice.
@@ -345,7 +347,8 @@ def test_only_the_rollout_families_are_rolled_out_the_others_imitated_as_they_ar
         ],
         tmp_path,
     )
-    assert r.returncode != 0 and "rollout_families" in r.stderr and "cubby" in r.stderr, r.stderr[-2000:]
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr[-2000:]
+    assert "error: --rope.rollout_families 'dresser'" in r.stderr and "['cubby']" in r.stderr, r.stderr[-2000:]
 
 
 @pytest.mark.parametrize("share", [0.0, 1.0])
