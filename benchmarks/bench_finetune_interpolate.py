@@ -45,15 +45,16 @@ def validate(ckpt: Path, out: Path, n: int) -> dict[str, dict]:
     return {**{f: pooled([r]) for f, r in per.items()}, "all": pooled(list(per.values()))}
 
 
-def tune(key: str, updates: int, args, work: Path) -> tuple[Path, float, list[str]]:
+def tune(key: str, updates: int, args, work: Path) -> tuple[Path, str]:
     """Stage `key` fine-tuned from the shipped checkpoint for `updates` on its data (reused when finished): its last
-    checkpoint, its wall seconds and its fine-tuning flags."""
+    checkpoint, and its command with the wall time it took, for the section."""
     stage = STAGES[key]
     dataset = data(work, args.scenes, args.problems_per_scene, stage.families, stage.goal_rule)
     flags = [*COMMON, *stage.flags, f"--steps={updates}", f"--save_freq={args.every}"]
     print(f"fine-tuning: {stage.label}", flush=True)
     tuned, seconds, _ = finetune(CPU_CHECKPOINT, dataset, work / key, flags)
-    return tuned, seconds, flags
+    command = f"`python -m lerobot_avoid_everything.finetune --policy.path=<shipped> {' '.join(flags)}`"
+    return tuned, f"{command} ({seconds / 60:.0f} min here)"
 
 
 def main() -> None:
@@ -79,10 +80,10 @@ def main() -> None:
     if args.base_stage == args.stage:
         ap.error("--base-stage must differ from --stage")
 
-    tuned, seconds, flags = tune(args.stage, args.updates, args, work)
+    tuned, stage_cmd = tune(args.stage, args.updates, args, work)
     base, base_name = CPU_CHECKPOINT, "shipped"
     if args.base_stage:
-        base, base_seconds, base_flags = tune(args.base_stage, args.base_updates, args, work)
+        base, base_cmd = tune(args.base_stage, args.base_updates, args, work)
         base_name = args.base_stage
     name = args.stage if base_name == "shipped" else f"{base_name}+{args.stage}"
     checkpoints = {0.0: base, 1.0: tuned}
@@ -122,7 +123,6 @@ def main() -> None:
         cells += [_rate(v["all"]["episodes"], "success"), _rate(v["all"]["episodes"], "sphere_collision")]
         cells.append("**yes**" if a == chosen else "")
         rows.append("| " + " | ".join(cells) + " |")
-    stage_cmd = f"`python -m lerobot_avoid_everything.finetune --policy.path=<shipped> {' '.join(flags)}` ({seconds / 60:.0f} min here)"
     if base_name == "shipped":
         label = f"{stage.label}, {args.updates} updates, mixed at alpha = {chosen}"
         what = "the shipped checkpoint and a fine-tuning of it"
@@ -131,7 +131,6 @@ def main() -> None:
         command = f"--stage {args.stage} --updates {args.updates}"
     else:
         base_label = STAGES[base_name].label
-        base_cmd = f"`python -m lerobot_avoid_everything.finetune --policy.path=<shipped> {' '.join(base_flags)}` ({base_seconds / 60:.0f} min here)"
         label = f"soup of {base_label} ({args.base_updates} updates) and {stage.label} ({args.updates} updates) at alpha = {chosen}"
         what = "two fine-tunings of the shipped checkpoint, mixed in weight space (a soup)"
         mixed = (

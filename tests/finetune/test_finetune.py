@@ -128,8 +128,8 @@ def test_rope_finetunes_resumes_and_loads_in_lerobot_eval(
 
     # Resume from the last checkpoint and go on to step 5.
     config_path = out / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
-    assert json.loads(config_path.read_text())["rope"]["correction_keeps_progress"] is True
-    assert json.loads(config_path.read_text())["rope"]["rollout_families"] == "cubby"
+    saved_rope = json.loads(config_path.read_text())["rope"]
+    assert saved_rope["correction_keeps_progress"] is True and saved_rope["rollout_families"] == "cubby"
     r = run_module(FINETUNE, [f"--config_path={config_path}", "--resume=true", "--steps=5"], tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     # The log goes on from the checkpoint's: the first run's updates are kept, none is logged twice.
