@@ -148,6 +148,22 @@ STAGES = {  # key: Stage
         ALL,
         "nearest",
     ),
+    # The same with merged cubby rolled out too, dresser still imitated only: the two-rolled stage's one failing row
+    # is merged cubby's task-oriented problems ("ship_check_four_two_rolled"), where no correction carried the
+    # test's goal and every demonstration the nearest one.
+    "rope_four_nearest_progress_test_goals_three_rolled": Stage(
+        "ROPE r = 0.5, four families' nearest-goal data, tabletop, cubby and merged cubby rolled out, corrections"
+        " keep progress, rollouts handed the test's goal",
+        [
+            "--method=rope",
+            "--rope.ratio=0.5",
+            "--rope.correction_keeps_progress=true",
+            "--rope.rollout_goal_rule=least_blocked",
+            f"--rope.rollout_families={TWO},merged_cubby",
+        ],
+        ALL,
+        "nearest",
+    ),
     "dagger_nearest": Stage(
         "DAgger (2 cm), nearest-goal data", ["--method=dagger", *DAGGER, "--dagger.rounds=2"], TWO, "nearest"
     ),
