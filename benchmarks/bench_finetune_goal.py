@@ -164,6 +164,21 @@ STAGES = {  # key: Stage
         ALL,
         "nearest",
     ),
+    # The two-rolled stage with its rollouts handed the data's goal: on merged cubby's task-oriented problems the
+    # stages whose rollouts get the test's goal lose reach (the hand within 1 cm and 15 degrees of the target: 64 %
+    # shipped, 23-33 % after them), where the data-goal stage ("ship_check_interpolate") keeps it (51 %); that stage
+    # lost dresser, which the two-rolled stage's four-family imitation held.
+    "rope_four_nearest_progress_two_rolled": Stage(
+        "ROPE r = 0.5, four families' nearest-goal data, tabletop and cubby rolled out, corrections keep progress",
+        [
+            "--method=rope",
+            "--rope.ratio=0.5",
+            "--rope.correction_keeps_progress=true",
+            f"--rope.rollout_families={TWO}",
+        ],
+        ALL,
+        "nearest",
+    ),
     "dagger_nearest": Stage(
         "DAgger (2 cm), nearest-goal data", ["--method=dagger", *DAGGER, "--dagger.rounds=2"], TWO, "nearest"
     ),

@@ -98,7 +98,8 @@ def verdict(groups: dict[str, tuple[list, list]], pools: dict[str, tuple[list, l
 
 HEAD = (
     "| family, type | n | shipped success % | candidate success % | success, points [95 %], McNemar p |"
-    " shipped collisions % | candidate collisions % | collisions, points [95 %], McNemar p |\n" + "|---" * 8 + "|"
+    " shipped collisions % | candidate collisions % | collisions, points [95 %], McNemar p |"
+    " shipped reached % | candidate reached % |\n" + "|---" * 10 + "|"
 )
 
 
@@ -106,6 +107,7 @@ def row(name: str, a: list[dict], b: list[dict]) -> str:
     s, k = paired(a, b, "success"), paired(a, b, "sphere_collision")
     cells = [name, str(s["n"]), _rate(a, "success"), _rate(b, "success"), _diff(s)]
     cells += [_rate(a, "sphere_collision"), _rate(b, "sphere_collision"), _diff(k)]
+    cells += [_rate(a, "reached"), _rate(b, "reached")]  # a success lost with no collision gained is a reach lost
     return "| " + " | ".join(cells) + " |"
 
 
@@ -170,9 +172,10 @@ and finetune tables' test problems, and {args.extra} of seed {EXTRA_SEED}), the 
 alone, the 70-step protocol: fully observed on four families, from the depth camera on tabletop and cubby. Rates with
 95 % Wilson intervals; differences are the candidate's minus the shipped checkpoint's, in points, with a 95 % Wald
 interval on the per-problem differences and McNemar's exact two-sided p (only the problems where the two differ
-count). Shippable: no row loses success at p < {ALPHA} (no family x type, no family and neither pool: fully observed,
-from depth), and at least one pool gains success or cuts sphere collisions at p < {ALPHA}. Each row is its own test: the more rows,
-the likelier a chance loss somewhere, which errs on the side of keeping the shipped checkpoint.
+count). Reached: the hand came within 1 cm and 15 degrees of the target, collision or not. Shippable: no row loses
+success at p < {ALPHA} (no family x type, no family and neither pool: fully observed, from depth), and at least one pool
+gains success or cuts sphere collisions at p < {ALPHA}. Each row is its own test: the more rows, the likelier a chance
+loss somewhere, which errs on the side of keeping the shipped checkpoint.
 
 {(chr(10) * 2).join(parts)}
 """
