@@ -141,6 +141,13 @@ def main() -> None:
         command = (
             f"--base-stage {base_name} --base-updates {args.base_updates} --stage {args.stage} --updates {args.updates}"
         )
+    # Pairing a mix the validation passed over would choose it on the test problems.
+    if chosen is None:
+        test = "No mix is as successful as the shipped checkpoint, so there is no candidate to pair."
+    elif base_name == "shipped" and chosen == 0.0:
+        test = "The pick is the shipped checkpoint itself, so there is no candidate to pair."
+    else:
+        test = f"Its test figures: `python benchmarks/bench_ship_check.py --candidate '{label}=<mix>'`."
     md = f"""## WiSE-FT: {what} (issue "The network itself collides less")
 
 Machine: {machine()}. Command: `python benchmarks/bench_finetune_interpolate.py {command} --scenes {args.scenes} --every {args.every} --alphas
@@ -150,8 +157,7 @@ Data: {args.scenes * args.problems_per_scene} expert problems on {args.scenes} s
 <base> <fine-tuning> --alpha A`, {formula}. Validation: seed {VALIDATION_SEED}, {args.validation_problems} problems
 per family of all four families, fully observed, the network alone, the 70-step protocol; success and
 sphere-collision rates in %, the pooled ones with 95 % Wilson intervals. Pick: the fewest pooled collisions among the
-mixes at least as successful as the shipped checkpoint. Its test figures: `python benchmarks/bench_ship_check.py
---candidate '{label}=<mix>'`.
+mixes at least as successful as the shipped checkpoint. {test}
 
 {chr(10).join(rows)}
 """
