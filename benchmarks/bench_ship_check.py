@@ -15,6 +15,9 @@ significantly (p < 0.05): no family x type and no family, fully observed or from
 observed problem, every depth one); and at least one pool gains success or cuts sphere collisions significantly. Evaluations land under
 `outputs/bench_ship_check/eval/` (a rerun reuses the finished ones; link another benchmark's evaluations of the same
 checkpoint, problems and seed there to skip them) and the tables in RESULTS.md, section `--section`.
+
+A row near the line is rechecked on problems no check has seen: `--problems 0 --extra N --extra-seed S` with
+`--families` and `--depth-families` naming only its families; the verdict then speaks for those rows alone.
 """
 
 from __future__ import annotations
@@ -143,7 +146,21 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--candidate", action="append", required=True, help="LABEL=PATH to a checkpoint folder")
     ap.add_argument("--problems", type=int, default=100, help="test problems per family (seed 33000)")
-    ap.add_argument("--extra", type=int, default=300, help="more problems per family (seed 35000)")
+    ap.add_argument("--extra", type=int, default=300, help="more problems per family (seed --extra-seed)")
+    ap.add_argument(
+        "--extra-seed",
+        type=int,
+        default=EXTRA_SEED,
+        help="the --extra problems' seed: another one, with --problems 0, rechecks rows on problems no check has seen",
+    )
+    ap.add_argument("--families", nargs="+", choices=FAMILIES, default=list(FAMILIES), help="paired fully observed")
+    ap.add_argument(
+        "--depth-families",
+        nargs="*",
+        choices=DEPTH_FAMILIES,
+        default=list(DEPTH_FAMILIES),
+        help="paired from the depth camera (the flag alone: none)",
+    )
     ap.add_argument("--work", type=Path, default=Path("outputs/bench_ship_check"))
     ap.add_argument("--section", default="ship_check", help="RESULTS.md section to write")
     args = ap.parse_args()
@@ -154,22 +171,36 @@ def main() -> None:
             raise SystemExit(f"--candidate {spec!r}: expected LABEL=PATH to a checkpoint folder with config.json")
         candidates[label] = Path(path)
     work = args.work.resolve()
-    sets = [(TEST_SEED, args.problems), (EXTRA_SEED, args.extra)]
-    plan = [(f, "scene") for f in FAMILIES] + [(f, "depth") for f in DEPTH_FAMILIES]
+    sets = [(TEST_SEED, args.problems), (args.extra_seed, args.extra)]
+    plan = [(f, "scene") for f in args.families] + [(f, "depth") for f in args.depth_families]
+    # The rule is only the ship rule on every family and both observations; on fewer it judges those rows alone.
+    full = set(plan) == {(f, "scene") for f in FAMILIES} | {(f, "depth") for f in DEPTH_FAMILIES}
+    passed, failed = ("**shippable**", "not shippable") if full else ("**passes on these rows**", "fails on these rows")
     shipped = {fo: episodes(CPU_CHECKPOINT, SHIPPED, *fo, sets, work) for fo in plan}
     parts = []
     for label, ckpt in candidates.items():
         ok, why, tab = compare(plan, shipped, {fo: episodes(ckpt, label, *fo, sets, work) for fo in plan})
         lines = "\n".join(f"- {w}" for w in why)
-        parts.append(f"### {label}: {'**shippable**' if ok else 'not shippable'}\n\n{lines}\n\n{tab}")
+        parts.append(f"### {label}: {passed if ok else failed}\n\n{lines}\n\n{tab}")
     n = args.problems + args.extra
     cands = " ".join(f"--candidate '{k}=<path>'" for k in candidates)
+    flags = f"--problems {args.problems} --extra {args.extra}"
+    flags += f" --extra-seed {args.extra_seed}" if args.extra_seed != EXTRA_SEED else ""
+    flags += f" --families {' '.join(args.families)}" if not full else ""
+    flags += f" --depth-families {' '.join(args.depth_families)}".rstrip() if not full else ""
+    drawn = " and ".join(
+        f"{k} of seed {seed}" + (", the guard and finetune tables' test problems," if seed == TEST_SEED else "")
+        for seed, k in sets
+        if k
+    )
+    where = f"fully observed on {', '.join(args.families)}" + (
+        f", from the depth camera on {', '.join(args.depth_families)}" if args.depth_families else ""
+    )
     md = f"""## Shipping check: candidates against the shipped checkpoint, paired per problem (issue "The network itself collides less")
 
-Machine: {machine()}. Command: `python benchmarks/bench_ship_check.py {cands} --problems {args.problems} --extra
-{args.extra} --section {args.section}`. {n} fresh problems per family ({args.problems} of seed {TEST_SEED}, the guard
-and finetune tables' test problems, and {args.extra} of seed {EXTRA_SEED}), the same for both checkpoints, the network
-alone, the 70-step protocol: fully observed on four families, from the depth camera on tabletop and cubby. Rates with
+Machine: {machine()}. Command: `python benchmarks/bench_ship_check.py {cands} {flags}
+--section {args.section}`. {n} fresh problems per family ({drawn}), the same for both checkpoints, the network alone,
+the 70-step protocol: {where}. Rates with
 95 % Wilson intervals; differences are the candidate's minus the shipped checkpoint's, in points, with a 95 % Wald
 interval on the per-problem differences and McNemar's exact two-sided p (only the problems where the two differ
 count). Reached: the hand came within 1 cm and 15 degrees of the target, collision or not. Shippable: no row loses
