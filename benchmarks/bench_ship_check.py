@@ -170,6 +170,8 @@ def main() -> None:
         if not label or not (Path(path) / "config.json").exists():
             raise SystemExit(f"--candidate {spec!r}: expected LABEL=PATH to a checkpoint folder with config.json")
         candidates[label] = Path(path)
+    if args.problems + args.extra <= 0:
+        ap.error(f"--problems {args.problems} --extra {args.extra}: no problems to pair")
     work = args.work.resolve()
     sets = [(TEST_SEED, args.problems), (args.extra_seed, args.extra)]
     plan = [(f, "scene") for f in args.families] + [(f, "depth") for f in args.depth_families]
