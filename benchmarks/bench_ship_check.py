@@ -188,8 +188,8 @@ def main() -> None:
     cands = " ".join(f"--candidate '{k}=<path>'" for k in candidates)
     flags = f"--problems {args.problems} --extra {args.extra}"
     flags += f" --extra-seed {args.extra_seed}" if args.extra_seed != EXTRA_SEED else ""
-    flags += f" --families {' '.join(args.families)}" if not full else ""
-    flags += f" --depth-families {' '.join(args.depth_families)}".rstrip() if not full else ""
+    if not full:
+        flags += f" --families {' '.join(args.families)} --depth-families {' '.join(args.depth_families)}".rstrip()
     drawn = " and ".join(
         f"{k} of seed {seed}" + (", the guard and finetune tables' test problems," if seed == TEST_SEED else "")
         for seed, k in sets
