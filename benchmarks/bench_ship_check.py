@@ -170,7 +170,8 @@ def main() -> None:
         if not label or not (Path(path) / "config.json").exists():
             raise SystemExit(f"--candidate {spec!r}: expected LABEL=PATH to a checkpoint folder with config.json")
         candidates[label] = Path(path)
-    if args.problems + args.extra <= 0:
+    n = args.problems + args.extra
+    if n <= 0:
         ap.error(f"--problems {args.problems} --extra {args.extra}: no problems to pair")
     work = args.work.resolve()
     sets = [(TEST_SEED, args.problems), (args.extra_seed, args.extra)]
@@ -184,7 +185,6 @@ def main() -> None:
         ok, why, tab = compare(plan, shipped, {fo: episodes(ckpt, label, *fo, sets, work) for fo in plan})
         lines = "\n".join(f"- {w}" for w in why)
         parts.append(f"### {label}: {passed if ok else failed}\n\n{lines}\n\n{tab}")
-    n = args.problems + args.extra
     cands = " ".join(f"--candidate '{k}=<path>'" for k in candidates)
     flags = f"--problems {args.problems} --extra {args.extra}"
     flags += f" --extra-seed {args.extra_seed}" if args.extra_seed != EXTRA_SEED else ""
